@@ -1,0 +1,45 @@
+# posecontrol: `make demo`, `make test`, `make bench`. Each target sets up what it needs.
+SHELL := /bin/bash
+PY313 := $(shell tools/find-python.sh 3.13)
+PY311 := $(shell tools/find-python.sh 3.11)
+VENV := .venv
+VENV311 := .venv311
+PYTHON := $(VENV)/bin/python
+PYTHON311 := $(VENV311)/bin/python
+DEMO_OUT ?= out/demo
+
+.PHONY: demo test test-core test-311 bench results venv venv311 clean
+
+venv: $(VENV)/.installed
+$(VENV)/.installed: requirements.txt requirements-blender53.txt
+	test -x $(PYTHON) || $(PY313) -m venv $(VENV)
+	$(PYTHON) -m pip install -q --upgrade pip
+	$(PYTHON) -m pip install -q -r requirements.txt -r requirements-blender53.txt
+	touch $@
+
+venv311: $(VENV311)/.installed
+$(VENV311)/.installed: requirements.txt requirements-blender45.txt
+	test -x $(PYTHON311) || $(PY311) -m venv $(VENV311)
+	$(PYTHON311) -m pip install -q --upgrade pip
+	$(PYTHON311) -m pip install -q -r requirements.txt -r requirements-blender45.txt
+	touch $@
+
+demo: venv
+	$(PYTHON) -m posecontrol run examples/walker_walk.toml --out $(DEMO_OUT) --filmstrip
+	@echo "results are in $(DEMO_OUT)/"
+
+test: venv venv311
+	$(PYTHON) -m pytest -q tests
+	$(PYTHON311) -m pytest -q tests
+
+test-core: venv
+	$(PYTHON) -m pytest -q tests/core
+
+bench: venv
+	$(PYTHON) -m posecontrol.bench
+
+results: venv
+	$(PYTHON) tools/results_table.py README.md
+
+clean:
+	rm -rf $(VENV) $(VENV311) dist out

@@ -1,0 +1,1 @@
+"""posecontrol: synthesize physically simulated motion with pose-control graphs."""

@@ -1,0 +1,1 @@
+"""The synthesis engine: numpy + mujoco only, never bpy."""

@@ -1,0 +1,364 @@
+"""Creatures: planar articulated figures of capsule links, pin joints and PD actuators.
+
+A creature is plain data (``Creature``), built into a MuJoCo model by ``build_model``.
+Every link is a capsule from its ``head`` (where its joint sits) to its ``tail``, given in
+world x/z at the rest pose, which is the pose with every joint at zero. The root link moves
+freely in the x/z plane (``root_x``, ``root_z``, ``root_pitch``); every other link hangs on
+a hinge about +y at its head, driven by a position actuator whose ``kv`` makes it the paper's
+PD law ``T = kp (q_d - q) - kd q_dot``, clipped to the torque limit.
+
+Sign convention (MuJoCo's right-hand rule about +y): a positive angle turns +x towards -z and
+-z towards -x, so a leg hanging down swings *backwards* for a positive hip angle.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+ROOT_JOINTS = ("root_x", "root_z", "root_pitch")
+GROUND = "ground"
+
+
+class CreatureError(ValueError):
+    """A creature spec that cannot be built; the message names the link and the problem."""
+
+
+@dataclass(frozen=True)
+class Link:
+    name: str
+    parent: str | None
+    head: tuple[float, float]  # m, world x/z at rest; the joint axis passes through it
+    tail: tuple[float, float]  # m
+    radius: float  # m, capsule radius
+    mass: float  # kg
+    joint_range: tuple[float, float] = (-1.0, 1.0)  # rad, ignored for the root
+    kp: float = 0.0  # N m / rad
+    kd: float = 0.0  # N m s / rad
+    torque_limit: float = 0.0  # N m
+    ground_contact_allowed: bool = False  # feet / base: touching the ground is not a fall
+    armature: float = 0.0  # kg m^2, rotor inertia; steadies stiff PD on light links
+
+    @property
+    def length(self) -> float:
+        return math.dist(self.head, self.tail)
+
+
+@dataclass(frozen=True)
+class Creature:
+    name: str
+    links: tuple[Link, ...]
+    timestep: float = 0.004  # s; see make bench for the half-timestep check
+    friction: float = 1.0
+    fall_pitch: float | None = None  # rad: the root tilted further than this has fallen
+    fall_height: float | None = None  # m: the root's head lower than this has fallen
+    description: str = ""
+
+    def __post_init__(self):
+        object.__setattr__(self, "links", tuple(self.links))
+        validate(self)
+
+    @property
+    def root(self) -> Link:
+        return next(link for link in self.links if link.parent is None)
+
+    @property
+    def actuated(self) -> tuple[Link, ...]:
+        return tuple(link for link in self.links if link.parent is not None)
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(link.name for link in self.actuated)
+
+    @property
+    def joint_ranges(self) -> np.ndarray:
+        return np.array([link.joint_range for link in self.actuated], dtype=float)
+
+    @property
+    def total_mass(self) -> float:
+        return sum(link.mass for link in self.links)
+
+    def link(self, name: str) -> Link:
+        for candidate in self.links:
+            if candidate.name == name:
+                return candidate
+        raise KeyError(f"creature {self.name!r} has no link {name!r}")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Creature:
+        links = []
+        for raw in data["links"]:
+            raw = dict(raw)
+            for key in ("head", "tail", "joint_range"):
+                if key in raw:
+                    raw[key] = tuple(float(v) for v in raw[key])
+            links.append(Link(**raw))
+        fields = {k: v for k, v in data.items() if k != "links"}
+        return cls(links=tuple(links), **fields)
+
+
+def validate(creature: Creature) -> None:
+    names = [link.name for link in creature.links]
+    if not names:
+        raise CreatureError(f"creature {creature.name!r} has no links")
+    seen = set()
+    for name in names:
+        if not name.isidentifier():
+            raise CreatureError(f"link {name!r}: names must be identifiers (letters, digits, _)")
+        if name in seen:
+            raise CreatureError(f"link {name!r} appears twice")
+        if name in ROOT_JOINTS or name == GROUND:
+            raise CreatureError(f"link {name!r}: the name is reserved")
+        seen.add(name)
+    roots = [link.name for link in creature.links if link.parent is None]
+    if len(roots) != 1:
+        raise CreatureError(
+            f"creature {creature.name!r} needs exactly one root link (without a parent), "
+            f"found {len(roots)}: {roots}"
+        )
+    for link in creature.links:
+        if link.parent is not None and link.parent not in seen:
+            raise CreatureError(f"link {link.name!r}: parent {link.parent!r} does not exist")
+        if link.length < 1e-6:
+            raise CreatureError(f"link {link.name!r} has zero length (head == tail)")
+        if link.radius <= 0 or link.mass <= 0:
+            raise CreatureError(f"link {link.name!r} needs a positive radius and mass")
+        if link.parent is not None:
+            lo, hi = link.joint_range
+            if not lo < hi:
+                raise CreatureError(f"link {link.name!r}: joint range {lo}..{hi} is empty")
+            if lo > 0 or hi < 0:
+                raise CreatureError(
+                    f"link {link.name!r}: joint range {lo}..{hi} must include the rest pose (0)"
+                )
+            if link.kp <= 0 or link.kd < 0 or link.torque_limit <= 0:
+                raise CreatureError(
+                    f"link {link.name!r} needs kp > 0, kd >= 0 and torque_limit > 0"
+                )
+    # A cycle in the parent relation would leave some link unreachable from the root.
+    reachable, frontier = {roots[0]}, [roots[0]]
+    while frontier:
+        parent = frontier.pop()
+        for link in creature.links:
+            if link.parent == parent and link.name not in reachable:
+                reachable.add(link.name)
+                frontier.append(link.name)
+    if reachable != seen:
+        raise CreatureError(f"links {sorted(seen - reachable)} are not connected to the root")
+
+
+def _fmt(*values: float) -> str:
+    return " ".join(f"{v:.6g}" for v in values)
+
+
+def to_mjcf(creature: Creature) -> str:
+    """The creature as an MJCF document; every element that MuJoCo can name is named."""
+    root = ET.Element("mujoco", model=creature.name)
+    ET.SubElement(root, "compiler", angle="radian", autolimits="true")
+    ET.SubElement(
+        root,
+        "option",
+        timestep=f"{creature.timestep:.6g}",
+        integrator="implicitfast",
+    )
+    ET.SubElement(root, "size", memory="2M")
+    visual = ET.SubElement(root, "visual")
+    ET.SubElement(visual, "global", offwidth="1280", offheight="720")
+    default = ET.SubElement(root, "default")
+    # Links collide with the ground only: planar legs overlap in the plane by design.
+    ET.SubElement(
+        default,
+        "geom",
+        type="capsule",
+        contype="2",
+        conaffinity="0",
+        condim="3",
+        friction=f"{creature.friction:.6g} 0.005 0.0001",
+        rgba="0.8 0.6 0.4 1",
+    )
+    ET.SubElement(default, "joint", type="hinge", axis="0 1 0", damping="0.01")
+    ET.SubElement(default, "site", size="0.005", rgba="1 0 0 0.5")
+    asset = ET.SubElement(root, "asset")
+    ET.SubElement(
+        asset,
+        "texture",
+        name="grid",
+        type="2d",
+        builtin="checker",
+        rgb1="0.2 0.3 0.4",
+        rgb2="0.1 0.2 0.3",
+        width="512",
+        height="512",
+    )
+    ET.SubElement(asset, "material", name="grid", texture="grid", texrepeat="20 20")
+
+    world = ET.SubElement(root, "worldbody")
+    ET.SubElement(world, "light", name="sun", pos="0 -5 10", dir="0 0.5 -1", directional="true")
+    ET.SubElement(
+        world,
+        "geom",
+        name=GROUND,
+        type="plane",
+        size="200 2 0.1",
+        contype="0",
+        conaffinity="2",
+        material="grid",
+    )
+    ET.SubElement(
+        world,
+        "camera",
+        name="side",
+        mode="trackcom",
+        pos="0 -6 1",
+        xyaxes="1 0 0 0 0.1 1",
+    )
+
+    children: dict[str | None, list[Link]] = {}
+    for link in creature.links:
+        children.setdefault(link.parent, []).append(link)
+
+    def add_body(parent_el: ET.Element, link: Link, parent_head: tuple[float, float]) -> None:
+        pos = (link.head[0] - parent_head[0], 0.0, link.head[1] - parent_head[1])
+        body = ET.SubElement(parent_el, "body", name=link.name, pos=_fmt(*pos))
+        if link.parent is None:
+            ET.SubElement(body, "joint", name="root_x", type="slide", axis="1 0 0")
+            ET.SubElement(body, "joint", name="root_z", type="slide", axis="0 0 1")
+            ET.SubElement(body, "joint", name="root_pitch", type="hinge", axis="0 1 0")
+        else:
+            ET.SubElement(
+                body,
+                "joint",
+                name=link.name,
+                range=_fmt(*link.joint_range),
+                armature=f"{link.armature:.6g}",
+            )
+        dx, dz = link.tail[0] - link.head[0], link.tail[1] - link.head[1]
+        ET.SubElement(
+            body,
+            "geom",
+            name=link.name,
+            fromto=_fmt(0, 0, 0, dx, 0, dz),
+            size=f"{link.radius:.6g}",
+            mass=f"{link.mass:.6g}",
+        )
+        ET.SubElement(body, "site", name=f"{link.name}_head", pos="0 0 0")
+        ET.SubElement(body, "site", name=f"{link.name}_tail", pos=_fmt(dx, 0, dz))
+        for child in children.get(link.name, []):
+            add_body(body, child, link.head)
+
+    add_body(world, creature.root, (0.0, 0.0))
+
+    actuators = ET.SubElement(root, "actuator")
+    for link in creature.actuated:
+        ET.SubElement(
+            actuators,
+            "position",
+            name=link.name,
+            joint=link.name,
+            kp=f"{link.kp:.6g}",
+            kv=f"{link.kd:.6g}",
+            ctrlrange=_fmt(*link.joint_range),
+            forcerange=_fmt(-link.torque_limit, link.torque_limit),
+        )
+
+    sensors = ET.SubElement(root, "sensor")
+    for link in creature.links:
+        for end in ("head", "tail"):
+            ET.SubElement(
+                sensors,
+                "framepos",
+                name=f"{link.name}_{end}_pos",
+                objtype="site",
+                objname=f"{link.name}_{end}",
+            )
+    ET.SubElement(sensors, "subtreecom", name="com", body=creature.root.name)
+    for link in creature.actuated:
+        ET.SubElement(sensors, "actuatorfrc", name=f"{link.name}_torque", actuator=link.name)
+
+    ET.indent(root)
+    return ET.tostring(root, encoding="unicode")
+
+
+@dataclass
+class CreatureModel:
+    """A creature built into MuJoCo, with the index arithmetic done once."""
+
+    creature: Creature
+    model: mujoco.MjModel
+    nstate: int = field(init=False)
+    qpos_slice: slice = field(init=False)
+    qvel_slice: slice = field(init=False)
+    joint_qpos: np.ndarray = field(init=False)  # qpos index of each actuated joint
+    endpoint_sensor: np.ndarray = field(init=False)  # (nlinks, 2 ends, 3 xyz) sensordata index
+    com_sensor: np.ndarray = field(init=False)
+    torque_sensor: np.ndarray = field(init=False)
+
+    def __post_init__(self):
+        m = self.model
+        self.nstate = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        # FULLPHYSICS is laid out by signature bit: time, qpos, qvel, ...
+        self.qpos_slice = slice(1, 1 + m.nq)
+        self.qvel_slice = slice(1 + m.nq, 1 + m.nq + m.nv)
+        self.joint_qpos = np.array(
+            [m.jnt_qposadr[m.joint(name).id] for name in self.creature.joint_names], dtype=int
+        )
+        ends = []
+        for link in self.creature.links:
+            ends.append(
+                [
+                    m.sensor_adr[m.sensor(f"{link.name}_{end}_pos").id] + np.arange(3)
+                    for end in ("head", "tail")
+                ]
+            )
+        self.endpoint_sensor = np.array(ends, dtype=int)
+        self.com_sensor = m.sensor_adr[m.sensor("com").id] + np.arange(3)
+        self.torque_sensor = np.array(
+            [m.sensor_adr[m.sensor(f"{name}_torque").id] for name in self.creature.joint_names]
+        )
+
+    @property
+    def root_index(self) -> int:
+        return [link.parent for link in self.creature.links].index(None)
+
+    @property
+    def radii(self) -> np.ndarray:
+        return np.array([link.radius for link in self.creature.links])
+
+    @property
+    def ground_allowed(self) -> np.ndarray:
+        return np.array([link.ground_contact_allowed for link in self.creature.links])
+
+    def initial_state(
+        self, joints: np.ndarray | None = None, pitch: float = 0.0, x: float = 0.0
+    ) -> np.ndarray:
+        """A FULLPHYSICS state at rest, its lowest point resting on the ground."""
+        m = self.model
+        data = mujoco.MjData(m)
+        if joints is not None:
+            data.qpos[self.joint_qpos] = joints
+        data.qpos[m.jnt_qposadr[m.joint("root_pitch").id]] = pitch
+        mujoco.mj_kinematics(m, data)
+        mujoco.mj_sensorPos(m, data)
+        ends = data.sensordata[self.endpoint_sensor][..., 2]  # (nlinks, 2)
+        lowest = np.min(ends - self.radii[:, None])
+        data.qpos[m.jnt_qposadr[m.joint("root_z").id]] -= lowest
+        data.qpos[m.jnt_qposadr[m.joint("root_x").id]] = x
+        mujoco.mj_forward(m, data)
+        state = np.empty(self.nstate)
+        mujoco.mj_getState(m, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+        return state
+
+
+def build_model(creature: Creature, timestep: float | None = None) -> CreatureModel:
+    model = mujoco.MjModel.from_xml_string(to_mjcf(creature))
+    if timestep is not None:
+        model.opt.timestep = timestep
+    return CreatureModel(creature, model)

@@ -1,0 +1,109 @@
+"""The paper's three planar creatures, with human-, lamp- and cheetah-like sizes and masses."""
+
+from __future__ import annotations
+
+from .creature import Creature, Link
+
+G = 9.81  # m / s^2
+
+
+def pd_gains(supported_mass: float, lever: float) -> dict:
+    """Default PD gains for a joint that carries ``supported_mass`` (kg) at ``lever`` (m).
+
+    kp holds the static load with about 10 degrees of sag, kd damps the carried inertia at
+    half of critical damping, and the torque limit leaves three times the load for push-off.
+    Used for a freshly drawn rig whose bones carry no gains of their own.
+    """
+    load = max(supported_mass * G * lever, 1e-3)  # N m
+    kp = 6.0 * load  # N m / rad
+    inertia = max(supported_mass * lever**2, 1e-6)  # kg m^2
+    kd = 2.0 * 0.5 * (kp * inertia) ** 0.5  # N m s / rad
+    return {"kp": kp, "kd": kd, "torque_limit": 3.0 * load}
+
+
+def _leg(side: str, masses: dict, gains: dict) -> list[Link]:
+    # The foot runs flat from the ankle (its heel) to the toe and is fatter than the shin, so
+    # a flat foot keeps the shin's lower end clear of the ground and off the fall detector.
+    hip, knee, ankle, toe = (0.0, 0.95), (0.0, 0.52), (0.0, 0.045), (0.20, 0.045)
+    return [
+        Link(f"thigh_{side}", "torso", hip, knee, 0.05, masses["thigh"],
+             joint_range=(-1.6, 0.6), armature=0.02, **gains["hip"]),
+        Link(f"shin_{side}", f"thigh_{side}", knee, ankle, 0.035, masses["shin"],
+             joint_range=(0.0, 2.4), armature=0.01, **gains["knee"]),
+        Link(f"foot_{side}", f"shin_{side}", ankle, toe, 0.045, masses["foot"],
+             joint_range=(-0.8, 0.8), armature=0.005, ground_contact_allowed=True,
+             **gains["ankle"]),
+    ]
+
+
+def walker() -> Creature:
+    """The paper's Figure 3: torso, two thighs, shins and feet; 6 actuators; about 70 kg."""
+    masses = {"torso": 40.0, "thigh": 8.0, "shin": 4.0, "foot": 1.0}
+    gains = {
+        "hip": {"kp": 600.0, "kd": 30.0, "torque_limit": 300.0},
+        "knee": {"kp": 500.0, "kd": 25.0, "torque_limit": 250.0},
+        "ankle": {"kp": 200.0, "kd": 10.0, "torque_limit": 120.0},
+    }
+    torso = Link("torso", None, (0.0, 0.95), (0.0, 1.55), 0.10, masses["torso"])
+    return Creature(
+        "walker",
+        (torso, *_leg("l", masses, gains), *_leg("r", masses, gains)),
+        description="Planar biped: 7 links, 6 actuators (hips, knees, ankles).",
+    )
+
+
+def luxo() -> Creature:
+    """Luxo the hopping lamp: a base, two arm links and a head; 3 actuators; about 2.5 kg."""
+    return Creature(
+        "luxo",
+        (
+            Link("base", None, (-0.12, 0.03), (0.12, 0.03), 0.03, 1.2,
+                 ground_contact_allowed=True),
+            Link("lower_arm", "base", (0.0, 0.06), (0.0, 0.30), 0.02, 0.4,
+                 joint_range=(-1.3, 1.3), kp=60.0, kd=1.2, torque_limit=25.0, armature=0.002),
+            Link("upper_arm", "lower_arm", (0.0, 0.30), (0.0, 0.54), 0.02, 0.4,
+                 joint_range=(-2.6, 2.6), kp=40.0, kd=0.8, torque_limit=15.0, armature=0.002),
+            Link("head", "upper_arm", (0.0, 0.54), (0.14, 0.54), 0.045, 0.5,
+                 joint_range=(-1.5, 1.5), kp=20.0, kd=0.4, torque_limit=8.0, armature=0.001),
+        ),
+        description="Hopping lamp: base, lower and upper arm, head; 3 actuators.",
+    )
+
+
+def cheetah() -> Creature:
+    """A 7-link planar cheetah: torso, back and front thigh, shin and foot; about 40 kg."""
+    def limb(prefix, hip, knee, ankle, toe, ranges, gains):
+        return [
+            Link(f"{prefix}thigh", "torso", hip, knee, 0.046, 4.0, joint_range=ranges[0],
+                 armature=0.01, **gains[0]),
+            Link(f"{prefix}shin", f"{prefix}thigh", knee, ankle, 0.046, 2.5,
+                 joint_range=ranges[1], armature=0.01, **gains[1]),
+            Link(f"{prefix}foot", f"{prefix}shin", ankle, toe, 0.046, 1.2,
+                 joint_range=ranges[2], armature=0.005, ground_contact_allowed=True,
+                 **gains[2]),
+        ]
+
+    strong = {"kp": 400.0, "kd": 12.0, "torque_limit": 240.0}
+    medium = {"kp": 300.0, "kd": 9.0, "torque_limit": 180.0}
+    weak = {"kp": 150.0, "kd": 5.0, "torque_limit": 90.0}
+    return Creature(
+        "cheetah",
+        (
+            Link("torso", None, (-0.5, 0.70), (0.6, 0.70), 0.06, 24.0),
+            *limb("b", (-0.5, 0.70), (-0.62, 0.45), (-0.45, 0.22), (-0.50, 0.03),
+                  ((-0.52, 1.05), (-0.785, 0.785), (-0.4, 0.785)), (strong, medium, weak)),
+            *limb("f", (0.5, 0.70), (0.40, 0.47), (0.48, 0.24), (0.52, 0.03),
+                  ((-1.0, 0.7), (-1.2, 0.87), (-0.5, 0.5)), (strong, medium, weak)),
+        ),
+        description="Planar quadruped in side view: 7 links, 6 actuators.",
+    )
+
+
+BUNDLED = {"walker": walker, "luxo": luxo, "cheetah": cheetah}
+
+
+def bundled(name: str) -> Creature:
+    try:
+        return BUNDLED[name]()
+    except KeyError:
+        raise KeyError(f"no bundled creature {name!r}; choose one of {sorted(BUNDLED)}") from None

@@ -1,0 +1,121 @@
+"""Objectives: what makes one motion better than another. Higher scores are better.
+
+Each measure works on a whole batch of ``Trials`` at once and returns one finite number per
+trial. A trial that fell is scored on its progress up to the fall, minus a penalty that
+shrinks the longer it stayed up, so that search still sees partial progress when (as with
+the paper's random starts) nearly every early trial falls.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .trials import Trials
+
+KINDS = ("distance", "speed", "stop", "uprightness")
+FALL_RULES = ("penalize", "reject", "ignore")
+DIVERGED_SCORE = -1.0e3  # below anything a real trial scores; finite so statistics stay sane
+SETTLE_FRACTION = 0.1  # uprightness is judged over this last part of the trial
+
+
+def _frame_values(series: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """series[b, frames[b]] for a (nbatch, nframe) array."""
+    return np.take_along_axis(series, frames[:, None], axis=1)[:, 0]
+
+
+def progress_frame(trials: Trials) -> np.ndarray:
+    """The last frame that counts: the one before the fall, or the last one."""
+    nframe = trials.qpos.shape[1]
+    return np.clip(trials.fall_frame - 1, 0, nframe - 1)
+
+
+def distance(trials: Trials, until: np.ndarray | None = None) -> np.ndarray:
+    """Forward travel of the centre of mass (m), up to frame ``until`` (default: the end)."""
+    x = trials.com[..., 0]
+    end = np.full(len(trials), x.shape[1] - 1) if until is None else until
+    return _frame_values(x, end) - x[:, 0]
+
+
+def speed(trials: Trials, until: np.ndarray | None = None) -> np.ndarray:
+    """Mean forward speed (m/s) of the centre of mass up to frame ``until``."""
+    end = np.full(len(trials), trials.qpos.shape[1] - 1) if until is None else until
+    elapsed = np.maximum(trials.times[end], trials.times[1])
+    return distance(trials, end) / elapsed
+
+
+def stop_distance(trials: Trials, until: np.ndarray | None = None) -> np.ndarray:
+    """The paper's stop measure f = x_max + (x_max - x_end), in m; smaller stops sooner."""
+    x = trials.com[..., 0] - trials.com[:, :1, 0]
+    end = np.full(len(trials), x.shape[1] - 1) if until is None else until
+    frames = np.arange(x.shape[1])
+    x_max = np.where(frames[None, :] <= end[:, None], x, -np.inf).max(axis=1)
+    return x_max + (x_max - _frame_values(x, end))
+
+
+def base_centre(trials: Trials, allowed: np.ndarray) -> np.ndarray:
+    """(nbatch, nframe, 3): mean of the end points of the links allowed on the ground."""
+    return trials.endpoints[:, :, allowed].mean(axis=(2, 3))
+
+
+def uprightness(trials: Trials, allowed: np.ndarray) -> np.ndarray:
+    """(nbatch, nframe) angle (rad) from horizontal of the line from base centre to COM."""
+    base = base_centre(trials, allowed)
+    dx = trials.com[..., 0] - base[..., 0]
+    dz = trials.com[..., 2] - base[..., 2]
+    return np.arctan2(dz, np.abs(dx))
+
+
+@dataclass(frozen=True)
+class Objective:
+    kind: str = "distance"
+    energy_weight: float = 0.0  # score units per kJ of actuator work
+    falls: str = "penalize"  # penalize | reject (local search never accepts a fall) | ignore
+    fall_penalty: float = 1.0  # score units for falling at once; less the longer it stood
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise ValueError(f"objective kind must be one of {KINDS}, got {self.kind!r}")
+        if self.falls not in FALL_RULES:
+            raise ValueError(f"objective falls must be one of {FALL_RULES}, got {self.falls!r}")
+        if self.fall_penalty < 0 or self.energy_weight < 0:
+            raise ValueError("objective fall_penalty and energy_weight must not be negative")
+
+    @property
+    def counts_falls(self) -> bool:
+        return self.falls != "ignore"
+
+    def measure(self, trials: Trials, allowed: np.ndarray, until: np.ndarray | None = None):
+        """The raw measure per trial: m, m/s, -m (stop) or rad (uprightness)."""
+        if self.kind == "distance":
+            return distance(trials, until)
+        if self.kind == "speed":
+            return speed(trials, until)
+        if self.kind == "stop":
+            return -stop_distance(trials, until)
+        angle = uprightness(trials, allowed)
+        nframe = angle.shape[1]
+        end = np.full(len(trials), nframe - 1) if until is None else until
+        settle = max(1, int(SETTLE_FRACTION * nframe))
+        frames = np.arange(nframe)
+        window = (frames[None, :] <= end[:, None]) & (frames[None, :] > end[:, None] - settle)
+        return np.where(window, angle, 0.0).sum(axis=1) / window.sum(axis=1)
+
+    def score(self, trials: Trials, allowed: np.ndarray) -> np.ndarray:
+        if self.counts_falls:
+            until = progress_frame(trials)
+            value = self.measure(trials, allowed, until)
+            survived = until / max(1, trials.qpos.shape[1] - 1)
+            value = np.where(
+                trials.fell, value - self.fall_penalty * (2.0 - survived), value
+            )
+        else:
+            value = self.measure(trials, allowed)
+        value = value - self.energy_weight * trials.energy / 1000.0
+        value = np.where(trials.diverged | ~np.isfinite(value), DIVERGED_SCORE, value)
+        return value
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "energy_weight": self.energy_weight, "falls": self.falls,
+                "fall_penalty": self.fall_penalty}

@@ -1,0 +1,233 @@
+"""Two-phase synthesis: generate-and-test, then modify-and-test (section 3 of the paper).
+
+The search sees only a bounded parameter vector and an ``evaluate`` function that scores a
+batch of vectors (and says which fell), so any controller representation and any simulator
+can sit behind it. Work is proposed in batches so both cores stay busy; ``batch=1``
+(``paper_exact``) follows the paper one trial at a time. Randomness comes only from the
+seed, so the same inputs give a bit-identical result.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .graph import ParameterSpace
+
+METHODS = ("anneal", "greedy", "cma")
+EVAL_CHUNK = 50  # random controllers per rollout call: progress and cancel granularity
+
+
+@dataclass(frozen=True)
+class SearchSettings:
+    random_trials: int = 100
+    keep: int = 10
+    local_trials: int = 400
+    method: str = "anneal"
+    batch: int = 4  # proposals evaluated together per modify-and-test step
+    paper_exact: bool = False  # one proposal at a time, as in the paper
+    temperature: float | None = None  # initial annealing temperature (score units); None: auto
+    cooling: float = 1.0e-3  # final temperature as a fraction of the initial one
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"search method must be one of {METHODS}, got {self.method!r}")
+        for name in ("random_trials", "local_trials"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"search {name} must not be negative")
+        if self.keep < 1 or self.batch < 1:
+            raise ValueError("search keep and batch must be at least 1")
+
+    @property
+    def proposals_per_step(self) -> int:
+        return 1 if self.paper_exact else self.batch
+
+
+@dataclass(frozen=True)
+class Progress:
+    phase: str  # "generate" | "modify"
+    trials: int
+    total: int
+    best_score: float
+
+
+@dataclass
+class Candidate:
+    vector: np.ndarray
+    score: float
+    fell: bool
+
+
+@dataclass
+class SearchResult:
+    best: Candidate
+    archive: list[Candidate]  # the best distinct candidates seen, best first
+    history: np.ndarray  # (trials, 2): score of each trial, best score so far
+    trials: int
+    cancelled: bool = False
+    start: Candidate | None = None  # where modify-and-test began
+    phase_trials: dict = field(default_factory=dict)
+
+
+Evaluate = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+class _Bookkeeper:
+    def __init__(self, total, progress, cancel, archive_size):
+        self.total, self.progress, self.cancel = total, progress, cancel
+        self.scores: list[float] = []
+        self.best: Candidate | None = None
+        self.archive: list[Candidate] = []
+        self.archive_size = archive_size
+
+    def cancelled(self) -> bool:
+        return self.cancel is not None and self.cancel.is_set()
+
+    def record(self, phase, vectors, scores, fell):
+        for x, s, f in zip(vectors, scores, fell):
+            cand = Candidate(np.array(x, dtype=float), float(s), bool(f))
+            self.scores.append(cand.score)
+            if self.best is None or better(cand, self.best):
+                self.best = cand
+            self._archive(cand)
+        if self.progress is not None:
+            self.progress(Progress(phase, len(self.scores), self.total, self.best.score))
+
+    def _archive(self, cand):
+        if any(np.array_equal(c.vector, cand.vector) for c in self.archive):
+            return
+        self.archive.append(cand)
+        self.archive.sort(key=rank_key)
+        del self.archive[self.archive_size:]
+
+    def history(self) -> np.ndarray:
+        scores = np.array(self.scores, dtype=float)
+        return np.stack([scores, np.maximum.accumulate(scores)], axis=1) if scores.size else (
+            np.zeros((0, 2)))
+
+
+def rank_key(c: Candidate):
+    return (c.fell, -c.score)
+
+
+def better(a: Candidate, b: Candidate) -> bool:
+    """Standing beats fallen; otherwise the higher score wins."""
+    return rank_key(a) < rank_key(b)
+
+
+def synthesize(space: ParameterSpace, evaluate: Evaluate, settings: SearchSettings, *,
+               start: np.ndarray | None = None, reject_falls: bool = False,
+               progress: Callable[[Progress], None] | None = None, cancel=None,
+               archive_size: int = 10) -> SearchResult:
+    """Generate-and-test from random controllers (plus ``start``), then modify-and-test.
+
+    ``cancel`` is anything with ``is_set()`` (a ``threading.Event``); it is checked between
+    batches, and the best controller so far is returned either way.
+    """
+    rng = np.random.default_rng(settings.seed)
+    total = settings.random_trials + settings.local_trials + (start is not None)
+    book = _Bookkeeper(total, progress, cancel, archive_size)
+
+    # Phase 1: generate-and-test.
+    pool: list[Candidate] = []
+    draws = space.sample(rng, settings.random_trials)
+    if start is not None:
+        draws = np.vstack([space.clip(np.asarray(start, dtype=float))[None, :], draws])
+    for lo in range(0, len(draws), EVAL_CHUNK):
+        if book.cancelled():
+            break
+        chunk = draws[lo : lo + EVAL_CHUNK]
+        scores, fell = evaluate(chunk)
+        book.record("generate", chunk, scores, fell)
+        pool += [Candidate(x.copy(), float(s), bool(f)) for x, s, f in zip(chunk, scores, fell)]
+    phase_trials = {"generate": len(book.scores)}
+    if book.best is None:
+        raise ValueError("search was cancelled before any controller was evaluated")
+    pool.sort(key=rank_key)
+    kept = pool[: settings.keep]
+    origin = kept[0]
+
+    # Phase 2: modify-and-test.
+    if settings.local_trials and len(space) and not book.cancelled():
+        local = {"anneal": _anneal, "greedy": _anneal, "cma": _cma}[settings.method]
+        local(space, evaluate, settings, rng, origin, kept, book, reject_falls)
+    phase_trials["modify"] = len(book.scores) - phase_trials["generate"]
+    return SearchResult(best=book.best, archive=book.archive, history=book.history(),
+                        trials=len(book.scores), cancelled=book.cancelled(), start=origin,
+                        phase_trials=phase_trials)
+
+
+def perturb(space: ParameterSpace, x: np.ndarray, rng: np.random.Generator, count: int):
+    """``count`` neighbours of x, each moving one random parameter by one step up or down."""
+    proposals = np.repeat(x[None, :], count, axis=0)
+    which = rng.integers(len(space), size=count)
+    sign = rng.choice((-1.0, 1.0), size=count)
+    proposals[np.arange(count), which] += sign * space.step[which]
+    return space.clip(proposals)
+
+
+def _temperature(settings: SearchSettings, kept: list[Candidate]) -> float:
+    if settings.temperature is not None:
+        return settings.temperature
+    scores = np.array([c.score for c in kept])
+    spread = float(np.std(scores)) if len(scores) > 1 else 0.0
+    return max(0.05 * spread, 0.01 * abs(float(scores[0])), 1e-3)
+
+
+def _anneal(space, evaluate, settings, rng, origin, kept, book, reject_falls):
+    """Greedy descent or simulated annealing; each step tests a batch of neighbours."""
+    per_step = settings.proposals_per_step
+    steps = math.ceil(settings.local_trials / per_step)
+    t0 = _temperature(settings, kept)
+    current = origin
+    done = 0
+    for step in range(steps):
+        if book.cancelled():
+            return
+        count = min(per_step, settings.local_trials - done)
+        proposals = perturb(space, current.vector, rng, count)
+        scores, fell = evaluate(proposals)
+        done += count
+        book.record("modify", proposals, scores, fell)
+        order = sorted(range(count), key=lambda i: (bool(fell[i]), -float(scores[i])))
+        pick = Candidate(proposals[order[0]], float(scores[order[0]]), bool(fell[order[0]]))
+        draw = rng.random()  # drawn every step so the stream does not depend on outcomes
+        if reject_falls and pick.fell and not current.fell:
+            continue
+        if better(pick, current) or pick.score >= current.score and pick.fell == current.fell:
+            current = pick
+        elif settings.method == "anneal":
+            temperature = t0 * settings.cooling ** (step / max(1, steps - 1))
+            if draw < math.exp((pick.score - current.score) / temperature):
+                current = pick
+
+
+def _cma(space, evaluate, settings, rng, origin, kept, book, reject_falls):
+    """CMA-ES (pycma) in the unit box, started at the best generated controller."""
+    import cma
+
+    span = np.where(space.span > 0, space.span, 1.0)
+    to_unit = lambda x: (x - space.lower) / span  # noqa: E731
+    from_unit = lambda u: space.clip(space.lower + u * span)  # noqa: E731
+    popsize = max(4, settings.proposals_per_step * 2)
+    es = cma.CMAEvolutionStrategy(
+        to_unit(origin.vector), 0.1,
+        {"bounds": [0.0, 1.0], "popsize": popsize, "seed": int(settings.seed) + 1,
+         "verbose": -9, "maxfevals": settings.local_trials},
+    )
+    done = 0
+    while done < settings.local_trials and not book.cancelled():
+        count = min(popsize, settings.local_trials - done)
+        units = es.ask(number=popsize)
+        vectors = np.array([from_unit(np.asarray(u)) for u in units[:count]])
+        scores, fell = evaluate(vectors)
+        done += count
+        book.record("modify", vectors, scores, fell)
+        if count < popsize:
+            break
+        penalty = np.where(fell & reject_falls, 1.0e3, 0.0)
+        es.tell(units, list(-(np.asarray(scores) - penalty)))

@@ -1,0 +1,253 @@
+"""From a recipe to a stored controller: bind the pieces, search, check, summarise.
+
+A ``Controller`` is everything needed to re-simulate a result bit for bit: the creature,
+the graph with its final poses and timings, the start, the horizon and the timestep.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from .creature import Creature, build_model
+from .graph import ParameterSpace, PoseGraph, unwind
+from .objectives import Objective
+from .recipes import Recipe, Start
+from .search import Candidate, Progress, SearchResult, SearchSettings, synthesize
+from .trials import Simulator, Trials
+
+CONTROLLER_FORMAT = "posecontrol.controller/1"
+HALF_STEP_TOLERANCE = 0.10  # relative distance change allowed when the timestep is halved
+
+
+@dataclass(frozen=True)
+class Controller:
+    creature: Creature
+    graph: PoseGraph
+    horizon: float
+    start: Start = Start()
+    objective: Objective = Objective()
+    recipe: str = ""
+    seed: int = 0
+
+    @property
+    def timestep(self) -> float:
+        return self.creature.timestep
+
+    def to_dict(self) -> dict:
+        return {
+            "format": CONTROLLER_FORMAT,
+            "recipe": self.recipe,
+            "seed": self.seed,
+            "horizon": self.horizon,
+            "timestep": self.timestep,
+            "start": {"pitch": self.start.pitch, "joints": dict(self.start.joints)},
+            "objective": self.objective.to_dict(),
+            "creature": self.creature.to_dict(),
+            "graph": self.graph.to_dict(),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Controller:
+        if data.get("format") != CONTROLLER_FORMAT:
+            raise ValueError(f"not a posecontrol controller (format {data.get('format')!r}, "
+                             f"expected {CONTROLLER_FORMAT!r})")
+        start = data.get("start", {})
+        return cls(
+            creature=Creature.from_dict(data["creature"]),
+            graph=PoseGraph.from_dict(data["graph"]),
+            horizon=float(data["horizon"]),
+            start=Start(float(start.get("pitch", 0.0)), dict(start.get("joints", {}))),
+            objective=Objective(**data.get("objective", {})),
+            recipe=data.get("recipe", ""),
+            seed=int(data.get("seed", 0)),
+        )
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(json.dumps(self.to_dict(), indent=1))
+
+    @classmethod
+    def load(cls, path: str | Path) -> Controller:
+        return cls.from_dict(json.loads(Path(path).read_text()))
+
+
+class Problem:
+    """A creature, a graph to vary, an objective and a horizon, as ``evaluate(vectors)``."""
+
+    def __init__(self, creature: Creature, graph: PoseGraph, objective: Objective,
+                 horizon: float, start: Start = Start(), *, threads: int | None = None,
+                 timestep: float | None = None):
+        self.creature, self.graph, self.objective = creature, graph, objective
+        self.horizon, self.start = horizon, start
+        self.cm = build_model(creature, timestep)
+        self.space: ParameterSpace = graph.parameter_space(creature.joint_ranges)
+        init = self.cm.initial_state(start.joint_vector(creature), start.pitch)
+        self.simulator = Simulator(self.cm, threads=threads, initial_state=init)
+
+    def close(self) -> None:
+        self.simulator.close()
+
+    def graphs(self, vectors: np.ndarray) -> list[PoseGraph]:
+        return [self.graph.with_vector(self.space, x) for x in np.atleast_2d(vectors)]
+
+    def simulate(self, vectors: np.ndarray, horizon: float | None = None) -> Trials:
+        return self.simulator.run_graphs(self.graphs(vectors), horizon or self.horizon)
+
+    def scores(self, trials: Trials) -> np.ndarray:
+        return self.objective.score(trials, self.cm.ground_allowed)
+
+    def evaluate(self, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        trials = self.simulate(vectors)
+        fell = trials.fell if self.objective.counts_falls else trials.diverged
+        return self.scores(trials), fell
+
+
+def simulate_controller(controller: Controller, *, horizon: float | None = None,
+                        timestep: float | None = None, threads: int = 1) -> Trials:
+    problem = Problem(controller.creature, controller.graph, controller.objective,
+                      horizon or controller.horizon, controller.start, threads=threads,
+                      timestep=timestep)
+    try:
+        return problem.simulate(problem.space.value, horizon)
+    finally:
+        problem.close()
+
+
+def summarize(trials: Trials, objective: Objective, allowed: np.ndarray) -> dict:
+    from .objectives import distance
+
+    d = float(distance(trials)[0])
+    horizon = float(trials.times[-1])
+    return {
+        "score": float(objective.score(trials, allowed)[0]),
+        "distance_m": round(d, 4),
+        "speed_mps": round(d / horizon, 4) if horizon else 0.0,
+        "fell": bool(trials.fell[0]),
+        "diverged": bool(trials.diverged[0]),
+        "energy_j": round(float(trials.energy[0]), 2),
+        "sim_s": horizon,
+    }
+
+
+@dataclass
+class Synthesis:
+    controller: Controller
+    trials: Trials  # the chosen controller's trajectory over the horizon
+    search: SearchResult
+    summary: dict
+    base: Synthesis | None = None
+
+
+def robustness(problem: Problem, vector: np.ndarray, base_distance: float) -> dict:
+    """Gait checks: upright for twice the horizon, and the same motion at half the timestep."""
+    long = problem.simulate(vector, 2.0 * problem.horizon)
+    fine = Problem(problem.creature, problem.graph, problem.objective, problem.horizon,
+                   problem.start, threads=1, timestep=problem.cm.model.opt.timestep / 2)
+    try:
+        half = fine.simulate(vector)
+    finally:
+        fine.close()
+    from .objectives import distance
+
+    half_distance = float(distance(half)[0])
+    change = abs(half_distance - base_distance) / max(abs(base_distance), 1e-6)
+    return {
+        "fell_2x_horizon": bool(long.fell[0]),
+        "fell_half_step": bool(half.fell[0]),
+        "half_step_distance_change": round(change, 4),
+        "passed": bool(not long.fell[0] and not half.fell[0] and change <= HALF_STEP_TOLERANCE),
+    }
+
+
+def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = None,
+               threads: int | None = None, progress: Callable[[Progress], None] | None = None,
+               cancel=None) -> Synthesis:
+    """Synthesize the recipe's controller; a derived recipe first synthesizes its base."""
+    started = time.perf_counter()
+    settings = recipe.search if seed is None else replace(recipe.search, seed=seed)
+    if trials is not None:
+        settings = scale_budget(settings, trials)
+
+    base_result, graph, start_vector = None, recipe.graph, None
+    if recipe.base is not None:
+        base_result = run_recipe(recipe.base, threads=threads, cancel=cancel)
+        graph = rebase(recipe, base_result.controller.graph)
+    problem = Problem(recipe.creature, graph, recipe.objective, recipe.horizon, recipe.start,
+                      threads=threads)
+    try:
+        if recipe.base is not None or settings.random_trials == 0:
+            start_vector = problem.space.value
+        result = synthesize(problem.space, problem.evaluate, settings, start=start_vector,
+                            reject_falls=recipe.objective.falls == "reject",
+                            progress=progress, cancel=cancel)
+        chosen, checks = result.best, None
+        if recipe.validate_gait:
+            chosen, checks = _first_robust(problem, result)
+        final = problem.simulate(chosen.vector)
+        summary = summarize(final, recipe.objective, problem.cm.ground_allowed)
+        controller = Controller(recipe.creature, problem.graphs(chosen.vector)[0],
+                                recipe.horizon, recipe.start, recipe.objective, recipe.name,
+                                settings.seed)
+        summary = {
+            "recipe": recipe.name,
+            "creature": recipe.creature.name,
+            **summary,
+            "trials": result.trials,
+            "trials_generate": result.phase_trials.get("generate", 0),
+            "trials_modify": result.phase_trials.get("modify", 0),
+            "method": "paper" if settings.paper_exact else settings.method,
+            "start_score": result.start.score if result.start else None,
+            "cancelled": result.cancelled,
+            "seed": settings.seed,
+            "threads": problem.simulator.threads,
+            "timestep": float(problem.cm.model.opt.timestep),
+            **({"robustness": checks} if checks is not None else {}),
+            "wall_s": round(time.perf_counter() - started, 3),
+        }
+        return Synthesis(controller, final, result, summary, base_result)
+    finally:
+        problem.close()
+
+
+def _first_robust(problem: Problem, result: SearchResult) -> tuple[Candidate, dict]:
+    """The best archived controller that passes the gait checks (else the best, flagged)."""
+    from .objectives import distance
+
+    standing = [c for c in result.archive if not c.fell] or [result.best]
+    first_checks = None
+    for cand in standing[:5]:
+        base_distance = float(distance(problem.simulate(cand.vector))[0])
+        checks = robustness(problem, cand.vector, base_distance)
+        if checks["passed"]:
+            return cand, checks
+        first_checks = first_checks or (cand, checks)
+    return first_checks
+
+
+def rebase(recipe: Recipe, base_graph: PoseGraph) -> PoseGraph:
+    """The derived recipe's graph rebuilt on the base recipe's synthesized graph."""
+    if recipe.graph.topology != "unwound":
+        return recipe.graph
+    mod = [s.name for s in recipe.graph.states if s.modifiable]
+    cycles = sum(1 for s in recipe.graph.states if s.name.startswith(base_graph.start + "@"))
+    then = "cycle" if any(s.name == base_graph.start for s in recipe.graph.states) else "hold"
+    fixed_base = replace(base_graph, states=base_graph.states, arcs=tuple(
+        replace(a, nominal=None) for a in base_graph.arcs))
+    return unwind(fixed_base, cycles, mod, then=then)
+
+
+def scale_budget(settings: SearchSettings, trials: int) -> SearchSettings:
+    """Spread a total trial budget over the two phases in the recipe's proportions."""
+    total = settings.random_trials + settings.local_trials
+    if trials < 1 or total == 0:
+        raise ValueError(f"--trials must be a positive number, got {trials}")
+    random = round(trials * settings.random_trials / total)
+    if settings.random_trials:
+        random = max(1, random)
+    keep = max(1, min(settings.keep, random or settings.keep))
+    return replace(settings, random_trials=random, local_trials=trials - random, keep=keep)
