@@ -156,7 +156,13 @@ def validate(creature: Creature) -> None:
 
 
 def _fmt(*values: float) -> str:
+    """Derived geometry (offsets between points of the spec), to a micrometre."""
     return " ".join(f"{v:.6g}" for v in values)
+
+
+def _exact(*values: float) -> str:
+    """Values copied from the spec, written so that MuJoCo reads back the same doubles."""
+    return " ".join(repr(float(v)) for v in values)
 
 
 def to_mjcf(creature: Creature) -> str:
@@ -166,7 +172,7 @@ def to_mjcf(creature: Creature) -> str:
     ET.SubElement(
         root,
         "option",
-        timestep=f"{creature.timestep:.6g}",
+        timestep=_exact(creature.timestep),
         integrator="implicitfast",
     )
     ET.SubElement(root, "size", memory="2M")
@@ -181,7 +187,7 @@ def to_mjcf(creature: Creature) -> str:
         contype="2",
         conaffinity="0",
         condim="3",
-        friction=f"{creature.friction:.6g} 0.005 0.0001",
+        friction=f"{_exact(creature.friction)} 0.005 0.0001",
         rgba="0.8 0.6 0.4 1",
     )
     ET.SubElement(default, "joint", type="hinge", axis="0 1 0", damping="0.01")
@@ -237,8 +243,8 @@ def to_mjcf(creature: Creature) -> str:
                 body,
                 "joint",
                 name=link.name,
-                range=_fmt(*link.joint_range),
-                armature=f"{link.armature:.6g}",
+                range=_exact(*link.joint_range),
+                armature=_exact(link.armature),
             )
         dx, dz = link.tail[0] - link.head[0], link.tail[1] - link.head[1]
         ET.SubElement(
@@ -246,8 +252,8 @@ def to_mjcf(creature: Creature) -> str:
             "geom",
             name=link.name,
             fromto=_fmt(0, 0, 0, dx, 0, dz),
-            size=f"{link.radius:.6g}",
-            mass=f"{link.mass:.6g}",
+            size=_exact(link.radius),
+            mass=_exact(link.mass),
         )
         ET.SubElement(body, "site", name=f"{link.name}_head", pos="0 0 0")
         ET.SubElement(body, "site", name=f"{link.name}_tail", pos=_fmt(dx, 0, dz))
@@ -263,10 +269,10 @@ def to_mjcf(creature: Creature) -> str:
             "position",
             name=link.name,
             joint=link.name,
-            kp=f"{link.kp:.6g}",
-            kv=f"{link.kd:.6g}",
-            ctrlrange=_fmt(*link.joint_range),
-            forcerange=_fmt(-link.torque_limit, link.torque_limit),
+            kp=_exact(link.kp),
+            kv=_exact(link.kd),
+            ctrlrange=_exact(*link.joint_range),
+            forcerange=_exact(-link.torque_limit, link.torque_limit),
         )
 
     sensors = ET.SubElement(root, "sensor")
@@ -300,6 +306,9 @@ class CreatureModel:
     endpoint_sensor: np.ndarray = field(init=False)  # (nlinks, 2 ends, 3 xyz) sensordata index
     com_sensor: np.ndarray = field(init=False)
     torque_sensor: np.ndarray = field(init=False)
+    endpoint_block: slice = field(init=False)  # the same, as slices of sensordata
+    com_block: slice = field(init=False)
+    torque_block: slice = field(init=False)
 
     def __post_init__(self):
         m = self.model
@@ -323,6 +332,9 @@ class CreatureModel:
         self.torque_sensor = np.array(
             [m.sensor_adr[m.sensor(f"{name}_torque").id] for name in self.creature.joint_names]
         )
+        self.endpoint_block = _as_block(self.endpoint_sensor.ravel())
+        self.com_block = _as_block(self.com_sensor)
+        self.torque_block = _as_block(self.torque_sensor)
 
     @property
     def root_index(self) -> int:
@@ -355,6 +367,14 @@ class CreatureModel:
         state = np.empty(self.nstate)
         mujoco.mj_getState(m, data, state, mujoco.mjtState.mjSTATE_FULLPHYSICS)
         return state
+
+
+def _as_block(index: np.ndarray) -> slice:
+    """A run of consecutive sensordata indices as a slice (views instead of copies)."""
+    start = int(index[0])
+    if not np.array_equal(index, np.arange(start, start + index.size)):
+        raise AssertionError("sensors are not laid out consecutively")
+    return slice(start, start + index.size)
 
 
 def build_model(creature: Creature, timestep: float | None = None) -> CreatureModel:

@@ -48,6 +48,8 @@ def walker() -> Creature:
     return Creature(
         "walker",
         (torso, *_leg("l", masses, gains), *_leg("r", masses, gains)),
+        fall_pitch=1.0,  # torso leaning past 57 degrees reads as falling, not walking
+        fall_height=0.55,  # hips this low is crawling on bent knees, not walking
         description="Planar biped: 7 links, 6 actuators (hips, knees, ankles).",
     )
 
@@ -60,12 +62,13 @@ def luxo() -> Creature:
             Link("base", None, (-0.12, 0.03), (0.12, 0.03), 0.03, 1.2,
                  ground_contact_allowed=True),
             Link("lower_arm", "base", (0.0, 0.06), (0.0, 0.30), 0.02, 0.4,
-                 joint_range=(-1.3, 1.3), kp=60.0, kd=1.2, torque_limit=25.0, armature=0.002),
+                 joint_range=(-1.3, 1.3), kp=60.0, kd=3.5, torque_limit=25.0, armature=0.002),
             Link("upper_arm", "lower_arm", (0.0, 0.30), (0.0, 0.54), 0.02, 0.4,
-                 joint_range=(-2.6, 2.6), kp=40.0, kd=0.8, torque_limit=15.0, armature=0.002),
+                 joint_range=(-2.6, 2.6), kp=40.0, kd=1.7, torque_limit=15.0, armature=0.002),
             Link("head", "upper_arm", (0.0, 0.54), (0.14, 0.54), 0.045, 0.5,
-                 joint_range=(-1.5, 1.5), kp=20.0, kd=0.4, torque_limit=8.0, armature=0.001),
+                 joint_range=(-1.5, 1.5), kp=20.0, kd=0.3, torque_limit=8.0, armature=0.001),
         ),
+        fall_pitch=1.0,  # a base tipped past 57 degrees is tumbling, not hopping
         description="Hopping lamp: base, lower and upper arm, head; 3 actuators.",
     )
 
@@ -95,6 +98,7 @@ def cheetah() -> Creature:
             *limb("f", (0.5, 0.70), (0.40, 0.47), (0.48, 0.24), (0.52, 0.03),
                   ((-1.0, 0.7), (-1.2, 0.87), (-0.5, 0.5)), (strong, medium, weak)),
         ),
+        fall_pitch=1.0,  # the torso pitched past 57 degrees is flipping over
         description="Planar quadruped in side view: 7 links, 6 actuators.",
     )
 

@@ -71,9 +71,11 @@ class SearchResult:
     cancelled: bool = False
     start: Candidate | None = None  # where modify-and-test began
     phase_trials: dict = field(default_factory=dict)
+    validated: bool | None = None  # whether ``best`` passed the check (None: no check)
 
 
 Evaluate = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+Check = Callable[[np.ndarray], bool]
 
 
 class _Bookkeeper:
@@ -83,6 +85,11 @@ class _Bookkeeper:
         self.best: Candidate | None = None
         self.archive: list[Candidate] = []
         self.archive_size = archive_size
+        self.best_valid: Candidate | None = None
+
+    def validated(self, cand: Candidate) -> None:
+        if self.best_valid is None or better(cand, self.best_valid):
+            self.best_valid = cand
 
     def cancelled(self) -> bool:
         return self.cancel is not None and self.cancel.is_set()
@@ -121,10 +128,14 @@ def better(a: Candidate, b: Candidate) -> bool:
 
 def synthesize(space: ParameterSpace, evaluate: Evaluate, settings: SearchSettings, *,
                start: np.ndarray | None = None, reject_falls: bool = False,
+               check: Check | None = None,
                progress: Callable[[Progress], None] | None = None, cancel=None,
                archive_size: int = 10) -> SearchResult:
     """Generate-and-test from random controllers (plus ``start``), then modify-and-test.
 
+    ``check`` (optional) is a stricter test than the score, such as robustness of a gait:
+    once the local search holds a controller that passes it, it only moves to controllers
+    that pass it too, and the best one that passed is returned.
     ``cancel`` is anything with ``is_set()`` (a ``threading.Event``); it is checked between
     batches, and the best controller so far is returned either way.
     """
@@ -154,11 +165,20 @@ def synthesize(space: ParameterSpace, evaluate: Evaluate, settings: SearchSettin
     # Phase 2: modify-and-test.
     if settings.local_trials and len(space) and not book.cancelled():
         local = {"anneal": _anneal, "greedy": _anneal, "cma": _cma}[settings.method]
-        local(space, evaluate, settings, rng, origin, kept, book, reject_falls)
+        local(space, evaluate, settings, rng, origin, kept, book, reject_falls, check)
     phase_trials["modify"] = len(book.scores) - phase_trials["generate"]
-    return SearchResult(best=book.best, archive=book.archive, history=book.history(),
+    validated = None
+    if check is not None:
+        if book.best_valid is None:
+            for cand in [c for c in book.archive if not c.fell][:5]:
+                if check(cand.vector):
+                    book.validated(cand)
+                    break
+        validated = book.best_valid is not None
+    best = book.best_valid or book.best
+    return SearchResult(best=best, archive=book.archive, history=book.history(),
                         trials=len(book.scores), cancelled=book.cancelled(), start=origin,
-                        phase_trials=phase_trials)
+                        phase_trials=phase_trials, validated=validated)
 
 
 def perturb(space: ParameterSpace, x: np.ndarray, rng: np.random.Generator, count: int):
@@ -178,12 +198,19 @@ def _temperature(settings: SearchSettings, kept: list[Candidate]) -> float:
     return max(0.05 * spread, 0.01 * abs(float(scores[0])), 1e-3)
 
 
-def _anneal(space, evaluate, settings, rng, origin, kept, book, reject_falls):
+def _anneal(space, evaluate, settings, rng, origin, kept, book, reject_falls, check):
     """Greedy descent or simulated annealing; each step tests a batch of neighbours."""
     per_step = settings.proposals_per_step
     steps = math.ceil(settings.local_trials / per_step)
     t0 = _temperature(settings, kept)
-    current = origin
+    current, current_valid = origin, False
+    if check is not None:
+        # Start from the best kept controller that already passes, when there is one.
+        for cand in [c for c in kept if not c.fell]:
+            if check(cand.vector):
+                current, current_valid = cand, True
+                book.validated(cand)
+                break
     done = 0
     for step in range(steps):
         if book.cancelled():
@@ -199,14 +226,24 @@ def _anneal(space, evaluate, settings, rng, origin, kept, book, reject_falls):
         if reject_falls and pick.fell and not current.fell:
             continue
         if better(pick, current) or pick.score >= current.score and pick.fell == current.fell:
-            current = pick
+            accept = True
         elif settings.method == "anneal":
             temperature = t0 * settings.cooling ** (step / max(1, steps - 1))
-            if draw < math.exp((pick.score - current.score) / temperature):
-                current = pick
+            accept = draw < math.exp((pick.score - current.score) / temperature)
+        else:
+            accept = False
+        if accept and check is not None:
+            passed = not pick.fell and check(pick.vector)
+            if current_valid and not passed:
+                continue
+            current_valid = passed
+            if passed:
+                book.validated(pick)
+        if accept:
+            current = pick
 
 
-def _cma(space, evaluate, settings, rng, origin, kept, book, reject_falls):
+def _cma(space, evaluate, settings, rng, origin, kept, book, reject_falls, check):
     """CMA-ES (pycma) in the unit box, started at the best generated controller."""
     import cma
 

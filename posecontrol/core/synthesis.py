@@ -16,7 +16,7 @@ import numpy as np
 
 from .creature import Creature, build_model
 from .graph import ParameterSpace, PoseGraph, unwind
-from .objectives import Objective
+from .objectives import Objective, distance
 from .recipes import Recipe, Start
 from .search import Candidate, Progress, SearchResult, SearchSettings, synthesize
 from .trials import Simulator, Trials
@@ -88,6 +88,8 @@ class Problem:
         self.space: ParameterSpace = graph.parameter_space(creature.joint_ranges)
         init = self.cm.initial_state(start.joint_vector(creature), start.pitch)
         self.simulator = Simulator(self.cm, threads=threads, initial_state=init)
+        self._fine = None
+        self.checks_run = 0
 
     def close(self) -> None:
         self.simulator.close()
@@ -106,6 +108,31 @@ class Problem:
         fell = trials.fell if self.objective.counts_falls else trials.diverged
         return self.scores(trials), fell
 
+    def robustness(self, vector: np.ndarray) -> dict:
+        """Gait checks in one rollout call: upright for twice the horizon, and at half the
+        timestep still upright with a distance within ``HALF_STEP_TOLERANCE``."""
+        if self._fine is None:
+            self._fine = build_model(self.creature, self.cm.model.opt.timestep / 2).model
+        graph = self.graphs(vector)
+        dt = self.simulator.dt
+        ctrl = np.concatenate([
+            self.simulator.controls(graph, 2.0 * self.horizon),
+            self.simulator.controls(graph, self.horizon, dt=dt / 2),
+        ])
+        long, fine = self.simulator.run_variants([self.cm.model, self._fine], ctrl)
+        self.checks_run += 2
+        at_horizon = np.array([int(round(self.horizon / dt))])
+        base_distance = float(distance(long, at_horizon)[0])
+        half_distance = float(distance(fine)[0])
+        change = abs(half_distance - base_distance) / max(abs(base_distance), 1e-6)
+        return {
+            "fell_2x_horizon": bool(long.fell[0]),
+            "fell_half_step": bool(fine.fell[0]),
+            "half_step_distance_change": round(change, 4),
+            "passed": bool(not long.fell[0] and not fine.fell[0]
+                           and change <= HALF_STEP_TOLERANCE),
+        }
+
 
 def simulate_controller(controller: Controller, *, horizon: float | None = None,
                         timestep: float | None = None, threads: int = 1) -> Trials:
@@ -119,8 +146,6 @@ def simulate_controller(controller: Controller, *, horizon: float | None = None,
 
 
 def summarize(trials: Trials, objective: Objective, allowed: np.ndarray) -> dict:
-    from .objectives import distance
-
     d = float(distance(trials)[0])
     horizon = float(trials.times[-1])
     return {
@@ -143,27 +168,6 @@ class Synthesis:
     base: Synthesis | None = None
 
 
-def robustness(problem: Problem, vector: np.ndarray, base_distance: float) -> dict:
-    """Gait checks: upright for twice the horizon, and the same motion at half the timestep."""
-    long = problem.simulate(vector, 2.0 * problem.horizon)
-    fine = Problem(problem.creature, problem.graph, problem.objective, problem.horizon,
-                   problem.start, threads=1, timestep=problem.cm.model.opt.timestep / 2)
-    try:
-        half = fine.simulate(vector)
-    finally:
-        fine.close()
-    from .objectives import distance
-
-    half_distance = float(distance(half)[0])
-    change = abs(half_distance - base_distance) / max(abs(base_distance), 1e-6)
-    return {
-        "fell_2x_horizon": bool(long.fell[0]),
-        "fell_half_step": bool(half.fell[0]),
-        "half_step_distance_change": round(change, 4),
-        "passed": bool(not long.fell[0] and not half.fell[0] and change <= HALF_STEP_TOLERANCE),
-    }
-
-
 def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = None,
                threads: int | None = None, progress: Callable[[Progress], None] | None = None,
                cancel=None) -> Synthesis:
@@ -182,12 +186,12 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
     try:
         if recipe.base is not None or settings.random_trials == 0:
             start_vector = problem.space.value
+        check = (lambda x: problem.robustness(x)["passed"]) if recipe.validate_gait else None
         result = synthesize(problem.space, problem.evaluate, settings, start=start_vector,
-                            reject_falls=recipe.objective.falls == "reject",
+                            reject_falls=recipe.objective.falls == "reject", check=check,
                             progress=progress, cancel=cancel)
-        chosen, checks = result.best, None
-        if recipe.validate_gait:
-            chosen, checks = _first_robust(problem, result)
+        chosen = result.best
+        checks = problem.robustness(chosen.vector) if recipe.validate_gait else None
         final = problem.simulate(chosen.vector)
         summary = summarize(final, recipe.objective, problem.cm.ground_allowed)
         controller = Controller(recipe.creature, problem.graphs(chosen.vector)[0],
@@ -204,6 +208,7 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
             "start_score": result.start.score if result.start else None,
             "cancelled": result.cancelled,
             "seed": settings.seed,
+            "check_trials": problem.checks_run,
             "threads": problem.simulator.threads,
             "timestep": float(problem.cm.model.opt.timestep),
             **({"robustness": checks} if checks is not None else {}),
@@ -212,21 +217,6 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         return Synthesis(controller, final, result, summary, base_result)
     finally:
         problem.close()
-
-
-def _first_robust(problem: Problem, result: SearchResult) -> tuple[Candidate, dict]:
-    """The best archived controller that passes the gait checks (else the best, flagged)."""
-    from .objectives import distance
-
-    standing = [c for c in result.archive if not c.fell] or [result.best]
-    first_checks = None
-    for cand in standing[:5]:
-        base_distance = float(distance(problem.simulate(cand.vector))[0])
-        checks = robustness(problem, cand.vector, base_distance)
-        if checks["passed"]:
-            return cand, checks
-        first_checks = first_checks or (cand, checks)
-    return first_checks
 
 
 def rebase(recipe: Recipe, base_graph: PoseGraph) -> PoseGraph:

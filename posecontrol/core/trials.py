@@ -104,10 +104,12 @@ class Simulator:
         """Frames from t = 0 to ``horizon`` inclusive, one simulation step apart."""
         return int(round(horizon / self.dt)) + 1
 
-    def controls(self, graphs: Sequence[PoseGraph], horizon: float) -> np.ndarray:
+    def controls(self, graphs: Sequence[PoseGraph], horizon: float,
+                 dt: float | None = None) -> np.ndarray:
         """(nbatch, nframe, nu) desired angles for each step, from each graph's schedule."""
-        nstep = self.frame_count(horizon)
-        times = np.arange(nstep) * self.dt
+        dt = dt or self.dt
+        nstep = int(round(horizon / dt)) + 1
+        times = np.arange(nstep) * dt
         ranges = self.cm.creature.joint_ranges
         out = np.empty((len(graphs), nstep, self.model.nu))
         for i, graph in enumerate(graphs):
@@ -133,10 +135,26 @@ class Simulator:
         )
         self.trials_run += nbatch
         self.steps_run += nbatch * nstep
-        return self._collect(init, ctrl, state, sensordata)
+        return self._collect(init, ctrl, state, sensordata, self.dt)
 
-    def _collect(self, init, ctrl, state, sensordata) -> Trials:
-        cm, m = self.cm, self.model
+    def run_variants(self, models: Sequence[mujoco.MjModel], ctrl: np.ndarray) -> list[Trials]:
+        """One trial per model (same creature, e.g. another timestep), in one rollout call.
+
+        Each model's dt applies to its own row of ``ctrl``; all rows have the same length.
+        """
+        ctrl = np.ascontiguousarray(ctrl, dtype=np.float64)
+        init = self.initial_state
+        state, sensordata = self._pool.rollout(list(models), self._datas, init[None, :], ctrl)
+        self.trials_run += len(models)
+        self.steps_run += ctrl.shape[0] * ctrl.shape[1]
+        return [
+            self._collect(init, ctrl[i : i + 1], state[i : i + 1], sensordata[i : i + 1],
+                          float(model.opt.timestep))
+            for i, model in enumerate(models)
+        ]
+
+    def _collect(self, init, ctrl, state, sensordata, dt) -> Trials:
+        cm = self.cm
         nbatch, nframe, _ = ctrl.shape
         # One frame per step: frame k's state is the one step k starts from, which is also
         # where rollout evaluated that step's sensors. The state after the last step is
@@ -145,20 +163,21 @@ class Simulator:
             [np.broadcast_to(init, (nbatch, 1, init.size)), state[:, :-1]], axis=1
         )
         sensors = sensordata
-        times = np.arange(nframe) * self.dt
+        times = np.arange(nframe) * dt
         qpos = states[..., cm.qpos_slice]
         qvel = states[..., cm.qvel_slice]
 
-        endpoints = sensors[..., cm.endpoint_sensor]  # (nbatch, nframe, nlinks, 2, 3)
-        com = sensors[..., cm.com_sensor]
-        torque = sensors[..., cm.torque_sensor]
+        # Basic slices and reshapes only: views into rollout's buffer, no copies.
+        endpoints = sensors[..., cm.endpoint_block].reshape(nbatch, nframe, -1, 2, 3)
+        com = sensors[..., cm.com_block]
+        torque = sensors[..., cm.torque_block]
 
-        clock_ok = np.all(np.abs(states[..., 0] - (states[:, :1, 0] + times)) < 0.5 * self.dt,
+        clock_ok = np.all(np.abs(states[..., 0] - (states[:, :1, 0] + times)) < 0.5 * dt,
                           axis=1)
-        finite = np.all(np.isfinite(states), axis=(1, 2)) & np.all(
-            np.isfinite(sensors), axis=(1, 2))
-        calm = np.all(np.abs(np.nan_to_num(qvel, nan=np.inf)) < DIVERGED_SPEED, axis=(1, 2))
-        diverged = ~(clock_ok & finite & calm)
+        with np.errstate(invalid="ignore"):
+            # NaN fails every comparison, and a NaN anywhere reaches qvel within a step.
+            calm = np.all(np.abs(qvel) < DIVERGED_SPEED, axis=(1, 2))
+        diverged = ~(clock_ok & calm)
 
         with np.errstate(invalid="ignore"):
             lowest = endpoints[..., 2].min(axis=-1) - cm.radii  # (nbatch, nframe, nlinks)
@@ -175,8 +194,8 @@ class Simulator:
         fall_frame = np.where(fell, np.argmax(fallen, axis=1), nframe)
 
         joint_speed = qvel[..., 3:]
-        power = np.nan_to_num(np.abs(torque * joint_speed), nan=0.0, posinf=0.0)
-        energy = power.sum(axis=(1, 2)) * self.dt
+        energy = np.abs(torque * joint_speed).sum(axis=(1, 2)) * dt
+        energy[diverged] = 0.0
 
         return Trials(times=times, qpos=qpos, qvel=qvel, ctrl=ctrl, endpoints=endpoints,
                       com=com, torque=torque, touching=touching, fell=fell,
