@@ -18,7 +18,9 @@ from .core import recipes
 from .core.search import Progress
 from .core.synthesis import Controller, Synthesis, run_recipe, simulate_controller, summarize
 
-EXTENSIONS: list = []  # (name, configure(subparsers)) hooks added by the Blender layer
+from .blender.cli import configure as _configure_blender  # imports bpy only when used
+
+EXTENSIONS: list = [("blender", _configure_blender)]  # (name, configure(subparsers)) hooks
 
 
 class ProgressPrinter:
@@ -170,6 +172,10 @@ def build_parser() -> argparse.ArgumentParser:
     mjcf.add_argument("creature", help="bundled creature name, or a controller.json")
     mjcf.add_argument("--out", required=True, help="MJCF file to write")
     mjcf.set_defaults(func=cmd_mjcf)
+
+    from .param_cli import configure as configure_parameterized  # variations, family, figure12
+
+    configure_parameterized(sub)
 
     for _, configure in EXTENSIONS:
         configure(sub)

@@ -1,0 +1,191 @@
+"""The Blender half of the command line, shared by ``python -m posecontrol`` and
+``blender -b [scene.blend] -c posecontrol ...``.
+
+``configure`` adds ``run --blend/--render`` and the ``bake`` subcommand to the core parser.
+This module imports bpy only inside the hooks, so the core command line works without it.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+CLI_ID = "posecontrol"
+_handle = None
+
+
+def configure(sub) -> None:
+    run = sub.choices["run"]
+    group = run.add_argument_group("Blender (needs bpy)")
+    group.add_argument("--blend", action="store_true",
+                       help="also write scene.blend: the creature rig, its graph, the "
+                       "synthesized pose assets and controller, and the bake")
+    group.add_argument("--render", action="store_true",
+                       help="render the clip (PNG frames, clip.mp4) and strobe.png (implies "
+                       "--blend)")
+    _render_options(group)
+    run.set_defaults(after_run=[*run.get_default("after_run"), after_run])
+
+    bake = sub.add_parser("bake", help="synthesize from the graph stored on an armature in a "
+                          ".blend, bake it and save (needs bpy)")
+    bake.add_argument("blend", help=".blend file holding the armature")
+    bake.add_argument("--armature", required=True, help="name of the armature object")
+    bake.add_argument("--out", help="save to this .blend instead of overwriting the input")
+    bake.add_argument("--trials", type=int, help="total trial budget (both phases)")
+    bake.add_argument("--seed", type=int, help="override the seed stored on the armature")
+    bake.add_argument("--threads", type=int, help="simulation threads (default: per core)")
+    bake.add_argument("--render", metavar="DIR", help="also render the clip and strobe here")
+    _render_options(bake)
+    bake.set_defaults(func=cmd_bake)
+
+
+def _render_options(parser) -> None:
+    parser.add_argument("--engine", choices=("workbench", "cycles"), default="workbench")
+    parser.add_argument("--resolution", type=int, nargs=2, default=(480, 270),
+                        metavar=("W", "H"))
+    parser.add_argument("--fps", type=int, default=25, help="scene frame rate for the bake")
+    parser.add_argument("--render-step", type=int, default=2,
+                        help="render every n-th baked frame (the clip plays at fps / n)")
+
+
+def _ensure_registered() -> None:
+    import bpy
+
+    if not hasattr(bpy.types.Object, "posecontrol"):
+        from . import register
+
+        register()
+
+
+def build_scene(synthesis, recipe=None, *, fps: int = 25):
+    """A fresh scene with the creature's rig, stage, graph settings and the baked result."""
+    import bpy
+
+    from . import operators
+    from .rig import add_stage, build_armature, read_rig
+
+    bpy.ops.wm.read_homefile(app_template="", use_empty=True)
+    _ensure_registered()
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = fps, 1.0
+    scene.frame_start = 1
+    controller = synthesis.controller
+    ob = build_armature(controller.creature)
+    add_stage(ob)
+    if recipe is not None:
+        store_recipe(ob, recipe)
+    rig = read_rig(ob)
+    result = operators.apply_result(bpy.context, ob, rig, synthesis)
+    return scene, ob, result
+
+
+def store_recipe(ob, recipe) -> None:
+    """The recipe's graph, objective and search on the armature, so `bake` can redo it."""
+    s = ob.posecontrol
+    o, g, sr = recipe.objective, recipe.graph, recipe.search
+    s.objective, s.falls, s.fall_penalty, s.energy_weight = (o.kind, o.falls, o.fall_penalty,
+                                                             o.energy_weight)
+    s.horizon, s.start_pitch = recipe.horizon, recipe.start.pitch
+    s.random_trials, s.keep, s.local_trials = sr.random_trials, sr.keep, sr.local_trials
+    s.method, s.batch, s.seed = sr.method, sr.batch, sr.seed
+    if g.topology in ("cyclic", "linear"):
+        s.topology = g.topology
+        for state in g.states:
+            item = s.states.add()
+            item.name, item.modifiable = state.name, state.modifiable
+            arc = g.arc_from(state.name)
+            if arc is not None:
+                item.duration, item.duration_modifiable = arc.duration, arc.modifiable
+
+
+def render_outputs(scene, ob, out: Path, args) -> dict:
+    from . import render
+
+    started = time.perf_counter()
+    render.setup(scene, engine=args.engine, resolution=tuple(args.resolution))
+    frames = render.render_frames(scene, out / "frames", step=args.render_step)
+    fps = scene.render.fps / scene.render.fps_base / args.render_step
+    clip = render.encode_mp4(frames, out / "clip.mp4", fps=fps)
+    strobe = render.filmstrip(scene, ob, out / "strobe.png")
+    return {"frames": str(out / "frames"), "frame_count": len(frames),
+            "clip": str(clip) if clip else None, "strobe": str(strobe),
+            "render_s": round(time.perf_counter() - started, 2)}
+
+
+def after_run(args, synthesis, out: Path) -> dict:
+    if not (args.blend or args.render):
+        return {}
+    import bpy
+
+    from ..core import recipes
+
+    started = time.perf_counter()
+    scene, ob, result = build_scene(synthesis, recipes.load(args.recipe), fps=args.fps)
+    blend = out.resolve() / "scene.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    summary = {"blend": str(blend), "armature": ob.name, "action": result.action.name,
+               "bake_s": round(time.perf_counter() - started, 2)}
+    if args.render:
+        summary.update(render_outputs(scene, ob, out.resolve(), args))
+    return summary
+
+
+def cmd_bake(args) -> int:
+    import bpy
+
+    from ..cli import ProgressPrinter
+    from . import operators
+
+    bpy.ops.wm.open_mainfile(filepath=str(Path(args.blend).resolve()))
+    _ensure_registered()
+    ob = bpy.data.objects.get(args.armature)
+    if ob is None or ob.type != "ARMATURE":
+        print(f"posecontrol: error: {args.blend} has no armature {args.armature!r}",
+              file=sys.stderr)
+        return 2
+    if args.seed is not None:
+        ob.posecontrol.seed = args.seed
+    if args.threads is not None:
+        ob.posecontrol.threads = args.threads
+    request = operators.read_request(ob, trials=args.trials)
+    job = operators.Job(request, echo=ProgressPrinter(ob.name))
+    job.run()
+    if job.error is not None:
+        print(f"posecontrol: error: synthesis failed: {job.error}", file=sys.stderr)
+        return 1
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = args.fps, 1.0
+    result = operators.apply_result(bpy.context, ob, request.rig, job.synthesis)
+    target = Path(args.out or args.blend).resolve()
+    bpy.ops.wm.save_as_mainfile(filepath=str(target))
+    summary = {**job.synthesis.summary, "blend": str(target), "armature": ob.name,
+               "action": result.action.name, "controller": result.controller.name}
+    if args.render:
+        summary.update(render_outputs(scene, ob, Path(args.render).resolve(), args))
+    print(json.dumps(summary))
+    return 0
+
+
+def command(argv) -> int:
+    """``blender -c posecontrol ARGS``: Blender passes the arguments after the id."""
+    from ..cli import main
+
+    return main(list(argv))
+
+
+def register():
+    global _handle
+    import bpy
+
+    _handle = bpy.utils.register_cli_command(CLI_ID, command)
+
+
+def unregister():
+    global _handle
+    import bpy
+
+    if _handle is not None:
+        bpy.utils.unregister_cli_command(_handle)
+        _handle = None

@@ -1,0 +1,216 @@
+"""The "Pose Control" tab of the 3D view's sidebar, the Bone panel, and the menu entries."""
+
+from __future__ import annotations
+
+import bpy
+
+from .operators import JOBS
+from .rig import RigError, read_rig
+
+
+class POSECONTROL_UL_states(bpy.types.UIList):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_prop, index=0):
+        row = layout.row(align=True)
+        row.prop(item, "name", text="", emboss=False, icon="POSE_HLT")
+        row.prop(item, "pose", text="")
+        row.prop(item, "duration", text="")
+
+
+class POSECONTROL_UL_results(bpy.types.UIList):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_prop, index=0):
+        row = layout.row()
+        row.label(text=item.name, icon="ACTION")
+        row.label(text=f"{item.score:.3f}")
+        row.label(text=f"{item.distance:.2f} m" + (" fell" if item.fell else ""))
+
+
+class _Tab:
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "Pose Control"
+
+    @classmethod
+    def poll(cls, context):
+        ob = context.active_object
+        return ob is not None and ob.type == "ARMATURE"
+
+
+class VIEW3D_PT_posecontrol(_Tab, bpy.types.Panel):
+    bl_label = "Pose Control"
+
+    def draw(self, context):
+        layout = self.layout
+        ob = context.active_object
+        try:
+            creature = read_rig(ob).creature
+        except RigError as exc:
+            box = layout.box()
+            box.label(text="Not a creature:", icon="ERROR")
+            for line in _wrap(str(exc)):
+                box.label(text=line)
+            return
+        layout.label(text=f"{creature.name}: {len(creature.links)} links, "
+                          f"{len(creature.joint_names)} joints, {creature.total_mass:.1f} kg",
+                     icon="ARMATURE_DATA")
+        s = ob.posecontrol
+        col = layout.column(align=True)
+        col.prop(s, "timestep")
+        col.prop(s, "friction")
+        row = layout.row(align=True)
+        row.prop(s, "use_fall_pitch", text="")
+        row.prop(s, "fall_pitch")
+        row = layout.row(align=True)
+        row.prop(s, "use_fall_height", text="")
+        row.prop(s, "fall_height")
+
+
+class VIEW3D_PT_posecontrol_graph(_Tab, bpy.types.Panel):
+    bl_label = "Graph"
+    bl_parent_id = "VIEW3D_PT_posecontrol"
+
+    def draw(self, context):
+        layout = self.layout
+        s = context.active_object.posecontrol
+        layout.prop(s, "topology", expand=True)
+        row = layout.row()
+        row.template_list("POSECONTROL_UL_states", "", s, "states", s, "active_state", rows=4)
+        col = row.column(align=True)
+        col.operator("posecontrol.state_add", icon="ADD", text="")
+        col.operator("posecontrol.state_remove", icon="REMOVE", text="")
+        col.separator()
+        col.operator("posecontrol.state_move", icon="TRIA_UP", text="").direction = "UP"
+        col.operator("posecontrol.state_move", icon="TRIA_DOWN", text="").direction = "DOWN"
+        if len(s.states):
+            item = s.states[s.active_state]
+            box = layout.box()
+            box.prop(item, "pose")
+            row = box.row()
+            row.prop(item, "modifiable")
+            row.prop(item, "duration_modifiable")
+            box.operator("posecontrol.state_apply", icon="ARMATURE_DATA")
+        row = layout.row(align=True)
+        row.prop(s, "unwind_cycles")
+        sub = row.row()
+        sub.enabled = s.unwind_cycles > 0
+        sub.prop(s, "unwind_then", text="")
+        layout.prop(s, "start_pitch")
+
+
+class VIEW3D_PT_posecontrol_objective(_Tab, bpy.types.Panel):
+    bl_label = "Objective and Search"
+    bl_parent_id = "VIEW3D_PT_posecontrol"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        s = context.active_object.posecontrol
+        for name in ("objective", "falls", "fall_penalty", "energy_weight", "horizon"):
+            layout.prop(s, name)
+        layout.separator()
+        for name in ("random_trials", "keep", "local_trials", "method", "batch", "seed",
+                     "threads"):
+            layout.prop(s, name)
+
+
+class VIEW3D_PT_posecontrol_synthesize(_Tab, bpy.types.Panel):
+    bl_label = "Synthesize"
+    bl_parent_id = "VIEW3D_PT_posecontrol"
+
+    def draw(self, context):
+        layout = self.layout
+        ob = context.active_object
+        job = JOBS.get(ob.name)
+        if job is not None:
+            layout.label(text=job.status(), icon="TIME")
+            if job.progress is not None and job.progress.total:
+                layout.progress(factor=job.progress.trials / job.progress.total,
+                                text=f"{job.progress.trials} / {job.progress.total}")
+            layout.label(text="Esc cancels")
+        else:
+            layout.operator("posecontrol.synthesize", icon="PLAY")
+        s = ob.posecontrol
+        if len(s.results):
+            layout.template_list("POSECONTROL_UL_results", "", s, "results", s,
+                                 "active_result", rows=2)
+            result = s.results[s.active_result]
+            col = layout.column()
+            col.prop(result, "action")
+            col.prop(result, "controller")
+            col.operator("posecontrol.rebake", icon="FILE_REFRESH")
+
+
+class BONE_PT_posecontrol(bpy.types.Panel):
+    bl_label = "Pose Control Link"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "bone"
+
+    @classmethod
+    def poll(cls, context):
+        return context.bone is not None and context.object is not None and (
+            context.object.type == "ARMATURE")
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        s = context.bone.posecontrol
+        layout.prop(s, "mass")
+        layout.prop(s, "radius")
+        layout.prop(s, "ground_contact")
+        if context.bone.parent is None:
+            layout.label(text="Root link: moves freely in the x/z plane")
+            return
+        layout.prop(s, "use_gains")
+        col = layout.column()
+        col.enabled = s.use_gains
+        for name in ("kp", "kd", "torque_limit", "rotor_inertia"):
+            col.prop(s, name)
+        layout.label(text="Joint range: IK limits or a Limit Rotation constraint "
+                          "on the hinge axis")
+
+
+class VIEW3D_MT_posecontrol_creature_add(bpy.types.Menu):
+    bl_idname = "VIEW3D_MT_posecontrol_creature_add"
+    bl_label = "Pose-Control Creature"
+
+    def draw(self, context):
+        for key, label in (("walker", "Walker"), ("luxo", "Luxo"), ("cheetah", "Cheetah")):
+            self.layout.operator("posecontrol.add_creature", text=label).creature = key
+
+
+def _menu_add(self, context):
+    self.layout.menu(VIEW3D_MT_posecontrol_creature_add.bl_idname, icon="ARMATURE_DATA")
+
+
+def _menu_export(self, context):
+    self.layout.operator("posecontrol.export_mjcf", text="Pose-Control Creature (MJCF .xml)")
+
+
+def _wrap(text: str, width: int = 42) -> list[str]:
+    lines, line = [], ""
+    for word in text.split():
+        if len(line) + len(word) + 1 > width and line:
+            lines.append(line)
+            line = word
+        else:
+            line = f"{line} {word}".strip()
+    return lines + ([line] if line else [])
+
+
+classes = (POSECONTROL_UL_states, POSECONTROL_UL_results, VIEW3D_PT_posecontrol,
+           VIEW3D_PT_posecontrol_graph, VIEW3D_PT_posecontrol_objective,
+           VIEW3D_PT_posecontrol_synthesize, BONE_PT_posecontrol,
+           VIEW3D_MT_posecontrol_creature_add)
+_register, _unregister = bpy.utils.register_classes_factory(classes)
+
+
+def register():
+    _register()
+    bpy.types.VIEW3D_MT_armature_add.append(_menu_add)
+    bpy.types.TOPBAR_MT_file_export.append(_menu_export)
+
+
+def unregister():
+    bpy.types.TOPBAR_MT_file_export.remove(_menu_export)
+    bpy.types.VIEW3D_MT_armature_add.remove(_menu_add)
+    _unregister()

@@ -1,0 +1,175 @@
+"""Headless renders of a baked scene: PNG frames, an MP4 clip, and a stroboscopic filmstrip
+(poses at regular intervals over one wide still, like the paper's figures).
+
+Workbench is the default (well under a second per small frame here); Cycles (CPU) is there
+for nicer pictures; EEVEE compiles shaders for 30-60 s on its first frame, so it is not offered.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import bpy
+import numpy as np
+
+ENGINES = {"workbench": "BLENDER_WORKBENCH", "cycles": "CYCLES"}
+
+
+def _set_media(settings, kind: str) -> None:
+    if hasattr(settings, "media_type"):  # 5.x: image vs video is chosen first
+        settings.media_type = kind
+
+
+def setup(scene, *, engine: str = "workbench", resolution=(480, 270), samples: int = 16):
+    render = scene.render
+    render.engine = ENGINES[engine]
+    render.resolution_x, render.resolution_y = resolution
+    render.resolution_percentage = 100
+    if engine == "cycles":
+        scene.cycles.device = "CPU"
+        scene.cycles.samples = samples
+    else:
+        shading = scene.display.shading
+        shading.light = "STUDIO"
+        shading.color_type = "MATERIAL"
+        shading.show_shadows = True
+    if scene.world is None:
+        scene.world = bpy.data.worlds.new("posecontrol world")
+    scene.world.color = (0.9, 0.92, 0.95)
+    _set_media(render.image_settings, "IMAGE")
+    render.image_settings.file_format = "PNG"
+    render.image_settings.color_mode = "RGBA"
+
+
+def render_frames(scene, folder: Path, *, step: int = 1, frames=None) -> list[Path]:
+    """PNG frames of the scene's frame range (every ``step``-th, or just ``frames``)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    chosen = list(frames) if frames is not None else list(
+        range(scene.frame_start, scene.frame_end + 1, step))
+    made = []
+    old = scene.frame_current
+    for i, frame in enumerate(chosen):
+        scene.frame_set(frame)
+        path = folder / f"frame_{i:04d}.png"
+        scene.render.filepath = str(path)
+        bpy.ops.render.render(write_still=True)
+        made.append(path)
+    scene.frame_set(old)
+    return made
+
+
+def encode_mp4(frames: list[Path], path: Path, *, fps: float) -> Path | None:
+    """The PNG frames as an H.264 MP4, through a throw-away sequencer scene."""
+    if not frames:
+        return None
+    first = bpy.data.images.load(str(frames[0]))
+    width, height = first.size
+    bpy.data.images.remove(first)
+    scene = bpy.data.scenes.new("posecontrol encode")
+    try:
+        se = scene.sequence_editor_create()
+        strips = se.strips if hasattr(se, "strips") else se.sequences  # 5.x renamed it
+        strip = strips.new_image("frames", str(frames[0]), 1, 1)
+        for extra in frames[1:]:
+            strip.elements.append(extra.name)
+        scene.frame_start, scene.frame_end = 1, len(frames)
+        scene.render.fps, scene.render.fps_base = max(1, round(fps)), 1.0
+        scene.render.resolution_x, scene.render.resolution_y = width, height
+        scene.render.resolution_percentage = 100
+        settings = scene.render.image_settings
+        _set_media(settings, "VIDEO")
+        settings.file_format = "FFMPEG"
+        scene.render.ffmpeg.format = "MPEG4"
+        scene.render.ffmpeg.codec = "H264"
+        scene.render.filepath = str(path)
+        _render_animation(scene)
+        produced = sorted(path.parent.glob(path.stem + "*"))
+        if path.exists():
+            return path
+        if produced:  # Blender appends the frame range to names without one
+            produced[0].rename(path)
+            return path
+        return None
+    finally:
+        bpy.data.scenes.remove(scene)
+
+
+def _render_animation(scene) -> None:
+    window = bpy.context.window
+    if window is not None:
+        with bpy.context.temp_override(window=window, scene=scene):
+            bpy.ops.render.render(animation=True, scene=scene.name)
+    else:
+        bpy.ops.render.render(animation=True, scene=scene.name)
+
+
+def _pixels(path: Path) -> np.ndarray:
+    image = bpy.data.images.load(str(path))
+    try:
+        width, height = image.size
+        buf = np.empty(width * height * 4, dtype=np.float32)
+        image.pixels.foreach_get(buf)
+        return buf.reshape(height, width, 4)
+    finally:
+        bpy.data.images.remove(image)
+
+
+def filmstrip(scene, ob, path: Path, *, count: int = 10, resolution=(1600, 400)) -> Path:
+    """Poses at ``count`` moments over the clip, composited over one wide still from a
+    camera that sees the whole path; later poses are drawn more opaque."""
+    render = scene.render
+    saved = (scene.camera, render.film_transparent, render.resolution_x, render.resolution_y,
+             scene.frame_current)
+    frames = np.linspace(scene.frame_start, scene.frame_end, count).round().astype(int)
+    # The root's x over the clip, from the evaluated pose (whatever the rig's bone axes).
+    xs = []
+    root = next(b for b in ob.data.bones if b.parent is None)
+    for frame in frames:
+        scene.frame_set(int(frame))
+        xs.append((ob.matrix_world @ ob.pose.bones[root.name].head).x)
+    heights = [max(b.head_local.z, b.tail_local.z) for b in ob.data.bones]
+    top = max(heights) * 1.3
+    cam_data = bpy.data.cameras.new("posecontrol strobe")
+    cam_data.type = "ORTHO"
+    aspect = resolution[0] / resolution[1]
+    cam_data.ortho_scale = max(max(xs) - min(xs) + 2.0 * top, top * aspect)
+    cam = bpy.data.objects.new("posecontrol strobe", cam_data)
+    cam.location = (0.5 * (max(xs) + min(xs)), -20.0, cam_data.ortho_scale / aspect / 2 - 0.1)
+    cam.rotation_euler = (math.pi / 2, 0.0, 0.0)
+    scene.collection.objects.link(cam)
+    try:
+        scene.camera = cam
+        render.film_transparent = True
+        render.resolution_x, render.resolution_y = resolution
+        tmp = path.parent / f".{path.stem}_parts"
+        parts = render_frames(scene, tmp, frames=[int(f) for f in frames])
+        canvas = np.ones((resolution[1], resolution[0], 4), dtype=np.float32)
+        for k, part in enumerate(parts):
+            rgba = _pixels(part)
+            alpha = rgba[..., 3:4] * (0.35 + 0.65 * (k + 1) / len(parts))
+            canvas[..., :3] = rgba[..., :3] * alpha + canvas[..., :3] * (1.0 - alpha)
+            part.unlink()
+        tmp.rmdir()
+        image = bpy.data.images.new("posecontrol filmstrip", resolution[0], resolution[1],
+                                    alpha=True)
+        image.pixels.foreach_set(canvas.ravel())
+        image.filepath_raw = str(path)
+        image.file_format = "PNG"
+        image.save()
+        bpy.data.images.remove(image)
+        return path
+    finally:
+        (scene.camera, render.film_transparent, render.resolution_x, render.resolution_y,
+         current) = saved
+        scene.frame_set(current)
+        bpy.data.objects.remove(cam)
+        bpy.data.cameras.remove(cam_data)
+
+
+def not_empty(path: Path) -> float:
+    """Fraction of pixels that differ from the image's most common colour (0: blank)."""
+    rgba = _pixels(path)
+    flat = rgba[..., :3].reshape(-1, 3).round(2)
+    values, counts = np.unique(flat, axis=0, return_counts=True)
+    return float(1.0 - counts.max() / len(flat))

@@ -1,0 +1,408 @@
+"""Armatures as creatures: read a side-view rig into a ``Creature``, and build rigs from one.
+
+A creature is drawn in the armature's x/z plane (Blender's front view): every bone is a
+capsule link from its head to its tail, hinged at its head about the plane's normal (+y);
+the root bone moves freely in the plane. The armature's own space is the creature's world
+(ground at z = 0), so keep the rig's feet on z = 0 at rest.
+
+``read_rig`` reads everything once into a frozen ``Rig`` (the creature plus how each link's
+angle maps onto its pose bone's channels); the rest of the extension works on that.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+
+import bmesh
+import bpy
+from mathutils import Matrix, Vector
+
+from ..core.creature import ROOT_JOINTS, Creature, CreatureError, Link
+from ..core.creatures import pd_gains
+
+PLANE_TOLERANCE = 1e-3  # m: a bone's ends may leave the x/z plane by this much
+MIN_LENGTH = 1e-3  # m: shorter bones cannot be links
+AXIS_TOLERANCE = 1e-4  # |cos| off 1 for a bone axis to count as the hinge axis
+DENSITY = 1000.0  # kg / m^3, for bones without a mass of their own (about water)
+RADIUS_FRACTION = 0.1  # of the bone's length, for bones without a radius of their own
+DEFAULT_RANGE = (-math.pi / 2, math.pi / 2)  # rad, for bones without rotation limits
+GROUND_SLACK = 0.02  # m: a link this close to the rig's lowest point may touch the ground
+SUPPORTED_CONSTRAINTS = {"LIMIT_ROTATION"}
+NORMAL = Vector((0.0, 1.0, 0.0))  # the hinge axis in armature space
+
+
+class RigError(ValueError):
+    """An armature that cannot be a creature; the message names the bone and the problem."""
+
+
+@dataclass(frozen=True)
+class Channel:
+    """How one link's joint angle appears on its pose bone."""
+
+    bone: str  # Blender bone name
+    link: str  # creature link name (an identifier)
+    mode: str  # "EULER": one Euler channel; "QUATERNION": a quaternion about ``hinge``
+    axis: int  # Euler index (0 = X, 2 = Z) when mode is EULER
+    sign: float  # angle = sign * rotation_euler[axis]
+    hinge: tuple[float, float, float]  # the hinge axis in bone-local coordinates
+    to_local: tuple  # 3x3 rows: armature-space vectors into the pose bone's location space
+
+    @property
+    def rotation_path(self) -> str:
+        prop = "rotation_euler" if self.mode == "EULER" else "rotation_quaternion"
+        return f'pose.bones["{self.bone}"].{prop}'
+
+    @property
+    def location_path(self) -> str:
+        return f'pose.bones["{self.bone}"].location'
+
+    def rotation_values(self, angle: float) -> list[tuple[int, float]]:
+        """(array index, value) pairs that put this bone at ``angle`` (rad) about +y."""
+        if self.mode == "EULER":
+            return [(self.axis, self.sign * angle)]
+        half = 0.5 * angle
+        s = math.sin(half)
+        return [(0, math.cos(half))] + [(i + 1, s * self.hinge[i]) for i in range(3)]
+
+    def angle_from_values(self, values: dict[int, float]) -> float:
+        """The hinge angle from channel values (missing ones at rest)."""
+        if self.mode == "EULER":
+            return self.sign * values.get(self.axis, 0.0)
+        w = values.get(0, 1.0)
+        xyz = Vector([values.get(i + 1, 0.0) for i in range(3)])
+        return 2.0 * math.atan2(xyz.dot(Vector(self.hinge)), w)
+
+    def location_values(self, dx: float, dz: float) -> list[float]:
+        """Pose-bone location that moves the head by (dx, 0, dz) in armature space."""
+        m = Matrix(self.to_local)
+        return list(m @ Vector((dx, 0.0, dz)))
+
+
+@dataclass(frozen=True)
+class Rig:
+    object_name: str
+    creature: Creature
+    channels: tuple[Channel, ...]  # in creature.links order
+
+    def channel(self, link: str) -> Channel:
+        return next(c for c in self.channels if c.link == link)
+
+    @property
+    def root(self) -> Channel:
+        return self.channel(self.creature.root.name)
+
+    @property
+    def joint_channels(self) -> tuple[Channel, ...]:
+        return tuple(self.channel(name) for name in self.creature.joint_names)
+
+
+def link_name(bone_name: str) -> str:
+    """A bone name as a link name: an identifier, never one of the reserved names."""
+    name = re.sub(r"\W", "_", bone_name)
+    if not name or name[0].isdigit():
+        name = "b_" + name
+    if name in ROOT_JOINTS or name == "ground":
+        name += "_"
+    return name
+
+
+def _channel(pbone, link: str) -> Channel:
+    bone = pbone.bone
+    m3 = bone.matrix_local.to_3x3()
+    hinge = m3.transposed() @ NORMAL  # orthonormal: the inverse is the transpose
+    mode, axis, sign = "QUATERNION", -1, 1.0
+    for i in (0, 2):
+        if abs(abs(hinge[i]) - 1.0) < AXIS_TOLERANCE:
+            mode, axis, sign = "EULER", i, math.copysign(1.0, hinge[i])
+    to_local = m3.transposed() if bone.use_local_location else Matrix.Identity(3)
+    return Channel(bone.name, link, mode, axis, sign, tuple(hinge),
+                   tuple(tuple(row) for row in to_local))
+
+
+def _limits(pbone, channel: Channel) -> tuple[float, float] | None:
+    """Joint range from a Limit Rotation constraint or IK limits on the hinge axis."""
+    letter = "xyz"[channel.axis] if channel.mode == "EULER" else None
+    for con in pbone.constraints:
+        if con.type == "LIMIT_ROTATION" and letter and getattr(con, f"use_limit_{letter}"):
+            if con.owner_space != "LOCAL":
+                raise RigError(f"bone {pbone.name!r}: its Limit Rotation constraint must work "
+                               f"in Local Space, not {con.owner_space}")
+            lo, hi = getattr(con, f"min_{letter}"), getattr(con, f"max_{letter}")
+            break
+    else:
+        if letter and getattr(pbone, f"use_ik_limit_{letter}"):
+            lo, hi = getattr(pbone, f"ik_min_{letter}"), getattr(pbone, f"ik_max_{letter}")
+        else:
+            if channel.mode == "QUATERNION" and (
+                any(c.type == "LIMIT_ROTATION" for c in pbone.constraints)
+                or pbone.use_ik_limit_x or pbone.use_ik_limit_z
+            ):
+                raise RigError(
+                    f"bone {pbone.name!r}: rotation limits need the bone's roll to put its X "
+                    "or Z axis along the plane normal (+y); use Recalculate Roll > View Axis "
+                    "in front view"
+                )
+            return None
+    lo, hi = sorted((channel.sign * lo, channel.sign * hi))
+    return (lo, hi)
+
+
+def _check_bones(ob) -> None:
+    arm = ob.data
+    bones = list(arm.bones)
+    if not bones:
+        raise RigError(f"armature {ob.name!r} has no bones; draw at least one in front view")
+    roots = [b.name for b in bones if b.parent is None]
+    if len(roots) > 1:
+        raise RigError(f"armature {ob.name!r} has several root bones {roots}; parent all but "
+                       "one of them (a creature has one free root link)")
+    y0 = bones[0].head_local.y if bones[0].parent is None else arm.bones[roots[0]].head_local.y
+    for bone in bones:
+        for end, point in (("head", bone.head_local), ("tail", bone.tail_local)):
+            if abs(point.y - y0) > PLANE_TOLERANCE:
+                raise RigError(
+                    f"bone {bone.name!r} leaves the x/z plane: its {end} is at y = "
+                    f"{point.y:.4g}, the root at y = {y0:.4g} (draw creatures in front view)"
+                )
+        if bone.length < MIN_LENGTH:
+            raise RigError(f"bone {bone.name!r} is too short ({bone.length:.2g} m); links "
+                           f"need at least {MIN_LENGTH * 1000:.0f} mm")
+        if bone.parent is not None and not bone.use_inherit_rotation:
+            raise RigError(f"bone {bone.name!r}: Inherit Rotation must be on (a link turns "
+                           "with its parent)")
+    for pbone in ob.pose.bones:
+        for con in pbone.constraints:
+            if con.type not in SUPPORTED_CONSTRAINTS:
+                raise RigError(f"bone {pbone.name!r}: constraint {con.name!r} ({con.type}) is "
+                               "not supported; only Limit Rotation sets joint ranges")
+
+
+def _subtree(bone) -> list:
+    out, frontier = [], [bone]
+    while frontier:
+        b = frontier.pop()
+        out.append(b)
+        frontier.extend(b.children)
+    return out
+
+
+def read_rig(ob) -> Rig:
+    """The armature object ``ob`` as a creature; raises ``RigError`` naming the bone."""
+    if ob is None or ob.type != "ARMATURE":
+        raise RigError("select an armature: only armatures can be creatures")
+    _check_bones(ob)
+    settings = ob.posecontrol
+    arm = ob.data
+    names: dict[str, str] = {}
+    for bone in arm.bones:
+        name = link_name(bone.name)
+        if name in names.values():
+            other = next(b for b, n in names.items() if n == name)
+            raise RigError(f"bones {other!r} and {bone.name!r} both become link {name!r}; "
+                           "rename one")
+        names[bone.name] = name
+
+    def xz(v: Vector) -> tuple[float, float]:
+        return (float(v.x), float(v.z))
+
+    # Sizes first: automatic gains depend on the masses they carry.
+    radius, mass = {}, {}
+    for bone in arm.bones:
+        s = bone.posecontrol
+        radius[bone.name] = s.radius if s.radius > 0 else max(RADIUS_FRACTION * bone.length,
+                                                              0.005)
+        r, length = radius[bone.name], bone.length
+        mass[bone.name] = s.mass if s.mass > 0 else DENSITY * math.pi * r * r * (
+            length + 4.0 * r / 3.0)
+    total = sum(mass.values())
+    lowest = min(min(b.head_local.z, b.tail_local.z) - radius[b.name] for b in arm.bones)
+
+    links, channels = [], []
+    for bone in arm.bones:
+        pbone = ob.pose.bones[bone.name]
+        s = bone.posecontrol
+        channel = _channel(pbone, names[bone.name])
+        channels.append(channel)
+        low = min(bone.head_local.z, bone.tail_local.z) - radius[bone.name]
+        contact = {"YES": True, "NO": False}.get(s.ground_contact, low - lowest < GROUND_SLACK)
+        fields = dict(name=names[bone.name], parent=names[bone.parent.name] if bone.parent
+                      else None, head=xz(bone.head_local), tail=xz(bone.tail_local),
+                      radius=radius[bone.name], mass=mass[bone.name],
+                      ground_contact_allowed=contact)
+        if bone.parent is not None:
+            limits = _limits(pbone, channel)
+            fields["joint_range"] = limits if limits is not None else DEFAULT_RANGE
+            sub = _subtree(bone)
+            carried = sum(mass[b.name] for b in sub)
+            supported = max(carried, total - carried)
+            lever = max(max((b.head_local - bone.head_local).length,
+                            (b.tail_local - bone.head_local).length) for b in sub)
+            if s.use_gains:
+                fields.update(kp=s.kp, kd=s.kd, torque_limit=s.torque_limit,
+                              armature=s.rotor_inertia)
+            else:
+                fields.update(pd_gains(supported, lever),
+                              armature=0.002 * supported * lever * lever)
+        links.append(Link(**fields))
+    try:
+        creature = Creature(
+            settings.creature_name or ob.name,
+            tuple(links),
+            timestep=settings.timestep,
+            friction=settings.friction,
+            fall_pitch=settings.fall_pitch if settings.use_fall_pitch else None,
+            fall_height=settings.fall_height if settings.use_fall_height else None,
+        )
+    except CreatureError as exc:
+        bone_of = {v: k for k, v in names.items()}
+        message = str(exc)
+        for link, bone in bone_of.items():
+            message = message.replace(f"link {link!r}", f"bone {bone!r}")
+        raise RigError(message) from None
+    return Rig(ob.name, creature, tuple(channels))
+
+
+def creature_from_armature(ob) -> Creature:
+    return read_rig(ob).creature
+
+
+# -- building rigs ------------------------------------------------------------------------
+
+def build_armature(creature: Creature, *, name: str | None = None, collection=None,
+                   skin: bool = True):
+    """A new armature object for ``creature``, with its sizes and gains on the bones."""
+    context = bpy.context
+    collection = collection or context.scene.collection
+    arm = bpy.data.armatures.new(name or creature.name)
+    ob = bpy.data.objects.new(name or creature.name, arm)
+    collection.objects.link(ob)
+    arm.display_type = "STICK"
+    ob.show_in_front = True
+    previous = context.view_layer.objects.active
+    context.view_layer.objects.active = ob
+    mode = ob.mode
+    bpy.ops.object.mode_set(mode="EDIT")
+    edit = {}
+    for link in creature.links:
+        eb = arm.edit_bones.new(link.name)
+        eb.head = (link.head[0], 0.0, link.head[1])
+        eb.tail = (link.tail[0], 0.0, link.tail[1])
+        eb.align_roll(NORMAL)  # local Z = +y: the hinge is the Z Euler channel, same sign
+        edit[link.name] = eb
+    for link in creature.links:
+        if link.parent is not None:
+            edit[link.name].parent = edit[link.parent]
+            edit[link.name].use_connect = False
+    bpy.ops.object.mode_set(mode=mode if mode != "EDIT" else "OBJECT")
+
+    for link in creature.links:
+        bone, pbone = arm.bones[link.name], ob.pose.bones[link.name]
+        s = bone.posecontrol
+        s.radius, s.mass = link.radius, link.mass
+        s.ground_contact = "YES" if link.ground_contact_allowed else "NO"
+        pbone.rotation_mode = "XYZ"
+        pbone.lock_rotation = (True, True, False)
+        if link.parent is None:
+            pbone.lock_location = (False, True, False)
+        else:
+            pbone.lock_location = (True, True, True)
+            s.use_gains = True
+            s.kp, s.kd, s.torque_limit = link.kp, link.kd, link.torque_limit
+            s.rotor_inertia = link.armature
+            pbone.use_ik_limit_z = True
+            pbone.ik_min_z, pbone.ik_max_z = link.joint_range
+    settings = ob.posecontrol
+    settings.creature_name = creature.name
+    settings.timestep = creature.timestep
+    settings.friction = creature.friction
+    settings.use_fall_pitch = creature.fall_pitch is not None
+    settings.fall_pitch = creature.fall_pitch or settings.fall_pitch
+    settings.use_fall_height = creature.fall_height is not None
+    settings.fall_height = creature.fall_height or settings.fall_height
+    if skin:
+        add_skin(ob, creature, collection)
+    context.view_layer.objects.active = previous if previous is not None else ob
+    return ob
+
+
+def _capsule_mesh(name: str, length: float, radius: float):
+    """A capsule along +y from 0 to ``length`` (bone space), as one mesh."""
+    bm = bmesh.new()
+    bmesh.ops.create_cone(bm, cap_ends=False, segments=16, radius1=radius, radius2=radius,
+                          depth=length, matrix=Matrix.Translation((0, length / 2, 0))
+                          @ Matrix.Rotation(math.pi / 2, 4, "X"))
+    for y in (0.0, length):
+        bmesh.ops.create_uvsphere(bm, u_segments=16, v_segments=8, radius=radius,
+                                  matrix=Matrix.Translation((0, y, 0)))
+    mesh = bpy.data.meshes.new(name)
+    bm.to_mesh(mesh)
+    bm.free()
+    for poly in mesh.polygons:
+        poly.use_smooth = True
+    return mesh
+
+
+def add_skin(ob, creature: Creature, collection) -> list:
+    """One capsule per link, parented to its bone, so renders show the creature."""
+    material = bpy.data.materials.get("posecontrol skin") or bpy.data.materials.new(
+        "posecontrol skin")
+    material.diffuse_color = (0.8, 0.6, 0.4, 1.0)
+    foot = bpy.data.materials.get("posecontrol foot") or bpy.data.materials.new(
+        "posecontrol foot")
+    foot.diffuse_color = (0.35, 0.45, 0.6, 1.0)
+    made = []
+    for link in creature.links:
+        bone = ob.data.bones[link.name]
+        mesh = _capsule_mesh(f"{ob.name}.{link.name}", bone.length, link.radius)
+        mesh.materials.append(foot if link.ground_contact_allowed else material)
+        part = bpy.data.objects.new(f"{ob.name}.{link.name}", mesh)
+        collection.objects.link(part)
+        part.parent = ob
+        part.parent_type = "BONE"
+        part.parent_bone = link.name
+        # A bone child sits at the bone's tail; put the capsule back on the bone.
+        part.matrix_parent_inverse = Matrix.Translation((0.0, -bone.length, 0.0))
+        made.append(part)
+    return made
+
+
+def add_stage(ob, *, follow: bool = True):
+    """A ground plane at z = 0, a side camera that follows the root bone, and a sun."""
+    scene = bpy.context.scene
+    collection = scene.collection
+    if "posecontrol ground" not in bpy.data.objects:
+        bm = bmesh.new()
+        bmesh.ops.create_grid(bm, x_segments=1, y_segments=1, size=1.0)
+        mesh = bpy.data.meshes.new("posecontrol ground")
+        bm.to_mesh(mesh)
+        bm.free()
+        ground_mat = bpy.data.materials.new("posecontrol ground")
+        ground_mat.diffuse_color = (0.55, 0.6, 0.55, 1.0)
+        mesh.materials.append(ground_mat)
+        ground = bpy.data.objects.new("posecontrol ground", mesh)
+        ground.scale = (200.0, 3.0, 1.0)
+        collection.objects.link(ground)
+    bones = ob.data.bones
+    height = max(max(b.head_local.z, b.tail_local.z) for b in bones)
+    span = max(b.head_local.x for b in bones) - min(b.head_local.x for b in bones)
+    distance = 3.0 * max(height, span, 0.3) + 1.0
+    cam_data = bpy.data.cameras.new(f"{ob.name} camera")
+    cam = bpy.data.objects.new(f"{ob.name} camera", cam_data)
+    cam.location = (0.0, -distance, 0.55 * height)
+    cam.rotation_euler = (math.pi / 2, 0.0, 0.0)  # looking along +y at the x/z plane
+    collection.objects.link(cam)
+    if follow:
+        root = next(b for b in bones if b.parent is None)
+        con = cam.constraints.new("COPY_LOCATION")
+        con.name = "follow root"
+        con.target, con.subtarget = ob, root.name
+        con.use_y = con.use_z = False
+        con.use_offset = True  # camera x = its own x (0) + the root's x
+    scene.camera = cam
+    if not any(o.type == "LIGHT" for o in scene.objects):
+        sun = bpy.data.objects.new("posecontrol sun", bpy.data.lights.new("sun", "SUN"))
+        sun.rotation_euler = (0.6, 0.2, 0.3)
+        collection.objects.link(sun)
+    return cam
