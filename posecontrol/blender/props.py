@@ -71,6 +71,7 @@ class POSECONTROL_PG_settings(bpy.types.PropertyGroup):
     # creature
     creature_name: StringProperty(name="Creature", description="Name stored with results; "
                                   "empty: the object's name")
+    description: StringProperty(name="Description")
     timestep: FloatProperty(name="Timestep", default=0.004, min=1e-4, max=0.02,
                             precision=4, unit="TIME_ABSOLUTE")
     friction: FloatProperty(name="Friction", default=1.0, min=0.0)

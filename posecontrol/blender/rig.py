@@ -98,6 +98,11 @@ class Rig:
         return tuple(self.channel(name) for name in self.creature.joint_names)
 
 
+def _f(value: float) -> float:
+    """A float32 property as the decimal it was typed as (0.95, not 0.949999988)."""
+    return float(f"{value:.7g}")
+
+
 def link_name(bone_name: str) -> str:
     """A bone name as a link name: an identifier, never one of the reserved names."""
     name = re.sub(r"\W", "_", bone_name)
@@ -145,7 +150,7 @@ def _limits(pbone, channel: Channel) -> tuple[float, float] | None:
                     "in front view"
                 )
             return None
-    lo, hi = sorted((channel.sign * lo, channel.sign * hi))
+    lo, hi = sorted((channel.sign * _f(lo), channel.sign * _f(hi)))
     return (lo, hi)
 
 
@@ -205,16 +210,16 @@ def read_rig(ob) -> Rig:
         names[bone.name] = name
 
     def xz(v: Vector) -> tuple[float, float]:
-        return (float(v.x), float(v.z))
+        return (_f(v.x), _f(v.z))
 
     # Sizes first: automatic gains depend on the masses they carry.
     radius, mass = {}, {}
     for bone in arm.bones:
         s = bone.posecontrol
-        radius[bone.name] = s.radius if s.radius > 0 else max(RADIUS_FRACTION * bone.length,
+        radius[bone.name] = _f(s.radius) if s.radius > 0 else max(RADIUS_FRACTION * bone.length,
                                                               0.005)
         r, length = radius[bone.name], bone.length
-        mass[bone.name] = s.mass if s.mass > 0 else DENSITY * math.pi * r * r * (
+        mass[bone.name] = _f(s.mass) if s.mass > 0 else DENSITY * math.pi * r * r * (
             length + 4.0 * r / 3.0)
     total = sum(mass.values())
     lowest = min(min(b.head_local.z, b.tail_local.z) - radius[b.name] for b in arm.bones)
@@ -240,8 +245,8 @@ def read_rig(ob) -> Rig:
             lever = max(max((b.head_local - bone.head_local).length,
                             (b.tail_local - bone.head_local).length) for b in sub)
             if s.use_gains:
-                fields.update(kp=s.kp, kd=s.kd, torque_limit=s.torque_limit,
-                              armature=s.rotor_inertia)
+                fields.update(kp=_f(s.kp), kd=_f(s.kd), torque_limit=_f(s.torque_limit),
+                              armature=_f(s.rotor_inertia))
             else:
                 fields.update(pd_gains(supported, lever),
                               armature=0.002 * supported * lever * lever)
@@ -250,10 +255,11 @@ def read_rig(ob) -> Rig:
         creature = Creature(
             settings.creature_name or ob.name,
             tuple(links),
-            timestep=settings.timestep,
-            friction=settings.friction,
-            fall_pitch=settings.fall_pitch if settings.use_fall_pitch else None,
-            fall_height=settings.fall_height if settings.use_fall_height else None,
+            timestep=_f(settings.timestep),
+            friction=_f(settings.friction),
+            fall_pitch=_f(settings.fall_pitch) if settings.use_fall_pitch else None,
+            fall_height=_f(settings.fall_height) if settings.use_fall_height else None,
+            description=settings.description,
         )
     except CreatureError as exc:
         bone_of = {v: k for k, v in names.items()}
@@ -315,6 +321,7 @@ def build_armature(creature: Creature, *, name: str | None = None, collection=No
             pbone.ik_min_z, pbone.ik_max_z = link.joint_range
     settings = ob.posecontrol
     settings.creature_name = creature.name
+    settings.description = creature.description
     settings.timestep = creature.timestep
     settings.friction = creature.friction
     settings.use_fall_pitch = creature.fall_pitch is not None

@@ -1,0 +1,200 @@
+import json
+
+import bpy
+import numpy as np
+import pytest
+from conftest import HOPPER, draw_rig
+
+from posecontrol.blender import bake, operators, poselib
+from posecontrol.blender.rig import read_rig
+from posecontrol.core.synthesis import Controller, simulate_controller
+
+
+def _walker(horizon=0.6):
+    bpy.ops.posecontrol.add_creature(creature="walker")
+    ob = bpy.context.active_object
+    ob.posecontrol.horizon = horizon
+    ob.posecontrol.threads = 1
+    return ob
+
+
+def _keys(action):
+    return {(fc.data_path, fc.array_index): [tuple(k.co) for k in fc.keyframe_points]
+            for fc in poselib.fcurves(action)}
+
+
+def test_pose_assets_round_trip_euler_and_quaternion(blank):
+    rng = np.random.default_rng(0)
+    for ob in (_walker(), draw_rig(HOPPER)):
+        rig = read_rig(ob)
+        ranges = rig.creature.joint_ranges
+        angles = rng.uniform(ranges[:, 0], ranges[:, 1])
+        action = poselib.write_pose(ob, rig, f"{ob.name} test pose", angles)
+        assert action.asset_data is not None  # a pose-library entry
+        np.testing.assert_allclose(poselib.read_pose(action, rig), angles, atol=1e-6)
+        poselib.apply_pose(ob, rig, angles)
+        np.testing.assert_allclose(poselib.current_pose(ob, rig), angles, atol=1e-6)
+
+
+def test_add_state_from_current_pose(blank):
+    ob = draw_rig(HOPPER)
+    rig = read_rig(ob)
+    poselib.apply_pose(ob, rig, (0.3, 0.6, -0.2, 0.4))
+    assert bpy.ops.posecontrol.state_add() == {"FINISHED"}
+    assert bpy.ops.posecontrol.state_add() == {"FINISHED"}
+    states = ob.posecontrol.states
+    assert [s.name for s in states] == ["A", "B"]
+    np.testing.assert_allclose(poselib.read_pose(states[0].pose, rig), (0.3, 0.6, -0.2, 0.4),
+                               atol=1e-6)
+    assert bpy.ops.posecontrol.state_move(direction="UP") == {"FINISHED"}
+    assert [s.name for s in states] == ["B", "A"]
+
+
+def test_synthesize_in_background_end_to_end(blank):
+    ob = _walker()
+    rig = read_rig(ob)
+    # the user's own pose asset for state A and the user's own action
+    mine = poselib.write_pose(ob, rig, "my pose A", [0.1, 0.2, 0.0, -0.3, 0.4, 0.0])
+    ob.posecontrol.states[0].pose = mine
+    before = _keys(mine)
+    user_action = bpy.data.actions.new("my walk")
+    ob.animation_data_create().action = user_action
+
+    assert bpy.ops.posecontrol.synthesize(trials=20) == {"FINISHED"}
+    s = ob.posecontrol
+    assert len(s.results) == 1
+    result = s.results[0]
+    assert _keys(mine) == before and s.states[0].pose is mine  # never overwritten
+    assert user_action.name in bpy.data.actions and user_action.use_fake_user
+    assert ob.animation_data.action is result.action is not user_action
+    synthesized = [a for a in bpy.data.actions if "(synthesized 1)" in a.name]
+    assert len(synthesized) == 4 and all(a.asset_data is not None for a in synthesized)
+
+    controller = Controller.from_dict(json.loads(result.controller.as_string()))
+    assert controller.creature == rig.creature
+    # the stored controller re-simulates to the poses stored as new assets
+    by_state = {st.name: st.pose for st in controller.graph.states}
+    for action in synthesized:
+        state = action.name.split()[1]
+        np.testing.assert_allclose(poselib.read_pose(action, rig), by_state[state], atol=1e-6)
+
+    # and re-bakes to the same keys, deterministically
+    assert bpy.ops.posecontrol.rebake() == {"FINISHED"}
+    again = s.results[0].action
+    assert again is not ob.posecontrol.results[0].controller
+    first = _keys(bpy.data.actions["walker posecontrol 1"])
+    assert _keys(again).keys() == first.keys()
+    for key in first:
+        np.testing.assert_allclose(_keys(again)[key], first[key], atol=1e-6)
+
+
+@pytest.mark.parametrize("fps", [25, 24])
+def test_bake_parity_with_the_core_trajectory(blank, fps):
+    ob = _walker(horizon=1.0)
+    scene = bpy.context.scene
+    scene.render.fps = fps
+    scene.frame_start = 10
+    assert bpy.ops.posecontrol.synthesize(trials=8) == {"FINISHED"}
+    result = ob.posecontrol.results[0]
+    controller = operators.stored_controller(result)
+    trials = simulate_controller(controller)
+    rig = read_rig(ob)
+    at = bake.frame_times(controller.horizon, fps)
+    want = bake.sample(trials.times, trials.qpos[0], at)
+    if fps == 25:  # 40 ms frames land on 4 ms simulation steps: no interpolation at all
+        np.testing.assert_array_equal(want, trials.qpos[0][::10])
+    curves = {(fc.data_path, fc.array_index): fc for fc in poselib.fcurves(result.action)}
+    frames = scene.frame_start + np.arange(len(at))
+    for j, channel in enumerate(rig.joint_channels):
+        fc = curves[(channel.rotation_path, channel.axis)]
+        got = [channel.sign * fc.evaluate(f) for f in frames]
+        np.testing.assert_allclose(got, want[:, 3 + j], atol=1e-5)
+    # the evaluated pose puts every bone where MuJoCo put its link (root motion included)
+    root_fc = curves[(rig.root.location_path, 0)]
+    assert len(root_fc.keyframe_points) == len(at)
+    step = round(1 / fps / controller.timestep)
+    for i in (0, len(at) // 2, len(at) - 1):
+        scene.frame_set(int(frames[i]))
+        if fps == 25:
+            ends = trials.endpoints[0, i * step]
+            for k, link in enumerate(rig.creature.links):
+                pb = ob.pose.bones[rig.channel(link.name).bone]
+                np.testing.assert_allclose([pb.head.x, pb.head.z], ends[k, 0, [0, 2]],
+                                           atol=2e-4)
+                np.testing.assert_allclose([pb.tail.x, pb.tail.z], ends[k, 1, [0, 2]],
+                                           atol=2e-4)
+
+
+def test_bake_of_a_quaternion_rig_matches_mujoco(blank):
+    ob = draw_rig(HOPPER)
+    s = ob.posecontrol
+    s.horizon, s.threads = 0.4, 1
+    bpy.context.scene.render.fps = 25  # frames on simulation steps
+    for name in "AB":
+        item = s.states.add()
+        item.name, item.duration = name, 0.2
+    assert bpy.ops.posecontrol.synthesize(trials=6) == {"FINISHED"}
+    controller = operators.stored_controller(s.results[0])
+    trials = simulate_controller(controller)
+    rig = read_rig(ob)
+    scene = bpy.context.scene
+    for i in (0, 5, 10):
+        scene.frame_set(scene.frame_start + i)
+        ends = trials.endpoints[0, i * 10]
+        for k, link in enumerate(rig.creature.links):
+            pb = ob.pose.bones[rig.channel(link.name).bone]
+            np.testing.assert_allclose([pb.tail.x, pb.tail.z], ends[k, 1, [0, 2]], atol=2e-4)
+
+
+def test_bake_writes_keys_in_bulk_quickly(blank):
+    import time
+
+    ob = _walker()
+    rig = read_rig(ob)
+    bpy.context.scene.render.fps = 25
+    times = np.arange(3001) * 0.004
+    qpos = np.zeros((len(times), 9))
+    qpos[:, 3:] = np.sin(times)[:, None]
+    started = time.perf_counter()
+    action = bake.bake(ob, rig, times, qpos, scene=bpy.context.scene, name="bulk")
+    elapsed = time.perf_counter() - started
+    assert len(next(iter(poselib.fcurves(action))).keyframe_points) == 301
+    assert elapsed < 0.5, elapsed  # keyframe_insert in a loop takes seconds at this size
+
+
+def test_cancel_leaves_the_scene_unchanged(blank):
+    ob = _walker(horizon=2.0)
+    before = (sorted(a.name for a in bpy.data.actions), sorted(t.name for t in bpy.data.texts),
+              len(ob.posecontrol.results))
+    job = operators.Job(operators.read_request(ob, trials=4000))
+    operators.JOBS[ob.name] = job
+    job.start()
+    job.cancel.set()
+    job.thread.join(30)
+    assert not job.running
+    status, level, _ = operators.finish(bpy.context, job)
+    operators.JOBS.pop(ob.name)
+    assert status == "CANCELLED"
+    after = (sorted(a.name for a in bpy.data.actions), sorted(t.name for t in bpy.data.texts),
+             len(ob.posecontrol.results))
+    assert after == before and ob.animation_data is None
+
+
+def test_reloading_the_file_cancels_a_running_search(blank):
+    ob = _walker(horizon=2.0)
+    job = operators.Job(operators.read_request(ob, trials=100000))
+    operators.JOBS[ob.name] = job
+    job.start()
+    bpy.ops.wm.read_homefile(app_template="")
+    assert job.cancel.is_set() and not job.running and not operators.JOBS
+
+
+def test_worker_errors_reach_the_user(blank):
+    ob = _walker()
+    job = operators.Job(operators.read_request(ob))
+    job.request = operators.Request(ob.name, job.request.rig,
+                                    job.request.recipe.__class__(**{
+                                        **job.request.recipe.__dict__, "horizon": -1.0}))
+    job.run()
+    status, level, message = operators.finish(bpy.context, job)
+    assert status == "CANCELLED" and level == "ERROR" and "failed" in message
