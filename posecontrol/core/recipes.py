@@ -122,6 +122,9 @@ def load(path: str | Path, *, _chain: tuple = ()) -> Recipe:
 
     base = None
     if "base" in head:
+        if not isinstance(head["base"], str) or not (path.parent / head["base"]).is_file():
+            raise RecipeError(path, "recipe.base",
+                              f"no base recipe file {head['base']!r} in {path.parent}")
         base = load(path.parent / head["base"], _chain=_chain + (path.resolve(),))
         creature = base.creature
     else:

@@ -1,0 +1,49 @@
+"""Shared helpers for the core tests (pure numpy + mujoco, no bpy)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+EXAMPLES = REPO / "examples"
+
+# Until a root pytest.ini sets pythonpath, make `import posecontrol` work from a checkout.
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from posecontrol.core.creature import Creature, Link  # noqa: E402
+
+
+def make_small_creature(**arm) -> Creature:
+    """A two-link test creature: a flat base on the ground and one actuated arm."""
+    params = {"joint_range": (-1.0, 1.0), "kp": 30.0, "kd": 0.6, "torque_limit": 10.0,
+              "armature": 0.002}
+    params.update(arm)
+    return Creature(
+        "testbot",
+        (
+            Link("base", None, (-0.1, 0.03), (0.1, 0.03), 0.03, 1.0,
+                 ground_contact_allowed=True),
+            Link("arm", "base", (0.0, 0.06), (0.0, 0.36), 0.02, 0.3, **params),
+        ),
+    )
+
+
+@pytest.fixture
+def small_creature():
+    """The factory ``small_creature(**arm link changes) -> Creature``."""
+    return make_small_creature
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
+
+
+@pytest.fixture
+def repo() -> Path:
+    return REPO

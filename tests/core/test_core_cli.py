@@ -1,0 +1,98 @@
+"""The command line, run as a user would: python -m posecontrol ..."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+SUMMARY_KEYS = {"recipe", "creature", "score", "trials", "wall_s", "sim_s", "distance_m",
+                "speed_mps", "fell", "seed"}
+
+
+def posecontrol(*args, timeout=240):
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-m", "posecontrol", *map(str, args)], cwd=REPO,
+                          env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def last_json(stdout: str) -> dict:
+    lines = [line for line in stdout.splitlines() if line.strip()]
+    assert lines, "no output on stdout"
+    return json.loads(lines[-1])
+
+
+@pytest.fixture(scope="module")
+def hop_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("hop")
+    proc = posecontrol("run", "examples/luxo_hop.toml", "--out", out, "--trials", 30,
+                       "--threads", 1, "--seed", 5)
+    assert proc.returncode == 0, proc.stderr
+    return out, proc
+
+
+def test_run_prints_a_json_summary_and_writes_the_controller(hop_run):
+    out, proc = hop_run
+    summary = last_json(proc.stdout)
+    assert SUMMARY_KEYS <= set(summary)
+    assert summary["recipe"] == "luxo_hop" and summary["creature"] == "luxo"
+    assert summary["trials"] == 30 and summary["seed"] == 5
+    assert summary["sim_s"] == pytest.approx(4.0)
+    assert summary["speed_mps"] == pytest.approx(summary["distance_m"] / summary["sim_s"],
+                                                 abs=1e-3)
+    assert isinstance(summary["fell"], bool) and summary["wall_s"] > 0
+    controller = json.loads((out / "controller.json").read_text())
+    assert controller["seed"] == 5
+    assert controller["creature"]["name"] == "luxo"
+    assert {"graph", "horizon", "timestep", "start"} <= set(controller)
+    assert controller["graph"]["topology"] == "cyclic"
+    assert [s["name"] for s in controller["graph"]["states"]] == ["A", "B", "C"]
+    assert json.loads((out / "summary.json").read_text())["score"] == summary["score"]
+    # Progress goes to stderr, not into the summary.
+    assert "trial" in proc.stderr
+
+
+def test_simulate_reproduces_the_run(hop_run):
+    out, proc = hop_run
+    ran = last_json(proc.stdout)
+    sim = posecontrol("simulate", out / "controller.json")
+    assert sim.returncode == 0, sim.stderr
+    again = last_json(sim.stdout)
+    assert again["distance_m"] == ran["distance_m"]
+    assert again["fell"] == ran["fell"]
+    assert again["score"] == pytest.approx(ran["score"], rel=1e-12, abs=1e-12)
+    assert again["recipe"] == "luxo_hop" and again["seed"] == 5
+
+
+def test_bad_recipe_exits_non_zero_naming_file_and_key(tmp_path):
+    text = (REPO / "examples" / "luxo_hop.toml").read_text()
+    bad = tmp_path / "broken_hop.toml"
+    bad.write_text(text.replace('topology = "cyclic"', 'topology = "cyclic"\nwobble = 3'))
+    proc = posecontrol("run", bad, "--out", tmp_path / "out", "--trials", 4)
+    assert proc.returncode != 0
+    assert "broken_hop.toml" in proc.stderr
+    assert "graph" in proc.stderr and "wobble" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "out" / "controller.json").exists()
+
+
+def test_missing_recipe_file_exits_non_zero(tmp_path):
+    proc = posecontrol("run", tmp_path / "nope.toml", "--out", tmp_path / "out")
+    assert proc.returncode != 0
+    assert "nope.toml" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_mjcf_subcommand_writes_a_loadable_model(tmp_path):
+    import mujoco
+
+    path = tmp_path / "walker.xml"
+    proc = posecontrol("mjcf", "walker", "--out", path)
+    assert proc.returncode == 0, proc.stderr
+    assert last_json(proc.stdout)["creature"] == "walker"
+    model = mujoco.MjModel.from_xml_path(str(path))
+    assert model.nu == 6

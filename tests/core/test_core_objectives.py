@@ -1,0 +1,211 @@
+"""Objectives on hand-made trajectories: known motions give known measures."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from posecontrol.core.objectives import (DIVERGED_SCORE, Objective, distance, speed,
+                                         stop_distance, uprightness)
+from posecontrol.core.trials import Trials
+
+DT = 0.01
+NLINKS = 2  # link 0: the base (allowed on the ground), link 1: an arm
+ALLOWED = np.array([True, False])
+
+
+def make_trials(com_x, com_z=None, *, fell=None, fall_frame=None, diverged=None,
+                energy=None, base_x=None) -> Trials:
+    """Trials whose centre of mass follows ``com_x`` (nbatch, nframe); the base lies flat
+    from base_x - 0.1 to base_x + 0.1 on the ground (default: under x = 0)."""
+    com_x = np.atleast_2d(np.asarray(com_x, dtype=float))
+    nbatch, nframe = com_x.shape
+    com_z = np.full_like(com_x, 0.5) if com_z is None else np.broadcast_to(com_z, com_x.shape)
+    base_x = np.zeros_like(com_x) if base_x is None else np.broadcast_to(base_x, com_x.shape)
+    endpoints = np.zeros((nbatch, nframe, NLINKS, 2, 3))
+    endpoints[:, :, 0, 0, 0] = base_x - 0.1
+    endpoints[:, :, 0, 1, 0] = base_x + 0.1
+    endpoints[:, :, 1, 0, 0] = base_x
+    endpoints[:, :, 1, 1, 0] = base_x
+    endpoints[:, :, 1, 0, 2] = 0.1
+    endpoints[:, :, 1, 1, 2] = 0.9
+    fell = np.zeros(nbatch, bool) if fell is None else np.asarray(fell, bool)
+    if fall_frame is None:
+        fall_frame = np.full(nbatch, nframe)
+    qpos = np.zeros((nbatch, nframe, 4))
+    qpos[..., 0] = com_x
+    return Trials(
+        times=np.arange(nframe) * DT,
+        qpos=qpos,
+        qvel=np.zeros((nbatch, nframe, 4)),
+        ctrl=np.zeros((nbatch, nframe, 1)),
+        endpoints=endpoints,
+        com=np.stack([com_x, np.zeros_like(com_x), com_z], axis=-1),
+        torque=np.zeros((nbatch, nframe, 1)),
+        touching=np.zeros((nbatch, nframe, NLINKS), bool),
+        fell=fell,
+        fall_frame=np.asarray(fall_frame),
+        diverged=np.zeros(nbatch, bool) if diverged is None else np.asarray(diverged, bool),
+        energy=np.zeros(nbatch) if energy is None else np.asarray(energy, float),
+    )
+
+
+def steady(v, nframe=201, x0=0.3):
+    return x0 + v * np.arange(nframe) * DT
+
+
+def test_distance_and_speed_of_a_steady_motion():
+    trials = make_trials(np.stack([steady(0.5), steady(-0.2), steady(0.0)]))
+    horizon = 200 * DT
+    np.testing.assert_allclose(distance(trials), [0.5 * horizon, -0.2 * horizon, 0.0],
+                               atol=1e-12)
+    np.testing.assert_allclose(speed(trials), [0.5, -0.2, 0.0], atol=1e-12)
+    np.testing.assert_allclose(Objective("distance").score(trials, ALLOWED), distance(trials))
+    np.testing.assert_allclose(Objective("speed").score(trials, ALLOWED), [0.5, -0.2, 0.0],
+                               atol=1e-12)
+
+
+def test_distance_counts_net_travel_not_path():
+    there_and_back = np.concatenate([steady(1.0, 101), steady(-1.0, 101, x0=1.3)[1:]])
+    trials = make_trials(np.stack([there_and_back, steady(0.0, 201)]))
+    np.testing.assert_allclose(distance(trials), [0.0, 0.0], atol=1e-12)
+
+
+def test_stop_measure():
+    """The paper's f = x_max + (x_max - x_end)."""
+    x_max, x_end = 1.2, 0.9
+    out = np.linspace(0.0, x_max, 120)
+    back = np.linspace(x_max, x_end, 81)[1:]
+    went_back = 0.3 + np.concatenate([out, back])  # starts at 0.3: measured from the start
+    no_return = 0.3 + np.linspace(0.0, x_max, 200)
+    trials = make_trials(np.stack([went_back, no_return]))
+    np.testing.assert_allclose(stop_distance(trials), [x_max + (x_max - x_end), x_max])
+    score = Objective("stop").score(trials, ALLOWED)
+    np.testing.assert_allclose(score, -stop_distance(trials))
+    # Stopping sooner and not sliding back both score higher.
+    shorter = make_trials(0.3 + np.linspace(0.0, 0.5, 200))
+    assert Objective("stop").score(shorter, ALLOWED)[0] > score.max()
+
+
+def test_uprightness_above_and_beside_the_base():
+    nframe = 100
+    above = make_trials(np.zeros((1, nframe)), 0.5)  # COM right over the base centre
+    beside = make_trials(np.full((1, nframe), 0.8), 0.0)  # COM level with it, off to one side
+    leaning = make_trials(np.full((1, nframe), -0.4), 0.4)  # 45 degrees, leaning back
+    assert uprightness(above, ALLOWED)[0] == pytest.approx(np.full(nframe, np.pi / 2))
+    assert uprightness(beside, ALLOWED)[0] == pytest.approx(np.zeros(nframe), abs=1e-12)
+    assert uprightness(leaning, ALLOWED)[0] == pytest.approx(np.full(nframe, np.pi / 4))
+    obj = Objective("uprightness")
+    assert obj.score(above, ALLOWED)[0] == pytest.approx(np.pi / 2)
+    assert obj.score(beside, ALLOWED)[0] == pytest.approx(0.0, abs=1e-12)
+    assert obj.score(leaning, ALLOWED)[0] == pytest.approx(np.pi / 4)
+
+
+def test_uprightness_follows_the_base():
+    """The angle is taken from the base centre, wherever the base has moved to."""
+    nframe = 50
+    moved = make_trials(np.full((1, nframe), 3.0), 0.5, base_x=np.full((1, nframe), 3.0))
+    assert Objective("uprightness").score(moved, ALLOWED)[0] == pytest.approx(np.pi / 2)
+
+
+def test_uprightness_is_judged_at_the_end():
+    """Getting up counts: lying for most of the trial and upright at the end scores high."""
+    nframe = 200
+    z = np.where(np.arange(nframe) < 150, 0.0, 0.5)
+    x = np.where(np.arange(nframe) < 150, 0.8, 0.0)
+    got_up = make_trials(x[None], z[None])
+    stayed_down = make_trials(np.full((1, nframe), 0.8), 0.0)
+    obj = Objective("uprightness")
+    assert obj.score(got_up, ALLOWED)[0] == pytest.approx(np.pi / 2)
+    assert obj.score(got_up, ALLOWED)[0] > obj.score(stayed_down, ALLOWED)[0]
+
+
+def test_fall_penalty_is_smaller_for_a_later_fall():
+    nframe = 201
+    x = np.zeros((3, nframe))  # no progress at all: only the falls differ
+    trials = make_trials(x, fell=[True, True, False], fall_frame=[20, 150, nframe])
+    obj = Objective("distance", fall_penalty=1.0)
+    early, late, standing = obj.score(trials, ALLOWED)
+    assert early < late < standing
+    assert standing == 0.0
+    # The penalty lies between fall_penalty (fell at the very end) and twice it (at once).
+    assert -2.0 <= early < late <= -1.0
+    # A bigger penalty hurts more, and 'ignore' does not look at falls at all.
+    harsh = Objective("distance", fall_penalty=3.0).score(trials, ALLOWED)
+    assert np.all(harsh[:2] < np.array([early, late]))
+    np.testing.assert_array_equal(
+        Objective("distance", falls="ignore").score(trials, ALLOWED), 0.0)
+
+
+def test_fallen_trial_is_scored_on_its_progress_until_the_fall():
+    """Partial progress: what counts is the motion before the fall, not the tumble after."""
+    x = np.stack([steady(1.0), steady(1.0), steady(1.0)])
+    x[0, 101:] = x[0, 100] - 0.5  # after the fall at frame 101 it tumbles back ...
+    x[1, 101:] = x[1, 100] + 3.0  # ... or is flung forward
+    trials = make_trials(x, fell=[True, True, False], fall_frame=[101, 101, 201])
+    for penalty in (0.0, 1.0):
+        tumbled, flung, standing = Objective("distance", fall_penalty=penalty).score(
+            trials, ALLOWED)
+        assert tumbled == flung
+        # no more than the progress made before the fall (1 m), and less than standing (2 m)
+        assert tumbled <= 1.0 + 1e-9
+        assert tumbled < standing == pytest.approx(2.0)
+    # Going further before the same fall scores higher; so does falling later.
+    further = make_trials(np.stack([steady(0.5), steady(1.0)]), fell=[True, True],
+                          fall_frame=[100, 100])
+    slow, fast = Objective("distance", fall_penalty=0.5).score(further, ALLOWED)
+    assert fast > slow
+    later = make_trials(np.stack([steady(1.0), steady(1.0)]), fell=[True, True],
+                        fall_frame=[50, 150])
+    sooner, longer = Objective("distance", fall_penalty=0.5).score(later, ALLOWED)
+    assert longer > sooner
+
+
+def test_energy_is_a_secondary_cost():
+    trials = make_trials(np.stack([steady(0.5), steady(0.5)]), energy=[0.0, 2000.0])
+    plain = Objective("distance").score(trials, ALLOWED)
+    frugal = Objective("distance", energy_weight=0.1).score(trials, ALLOWED)
+    assert plain[0] == plain[1]
+    assert frugal[0] == plain[0]
+    assert frugal[1] == pytest.approx(plain[1] - 0.1 * 2.0)
+
+
+@pytest.mark.parametrize("kind", ["distance", "speed", "stop", "uprightness"])
+def test_diverged_trials_get_the_diverged_score(kind):
+    x = np.stack([steady(0.5), steady(0.5)])
+    x[1, 50:] = np.nan
+    trials = make_trials(x, diverged=[False, True], fell=[False, True], fall_frame=[201, 50])
+    score = Objective(kind).score(trials, ALLOWED)
+    assert score[1] == DIVERGED_SCORE
+    assert np.isfinite(score[0]) and score[0] > DIVERGED_SCORE
+    # Even a NaN the simulator did not flag never leaks out as a score.
+    sneaky = make_trials(np.where(np.arange(201) > 10, np.nan, 0.0)[None])
+    assert Objective(kind).score(sneaky, ALLOWED)[0] == DIVERGED_SCORE
+
+
+@pytest.mark.parametrize("kind", ["distance", "speed", "stop", "uprightness"])
+@pytest.mark.parametrize("falls", ["penalize", "reject", "ignore"])
+def test_vectorised_equals_one_trial_at_a_time(kind, falls, rng):
+    nbatch, nframe = 7, 120
+    x = np.cumsum(rng.normal(0.01, 0.02, size=(nbatch, nframe)), axis=1)
+    z = 0.3 + 0.2 * rng.random((nbatch, nframe))
+    fell = np.array([False, True, True, False, True, False, True])
+    fall_frame = np.where(fell, rng.integers(1, nframe, size=nbatch), nframe)
+    diverged = np.array([False, False, False, False, False, True, False])
+    trials = make_trials(x, z, fell=fell | diverged, fall_frame=fall_frame,
+                         diverged=diverged, energy=rng.uniform(0, 500, nbatch),
+                         base_x=x - 0.05)
+    obj = Objective(kind, falls=falls, energy_weight=0.2, fall_penalty=0.7)
+    batch = obj.score(trials, ALLOWED)
+    one_by_one = np.array([obj.score(trials.take(i), ALLOWED)[0] for i in range(nbatch)])
+    np.testing.assert_array_equal(batch, one_by_one)
+    assert batch.shape == (nbatch,) and np.all(np.isfinite(batch))
+
+
+def test_bad_objectives_are_refused():
+    with pytest.raises(ValueError, match="kind"):
+        Objective("height")
+    with pytest.raises(ValueError, match="falls"):
+        Objective("distance", falls="sometimes")
+    with pytest.raises(ValueError):
+        Objective("distance", fall_penalty=-1.0)

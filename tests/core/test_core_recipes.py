@@ -1,0 +1,229 @@
+"""Recipes: every bundled recipe loads and its search improves on the random start; bad
+recipes are refused with the file and the key named."""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from posecontrol.core import recipes
+from posecontrol.core.recipes import RecipeError
+from posecontrol.core.search import better
+from posecontrol.core.synthesis import run_recipe
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+EXAMPLE_FILES = sorted(EXAMPLES.glob("*.toml"))
+
+
+def _kind(path: Path) -> str:
+    """'synthesis' for a recipe file, 'parameterized' for one that builds on recipes (another
+    issue's files, in the same folder), 'derived' for a synthesis recipe with a base."""
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError):
+        return "unreadable"
+    if "parameterized" in data:
+        return "parameterized"
+    return "derived" if "base" in data.get("recipe", {}) else "synthesis"
+
+
+KINDS = {p: _kind(p) for p in EXAMPLE_FILES}
+RECIPES = [p for p, k in KINDS.items() if k in ("synthesis", "derived", "unreadable")]
+DERIVED = [p for p, k in KINDS.items() if k == "derived"]
+PARAMETERIZED = [p for p, k in KINDS.items() if k == "parameterized"]
+PAPER_RECIPES = ("walker_walk", "cheetah_bound", "luxo_hop", "luxo_leap", "luxo_stop",
+                 "luxo_recover_front", "luxo_recover_back", "walker_recover")
+TRIALS = 60  # per recipe (a derived recipe's base runs at its own budget)
+
+
+def test_the_papers_experiments_are_bundled():
+    assert {p.stem for p in RECIPES} >= set(PAPER_RECIPES)
+
+
+@pytest.mark.parametrize("path", PARAMETERIZED, ids=[p.stem for p in PARAMETERIZED])
+def test_parameterized_example_names_a_recipe_that_loads(path):
+    """Files of the parameterization layer are tested there; here: what they build on loads."""
+    table = tomllib.loads(path.read_text())["parameterized"]
+    named = [v for k, v in table.items() if isinstance(v, str) and v.endswith(".toml")]
+    named += [v for k, v in table.items() if isinstance(v, list)
+              for v in v if isinstance(v, str) and v.endswith(".toml")]
+    assert named, f"{path.name}: [parameterized] names no recipe"
+    for name in named:
+        assert recipes.load(path.parent / name).name
+
+
+@pytest.mark.parametrize("path", RECIPES, ids=[p.stem for p in RECIPES])
+def test_recipe_loads(path):
+    recipe = recipes.load(path)
+    assert recipe.name == path.stem
+    assert recipe.horizon > 0
+    space = recipe.graph.parameter_space(recipe.creature.joint_ranges)
+    assert len(space) > 0
+    assert recipe.graph.joints == recipe.creature.joint_names
+    # Every pose the recipe gives lies within the joint ranges.
+    ranges = recipe.creature.joint_ranges
+    poses = recipe.graph.poses()
+    assert np.all(poses >= ranges[:, 0]) and np.all(poses <= ranges[:, 1])
+    if recipe.graph.topology == "unwound":
+        assert recipe.base is not None
+        assert any(s.modifiable for s in recipe.graph.states)
+        assert any(not s.modifiable for s in recipe.graph.states)
+
+
+@pytest.mark.parametrize("path", RECIPES, ids=[p.stem for p in RECIPES])
+def test_search_improves_on_the_random_start(path):
+    recipe = recipes.load(path)
+    result = run_recipe(recipe, trials=TRIALS, threads=2)
+    s = result.search
+    # The budget covers both phases; a derived recipe also scores its starting controller.
+    assert s.trials == s.phase_trials["generate"] + s.phase_trials["modify"]
+    assert s.trials == TRIALS + (recipe.base is not None and recipe.search.random_trials == 0)
+    assert s.phase_trials["modify"] > 0
+    # The search ends better than it started: standing where the start fell, or scoring more.
+    assert better(s.best, s.start), (s.best, s.start)
+    assert not (s.best.fell and not s.start.fell)
+    if s.best.fell == s.start.fell:
+        assert s.best.score > s.start.score
+    assert result.summary["recipe"] == recipe.name
+    assert np.isfinite(result.summary["score"])
+
+
+@pytest.mark.parametrize("path", DERIVED, ids=[p.stem for p in DERIVED])
+def test_derived_recipe_changes_only_its_modifiable_part(path):
+    recipe = recipes.load(path)
+    assert recipe.base is not None
+    result = run_recipe(recipe, trials=20, threads=2)
+    base_graph = result.base.controller.graph
+    graph = result.controller.graph
+    assert graph.topology == "unwound"
+    for state in graph.states:
+        original = base_graph.state(state.name.split("@")[0])
+        if not state.modifiable:
+            assert state.pose == original.pose, state.name
+    for arc in graph.arcs:
+        if not arc.modifiable:
+            original = base_graph.arc_from(arc.source.split("@")[0])
+            assert arc.duration == original.duration, (arc.source, arc.target)
+    # It starts from the base's own synthesized controller (unwound), as in the paper.
+    if recipe.search.random_trials == 0:
+        space = graph.parameter_space(recipe.creature.joint_ranges)
+        joints = list(graph.joints)
+        for name, value in zip(space.names, result.search.start.vector):
+            pose = re.fullmatch(r"pose\[(\w+)@\d+\]\.(\w+)", name)
+            if pose:
+                copy_of, joint = pose.groups()
+                assert value == base_graph.state(copy_of).pose[joints.index(joint)], name
+
+
+# -- bad recipes ---------------------------------------------------------------------------
+
+GOOD = """
+[recipe]
+name = "ok"
+creature = "luxo"
+horizon = 1.0
+
+[graph]
+topology = "cyclic"
+states = ["A", "B", "C"]
+period = 0.6
+
+[graph.poses.A]
+lower_arm = 0.3
+
+[objective]
+kind = "distance"
+
+[search]
+random_trials = 4
+local_trials = 4
+"""
+
+
+def write(tmp_path: Path, text: str, name: str = "bad.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_the_good_recipe_loads(tmp_path):
+    recipe = recipes.load(write(tmp_path, GOOD))
+    assert recipe.graph.state("A").pose[0] == 0.3
+
+
+@pytest.mark.parametrize(
+    "old, new, key",
+    [
+        ('horizon = 1.0', 'horizon = 1.0\nspeed = 3', "recipe"),
+        ('period = 0.6', 'period = 0.6\nloops = 2', "graph"),
+        ('kind = "distance"', 'kind = "distance"\nbonus = 1', "objective"),
+        ('local_trials = 4', 'local_trials = 4\nworkers = 2', "search"),
+        ('[recipe]', '[extras]\nx = 1\n\n[recipe]', "top level"),
+        ('topology = "cyclic"', 'topology = "spiral"', "graph.topology"),
+        ('lower_arm = 0.3', 'lower_arm = 2.0', "graph.poses.A.lower_arm"),
+        ('lower_arm = 0.3', 'elbow = 0.3', "graph.poses.A"),
+        ('period = 0.6', 'period = 0', "graph.period"),
+        ('period = 0.6', 'durations = [0.2, 0.0, 0.2]', "graph.durations"),
+        ('period = 0.6', 'durations = [0.2, -0.1, 0.2]', "graph.durations"),
+        ('horizon = 1.0', 'horizon = -1.0', "recipe.horizon"),
+        ('creature = "luxo"', 'creature = "dragon"', "recipe.creature"),
+        ('topology = "cyclic"', 'topology = "unwound"', "graph.topology"),
+        ('kind = "distance"', 'kind = "height"', "objective"),
+        ('local_trials = 4', 'local_trials = -4', "search"),
+        ('horizon = 1.0', 'horizon = 1.0\nbase = "no_such_recipe.toml"', "recipe.base"),
+    ],
+    ids=["unknown-recipe-key", "unknown-graph-key", "unknown-objective-key",
+         "unknown-search-key", "unknown-table", "bad-topology", "pose-out-of-range",
+         "unknown-joint", "zero-period", "zero-duration", "negative-duration",
+         "negative-horizon", "unknown-creature", "unwound-without-base", "bad-objective",
+         "negative-trials", "missing-base"],
+)
+def test_bad_recipe_names_file_and_key(tmp_path, old, new, key):
+    assert old in GOOD
+    path = write(tmp_path, GOOD.replace(old, new, 1))
+    with pytest.raises(RecipeError) as info:
+        recipes.load(path)
+    message = str(info.value)
+    assert str(path) in message
+    assert f"[{key}]" in message
+    assert info.value.key == key
+
+
+def test_bad_toml_and_missing_file(tmp_path):
+    with pytest.raises(RecipeError, match="bad.toml") as info:
+        recipes.load(write(tmp_path, GOOD.replace("period = 0.6", "period = ")))
+    assert "TOML" in str(info.value)
+    with pytest.raises(RecipeError, match="nothing.toml"):
+        recipes.load(tmp_path / "nothing.toml")
+
+
+def test_derived_recipe_errors_name_the_derived_file(tmp_path):
+    base = write(tmp_path, GOOD, "base.toml")
+    derived = """
+[recipe]
+name = "derived"
+base = "base.toml"
+
+[graph]
+topology = "unwound"
+cycles = 2
+modifiable = ["B@2", "Q@1"]
+"""
+    path = write(tmp_path, derived, "derived.toml")
+    with pytest.raises(RecipeError) as info:
+        recipes.load(path)
+    assert str(path) in str(info.value) and "Q@1" in str(info.value)
+    assert base.exists()
+    loop = write(tmp_path, derived.replace('base = "base.toml"', 'base = "derived.toml"'),
+                 "derived.toml")
+    with pytest.raises(RecipeError, match="loop"):
+        recipes.load(loop)
+    fine = write(tmp_path, derived.replace(', "Q@1"', ""), "derived.toml")
+    recipe = recipes.load(fine)
+    assert recipe.base.name == "ok"
+    assert [s.name for s in recipe.graph.states if s.modifiable] == ["B@2"]
+    assert recipe.graph.start == "A@1"

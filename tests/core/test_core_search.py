@@ -1,0 +1,202 @@
+"""Two-phase search: improvement, determinism by seed, threads, cancellation."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from posecontrol.core import graph as g
+from posecontrol.core import recipes
+from posecontrol.core.search import SearchSettings, better, synthesize
+from posecontrol.core.synthesis import run_recipe
+
+HOP = """
+[recipe]
+name = "test_hop"
+creature = "luxo"
+horizon = 1.5
+
+[graph]
+topology = "cyclic"
+states = ["A", "B", "C"]
+period = 0.6
+
+[objective]
+kind = "distance"
+falls = "penalize"
+fall_penalty = 0.3
+
+[search]
+random_trials = 20
+keep = 4
+local_trials = 40
+method = "anneal"
+batch = 4
+seed = 3
+"""
+
+
+@pytest.fixture(scope="module")
+def hop_recipe(tmp_path_factory):
+    path = tmp_path_factory.mktemp("recipes") / "test_hop.toml"
+    path.write_text(HOP)
+    return recipes.load(path)
+
+
+def controller_vector(synthesis) -> np.ndarray:
+    c = synthesis.controller
+    return c.graph.parameter_space(c.creature.joint_ranges).value
+
+
+# -- a search on a known function --------------------------------------------------------
+
+def bowl_problem():
+    space = g.cyclic(("a", "b"), ["A", "B"], [0.2, 0.3]).parameter_space(
+        np.array([[-1.0, 1.0], [0.0, 2.0]]))
+    target = np.array([0.5, 1.5, -0.5, 0.25, 0.3, 0.2])
+    calls = []
+
+    def evaluate(x):
+        x = np.atleast_2d(x)
+        calls.append(len(x))
+        scores = -np.sum(((x - target) / space.span) ** 2, axis=1)
+        return scores, np.zeros(len(x), bool)
+
+    return space, evaluate, calls
+
+
+@pytest.mark.parametrize("method", ["anneal", "greedy", "cma"])
+@pytest.mark.parametrize("paper_exact", [False, True])
+def test_search_improves_on_the_random_start(method, paper_exact):
+    space, evaluate, calls = bowl_problem()
+    settings = SearchSettings(random_trials=30, keep=5, local_trials=120, method=method,
+                              paper_exact=paper_exact, seed=7)
+    result = synthesize(space, evaluate, settings)
+    assert result.trials == sum(calls) == 150
+    assert result.phase_trials == {"generate": 30, "modify": 120}
+    generate_best = result.history[:30, 0].max()
+    assert result.start.score == generate_best
+    assert result.best.score > generate_best
+    assert result.best.score == result.history[:, 0].max()
+    np.testing.assert_array_equal(result.history[:, 1], np.maximum.accumulate(result.history[:, 0]))
+    assert np.all(result.best.vector >= space.lower) and np.all(result.best.vector <= space.upper)
+    if paper_exact and method != "cma":
+        assert max(calls[1:]) == 1  # one proposal per modify-and-test step
+    assert not result.cancelled
+
+
+def test_modify_and_test_moves_one_parameter_by_one_step():
+    space, evaluate, _ = bowl_problem()
+    seen = []
+
+    def recording(x):
+        seen.append(np.array(x))
+        return evaluate(x)
+
+    settings = SearchSettings(random_trials=10, keep=3, local_trials=40, method="greedy",
+                              paper_exact=True, seed=1)
+    result = synthesize(space, recording, settings)
+    proposals = np.concatenate(seen)[10:]
+    origin = result.start.vector
+    first = proposals[0] - origin
+    moved = np.flatnonzero(first)
+    assert len(moved) == 1
+    assert abs(first[moved[0]]) == pytest.approx(space.step[moved[0]])
+
+
+def test_falls_rank_below_standing():
+    space, evaluate, _ = bowl_problem()
+
+    def falls_when_high(x):
+        scores, _ = evaluate(x)
+        return scores + 10.0 * (x[:, 0] > 0.0), x[:, 0] > 0.0  # high scores, but fallen
+
+    settings = SearchSettings(random_trials=40, keep=5, local_trials=40, seed=2)
+    result = synthesize(space, falls_when_high, settings, reject_falls=True)
+    assert not result.best.fell
+    assert result.best.vector[0] <= 0.0
+
+
+def test_same_seed_same_search_and_another_seed_differs():
+    space, evaluate, _ = bowl_problem()
+    runs = [synthesize(space, evaluate, SearchSettings(random_trials=20, keep=4,
+                                                       local_trials=40, seed=s))
+            for s in (5, 5, 6)]
+    np.testing.assert_array_equal(runs[0].best.vector, runs[1].best.vector)
+    np.testing.assert_array_equal(runs[0].history, runs[1].history)
+    assert not np.array_equal(runs[0].history, runs[2].history)
+
+
+# -- cancellation --------------------------------------------------------------------------
+
+@pytest.mark.parametrize("after", [1, 60, 75])
+def test_cancel_from_the_progress_callback(after):
+    space, evaluate, calls = bowl_problem()
+    cancel = threading.Event()
+    reports = []
+
+    def progress(p):
+        reports.append(p)
+        if p.trials >= after:
+            cancel.set()
+
+    settings = SearchSettings(random_trials=60, keep=5, local_trials=400, seed=4)
+    result = synthesize(space, evaluate, settings, progress=progress, cancel=cancel)
+    assert result.cancelled
+    assert after <= result.trials < 60 + 400
+    # It stops at the next batch boundary, not long after.
+    assert result.trials - after < 60
+    assert result.trials == sum(calls) == len(result.history)
+    # The best so far is returned.
+    assert result.best.score == result.history[:, 0].max()
+    assert reports[-1].trials == result.trials
+    assert reports[-1].best_score == result.best.score
+    assert all(a.trials < b.trials for a, b in zip(reports, reports[1:]))
+
+
+def test_cancel_a_recipe_run_returns_the_best_so_far(hop_recipe):
+    cancel = threading.Event()
+
+    def progress(p):
+        if p.phase == "modify" and p.trials >= 32:
+            cancel.set()
+
+    full = hop_recipe.search.random_trials + hop_recipe.search.local_trials
+    result = run_recipe(hop_recipe, threads=1, progress=progress, cancel=cancel)
+    assert result.search.cancelled and result.summary["cancelled"]
+    assert 32 <= result.search.trials < full
+    assert result.summary["trials"] == result.search.trials
+    # The stored controller is the best one found before the cancel.
+    best = result.search.best
+    np.testing.assert_array_equal(controller_vector(result), best.vector)
+    assert result.summary["score"] == pytest.approx(best.score)
+
+
+# -- determinism of whole recipe runs --------------------------------------------------------
+
+def test_recipe_runs_are_bit_identical_by_seed_and_across_threads(hop_recipe):
+    a = run_recipe(hop_recipe, threads=1)
+    b = run_recipe(hop_recipe, threads=1)
+    c = run_recipe(hop_recipe, threads=2)
+    other = run_recipe(hop_recipe, threads=1, seed=hop_recipe.search.seed + 1)
+    for run in (b, c):
+        np.testing.assert_array_equal(controller_vector(run), controller_vector(a))
+        np.testing.assert_array_equal(run.search.history, a.search.history)
+        assert run.summary["score"] == a.summary["score"]
+        assert run.controller.to_dict() == a.controller.to_dict()
+    assert c.summary["threads"] == 2
+    assert other.summary["seed"] == hop_recipe.search.seed + 1
+    assert not np.array_equal(controller_vector(other), controller_vector(a))
+    assert not np.array_equal(other.search.history, a.search.history)
+
+
+def test_search_improves_a_recipe(hop_recipe):
+    result = run_recipe(hop_recipe, threads=2)
+    s = result.search
+    assert s.phase_trials["generate"] == hop_recipe.search.random_trials
+    assert better(s.best, s.start) and s.best.score > s.start.score
+    assert result.summary["start_score"] == s.start.score
+    # The summary describes the stored controller.
+    assert result.summary["score"] == pytest.approx(s.best.score)
