@@ -1,0 +1,277 @@
+"""Variations: gaits that differ from a nominal one but stay *similar* (section 4, Figure 10).
+
+1. Sensitivity: each searchable parameter is moved one modify-and-test step down and up (all
+   ``2 n`` trials in one rollout); the change of the similarity metric (speed by default) per
+   unit of the parameter is its sensitivity.
+2. Normalization: a unit along axis i is the change of parameter i that is predicted (to first
+   order) to move the metric by the whole tolerance (30 % of the nominal's value), capped at the
+   parameter's range. Directions drawn in this normalized space are not dominated by the few
+   parameters the motion is most sensitive to.
+3. Exploration: along each random direction the controller steps out ``STEPS`` distances
+   (every direction's steps simulated in one rollout) until the similarity criterion fails:
+   speed within +-tolerance of the nominal's and, by default, not falling. The last similar
+   step is the variation. Directions whose first step already fails are dropped and more are
+   drawn, from the same seeded generator, until the palette is full.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from .families import MEASURES
+from .synthesis import Controller, Problem
+
+PALETTE_SIZE = 9  # the paper's Figure 11: a 3 x 3 grid
+SIMILARITY = 0.30  # the paper: within +-30 % of the nominal speed
+STEPS = np.geomspace(0.05, 4.0, 14)  # normalized distances tried along each direction
+DIRECTIONS_PER_ROUND = 12
+ROUNDS = 4
+SENSITIVITY_FLOOR = 1e-6  # metric units per parameter unit; below this a parameter is inert
+
+
+class VariationError(ValueError):
+    """Variations cannot be generated (a nominal that falls, no similar direction found)."""
+
+
+@dataclass(frozen=True)
+class Similarity:
+    metric: str = "speed"  # a key of families.MEASURES
+    tolerance: float = SIMILARITY  # relative to the nominal's value
+    upright: bool = True  # a variation must not fall either
+
+    def __post_init__(self):
+        if self.metric not in MEASURES:
+            raise ValueError(f"similarity metric must be one of {sorted(MEASURES)}, "
+                             f"got {self.metric!r}")
+        if not self.tolerance > 0:
+            raise ValueError(f"similarity tolerance must be positive, got {self.tolerance}")
+
+    def band(self, nominal: float) -> tuple[float, float]:
+        half = self.tolerance * abs(nominal)
+        return nominal - half, nominal + half
+
+    def accepts(self, values: np.ndarray, fell: np.ndarray, nominal: float) -> np.ndarray:
+        lo, hi = self.band(nominal)
+        ok = (values >= lo) & (values <= hi) & np.isfinite(values)
+        return ok & ~fell if self.upright else ok
+
+    def to_dict(self) -> dict:
+        return {"metric": self.metric, "tolerance": self.tolerance, "upright": self.upright}
+
+
+@dataclass(frozen=True)
+class Sensitivity:
+    names: tuple[str, ...]
+    per_unit: np.ndarray  # |d metric / d parameter|, metric units per parameter unit
+    scale: np.ndarray  # parameter units per normalized unit
+    nominal_value: float
+
+    def to_dict(self) -> dict:
+        return {n: {"per_unit": round(float(p), 6), "scale": round(float(s), 6)}
+                for n, p, s in zip(self.names, self.per_unit, self.scale)}
+
+
+@dataclass
+class Variation:
+    controller: Controller
+    vector: np.ndarray  # the searchable parameters (Problem.space)
+    direction: np.ndarray  # unit vector in the normalized space
+    reach: float  # normalized distance stepped out
+    value: float  # the similarity metric (m/s for speed)
+    fell: bool
+
+    def summary(self, nominal: np.ndarray, space) -> dict:
+        change = (self.vector - nominal) / space.span
+        top = np.argsort(-np.abs(change))[:3]
+        return {"recipe": self.controller.recipe, "value": round(self.value, 4),
+                "fell": self.fell, "reach": round(self.reach, 4),
+                "largest_changes": {space.names[i]: round(float(change[i]), 4) for i in top}}
+
+
+@dataclass
+class Palette:
+    nominal: Controller
+    nominal_vector: np.ndarray
+    nominal_value: float
+    variations: list[Variation]
+    sensitivity: Sensitivity
+    similarity: Similarity
+    seed: int
+    simulations: int
+    directions_tried: int
+    names: tuple[str, ...] = field(default=())
+
+    def controllers(self) -> list[Controller]:
+        return [v.controller for v in self.variations]
+
+    def summary(self, space=None) -> dict:
+        lo, hi = self.similarity.band(self.nominal_value)
+        out = {
+            "nominal": self.nominal.recipe,
+            "metric": self.similarity.metric,
+            "unit": MEASURES[self.similarity.metric][1],
+            "nominal_value": round(self.nominal_value, 4),
+            "band": [round(lo, 4), round(hi, 4)],
+            "similarity": self.similarity.to_dict(),
+            "seed": self.seed,
+            "variations": len(self.variations),
+            "values": [round(v.value, 4) for v in self.variations],
+            "all_similar": bool(all(lo <= v.value <= hi and not v.fell
+                                    for v in self.variations)),
+            "directions_tried": self.directions_tried,
+            "simulations": self.simulations,
+        }
+        if space is not None:
+            out["members"] = [v.summary(self.nominal_vector, space) for v in self.variations]
+        return out
+
+    def save(self, out: str | Path, space=None) -> dict:
+        """nominal.json, variation_1.json .. variation_N.json and palette.json in ``out``."""
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        self.nominal.save(out / "nominal.json")
+        files = []
+        for i, v in enumerate(self.variations, 1):
+            v.controller.save(out / f"variation_{i}.json")
+            files.append(f"variation_{i}.json")
+        summary = {**self.summary(space), "controllers": files,
+                   "sensitivity": self.sensitivity.to_dict()}
+        (out / "palette.json").write_text(json.dumps(summary, indent=1))
+        return summary
+
+
+def measure(problem: Problem, vectors: np.ndarray, metric: str):
+    trials = problem.simulate(np.atleast_2d(vectors))
+    return MEASURES[metric][0](trials), trials.fell | trials.diverged
+
+
+def sensitivity(problem: Problem, nominal: np.ndarray, similarity: Similarity = Similarity()
+                ) -> tuple[Sensitivity, int]:
+    """Per-axis sensitivity of the metric around ``nominal`` and the normalizing scales.
+
+    Returns the sensitivity and the number of trials simulated (2 n + 1, one rollout).
+    """
+    space = problem.space
+    n = len(space)
+    probes = np.repeat(nominal[None, :], 2 * n + 1, axis=0)
+    idx = np.arange(n)
+    probes[1 + idx, idx] -= space.step
+    probes[1 + n + idx, idx] += space.step
+    probes = space.clip(probes)
+    values, fell = measure(problem, probes, similarity.metric)
+    v0 = float(values[0])
+    moved = probes[1 + n + idx, idx] - probes[1 + idx, idx]
+    per_unit = np.abs(values[1 + n:] - values[1:1 + n]) / np.where(moved > 0, moved, np.inf)
+    band = similarity.tolerance * max(abs(v0), 1e-6)
+    scale = np.minimum(band / np.maximum(per_unit, SENSITIVITY_FLOOR), space.span)
+    return Sensitivity(space.names, per_unit, scale, v0), len(probes)
+
+
+def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
+            similarity: Similarity = Similarity(), threads: int | None = 1,
+            steps: np.ndarray = STEPS, directions_per_round: int = DIRECTIONS_PER_ROUND,
+            rounds: int = ROUNDS, cancel=None) -> Palette:
+    """A palette of ``count`` similar variations of ``nominal``, deterministic by ``seed``."""
+    problem = Problem(nominal.creature, nominal.graph, nominal.objective, nominal.horizon,
+                      nominal.start, threads=threads)
+    try:
+        space = problem.space
+        x0 = space.value.copy()
+        values0, fell0 = measure(problem, x0, similarity.metric)
+        v0 = float(values0[0])
+        if similarity.upright and fell0[0]:
+            raise VariationError(
+                f"the nominal controller {nominal.recipe!r} falls within its {nominal.horizon} s "
+                "horizon: variations similar to it cannot also stand (set upright=False to "
+                "compare speeds only)")
+        sens, simulations = sensitivity(problem, x0, similarity)
+        simulations += 1
+        rng = np.random.default_rng(seed)
+        steps = np.asarray(steps, dtype=float)
+        found: list[Variation] = []
+        tried = 0
+        for _ in range(rounds):
+            if len(found) >= count or (cancel is not None and cancel.is_set()):
+                break
+            dirs = rng.standard_normal((directions_per_round, len(space)))
+            dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+            tried += len(dirs)
+            # (ndir, nstep, dim): every step of every direction in one rollout
+            rays = space.clip(x0 + steps[None, :, None] * (dirs * sens.scale)[:, None, :])
+            values, fell = measure(problem, rays.reshape(-1, len(space)), similarity.metric)
+            simulations += rays.shape[0] * rays.shape[1]
+            ok = similarity.accepts(values, fell, v0).reshape(len(dirs), len(steps))
+            values, fell = values.reshape(ok.shape), fell.reshape(ok.shape)
+            for d in range(len(dirs)):
+                if len(found) >= count:
+                    break
+                first_fail = int(np.argmin(ok[d])) if not ok[d].all() else len(steps)
+                if first_fail == 0:
+                    continue  # not even the smallest step is similar: draw another direction
+                last = first_fail - 1
+                i = len(found) + 1
+                graph = problem.graphs(rays[d, last])[0]
+                ctl = replace(nominal, graph=graph, recipe=f"{nominal.recipe} variation {i}",
+                              seed=seed)
+                found.append(Variation(ctl, rays[d, last].copy(), dirs[d], float(steps[last]),
+                                       float(values[d, last]), bool(fell[d, last])))
+        if not found:
+            raise VariationError(f"no direction out of {tried} stays similar to "
+                                 f"{nominal.recipe!r} even at the smallest step")
+        return Palette(nominal, x0, v0, found, sens, similarity, seed, simulations, tried,
+                       space.names)
+    finally:
+        problem.close()
+
+
+def search_space(nominal: Controller):
+    """The searchable parameter space of ``nominal`` (for summaries), without a simulator."""
+    return nominal.graph.parameter_space(nominal.creature.joint_ranges)
+
+
+def contact_sheet(palette: Palette, path: str | Path, *, interval: float = 0.2,
+                  threads: int | None = 1) -> Path:
+    """A 3 x 3 (or smaller) grid: each variation's motion as a strobe of stick figures,
+    titled with its speed, the nominal's strobe in grey behind it for comparison."""
+    from .blend import ControllerSpace
+    from .figures import _pyplot
+
+    plt = _pyplot()
+    with ControllerSpace(palette.nominal, threads=threads) as cs:
+        trials = cs.simulate([palette.nominal, *palette.controllers()])
+    n = len(palette.variations)
+    cols = min(3, n)
+    rows = int(np.ceil(n / cols))
+    dt = float(trials.times[1] - trials.times[0])
+    stride = max(1, int(round(interval / dt)))
+    ends = trials.endpoints[:, ::stride]  # (nbatch, nframe', nlinks, 2, 3)
+    xlo, xhi = float(np.nanmin(ends[..., 0])) - 0.1, float(np.nanmax(ends[..., 0])) + 0.1
+    top = float(np.nanmax(ends[..., 2])) + 0.1
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 1.9 * rows), dpi=100,
+                             squeeze=False)
+    unit = MEASURES[palette.similarity.metric][1]
+    for i, ax in enumerate(axes.ravel()):
+        ax.set_axis_off()
+        if i >= n:
+            continue
+        for b, colour in ((0, "0.8"), (i + 1, "tab:red" if trials.fell[i + 1] else "tab:blue")):
+            for frame in ends[b]:
+                for (x0, _, z0), (x1, _, z1) in frame:
+                    ax.plot([x0, x1], [z0, z1], color=colour, lw=1.2, alpha=0.8)
+        ax.axhline(0.0, color="0.3", lw=0.8)
+        ax.set_xlim(xlo, xhi)
+        ax.set_ylim(-0.05, top)
+        ax.set_aspect("equal")
+        v = palette.variations[i]
+        ax.set_title(f"{i + 1}: {palette.similarity.metric} {v.value:.3f} {unit}", fontsize=8)
+    fig.suptitle(f"{palette.nominal.recipe}: {n} variations (nominal "
+                 f"{palette.nominal_value:.3f} {unit}, grey), seed {palette.seed}", fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    plt.close(fig)
+    return path

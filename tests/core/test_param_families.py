@@ -1,0 +1,90 @@
+"""Motion families (value -> blend) and palettes of variations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from posecontrol.core import parameterized, recipes
+from posecontrol.core.blend import ControllerSpace
+from posecontrol.core.families import MEASURES, FamilyRangeError, spearman
+from posecontrol.core.synthesis import run_recipe
+from posecontrol.core.variations import Similarity, explore
+
+from conftest import EXAMPLES
+
+
+@pytest.fixture(scope="module")
+def slow_down():
+    """Figure 7C's family: the fast hop (t = 0) to the stop synthesized from it (t = 1)."""
+    fam, _ = parameterized.family(parameterized.load(EXAMPLES / "luxo_slow_down.toml"),
+                                  trials=120)
+    yield fam
+    fam.close()
+
+
+@pytest.fixture(scope="module")
+def hop():
+    return run_recipe(recipes.load(EXAMPLES / "luxo_hop.toml"), threads=1).controller
+
+
+def _remeasure(controller, measure):
+    with ControllerSpace(controller) as cs:
+        trials = cs.simulate([controller])
+    return float(MEASURES[measure][0](trials)[0]), bool(trials.fell[0])
+
+
+def test_family_ends_are_the_nominal_and_optimized_controllers(slow_down):
+    assert slow_down.controller_at(0.0).graph == slow_down.nominal.graph
+    assert slow_down.controller_at(1.0).graph == slow_down.optimized.graph
+    curve = slow_down.curve()
+    assert curve.values[0] != curve.values[-1], "the stop did not change the hop"
+
+
+def test_solver_reaches_an_in_range_value_within_tolerance(slow_down):
+    lo, hi = slow_down.reachable()
+    target = lo + 0.4 * (hi - lo)
+    sol = slow_down.solve(target)
+    assert sol.within_tolerance and not sol.fell
+    assert abs(sol.value - target) <= sol.tolerance
+    # the reported value is what the returned controller really does
+    value, fell = _remeasure(sol.controller, slow_down.measure)
+    assert value == pytest.approx(sol.value, abs=1e-9) and not fell
+    assert 0.0 <= sol.t <= 1.0
+
+
+def test_solver_refuses_a_value_outside_the_family(slow_down):
+    lo, hi = slow_down.reachable()
+    with pytest.raises(FamilyRangeError) as info:
+        slow_down.solve(hi + 0.5 * (hi - lo) + 0.1)
+    assert info.value.reachable == (lo, hi)
+    closest = slow_down.solve(lo - (hi - lo) - 0.1, strict=False)
+    assert not closest.within_tolerance
+
+
+def test_monotonicity_is_measured_over_the_grid(slow_down):
+    m = slow_down.curve().monotonicity()
+    assert 0.0 <= m["monotone_fraction"] <= 1.0 and -1.0 <= m["spearman"] <= 1.0
+    assert m["samples"] == slow_down.grid
+    assert spearman([0, 1, 2, 3], [1, 5, 7, 30]) == pytest.approx(1.0)
+    assert spearman([0, 1, 2, 3], [3, 2, 2, 1]) < -0.9
+
+
+def test_sensitivity_and_palette_are_deterministic_by_seed(hop):
+    a, b = explore(hop, count=4, seed=7), explore(hop, count=4, seed=7)
+    assert np.array_equal(a.sensitivity.per_unit, b.sensitivity.per_unit)
+    assert all(np.array_equal(x.vector, y.vector) for x, y in zip(a.variations, b.variations))
+    c = explore(hop, count=4, seed=8)
+    assert not np.array_equal(a.variations[0].vector, c.variations[0].vector)
+    assert np.any(a.sensitivity.per_unit > 0)
+
+
+def test_every_palette_member_meets_the_similarity_criterion(hop):
+    sim = Similarity("speed", 0.30)
+    palette = explore(hop, count=9, seed=0, similarity=sim)
+    assert len(palette.variations) == 9
+    lo, hi = sim.band(palette.nominal_value)
+    for v in palette.variations:
+        value, fell = _remeasure(v.controller, "speed")
+        assert lo <= value <= hi and not fell
+        assert not np.array_equal(v.vector, palette.nominal_vector)
