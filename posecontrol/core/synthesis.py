@@ -187,9 +187,15 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         if recipe.base is not None or settings.random_trials == 0:
             start_vector = problem.space.value
         check = (lambda x: problem.robustness(x)["passed"]) if recipe.validate_gait else None
+        base_cancelled = base_result is not None and base_result.search.cancelled
+        if base_cancelled:
+            # Cancelled while the base ran: the best so far is the base's controller, unwound;
+            # score just that one instead of failing on a search with nothing evaluated.
+            settings = replace(settings, random_trials=0, local_trials=0)
         result = synthesize(problem.space, problem.evaluate, settings, start=start_vector,
                             reject_falls=recipe.objective.falls == "reject", check=check,
-                            progress=progress, cancel=cancel)
+                            progress=progress, cancel=None if base_cancelled else cancel)
+        result.cancelled = result.cancelled or base_cancelled
         chosen = result.best
         checks = problem.robustness(chosen.vector) if recipe.validate_gait else None
         final = problem.simulate(chosen.vector)

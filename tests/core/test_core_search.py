@@ -174,6 +174,45 @@ def test_cancel_a_recipe_run_returns_the_best_so_far(hop_recipe):
     assert result.summary["score"] == pytest.approx(best.score)
 
 
+class CancelAfter:
+    """A cancel flag that turns itself on after being polled ``polls`` times."""
+
+    def __init__(self, polls):
+        self.polls = polls
+
+    def is_set(self):
+        self.polls -= 1
+        return self.polls < 0
+
+
+def test_cancel_while_a_derived_recipes_base_runs(tmp_path):
+    (tmp_path / "hop.toml").write_text(HOP)
+    (tmp_path / "leap.toml").write_text("""
+[recipe]
+name = "test_leap"
+base = "hop.toml"
+validate_gait = false
+
+[graph]
+topology = "unwound"
+cycles = 2
+modifiable = ["B@2", "C@2"]
+
+[search]
+random_trials = 0
+local_trials = 20
+""")
+    recipe = recipes.load(tmp_path / "leap.toml")
+    result = run_recipe(recipe, threads=1, cancel=CancelAfter(3))  # stops inside the base
+    assert result.base.search.cancelled
+    assert result.search.cancelled and result.summary["cancelled"]
+    assert result.base.search.trials < 60
+    # The best so far is the base's best so far, unwound: nothing else was searched.
+    base_graph = result.base.controller.graph
+    for state in result.controller.graph.states:
+        assert state.pose == base_graph.state(state.name.split("@")[0]).pose
+
+
 # -- determinism of whole recipe runs --------------------------------------------------------
 
 def test_recipe_runs_are_bit_identical_by_seed_and_across_threads(hop_recipe):
