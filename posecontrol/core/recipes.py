@@ -74,6 +74,20 @@ def _check_keys(table: dict, allowed, section: str, path) -> None:
         raise RecipeError(path, section, f"unknown keys {unknown}; allowed: {sorted(allowed)}")
 
 
+def _check_type(value, default, key, path) -> None:
+    """``value`` must be of the kind of ``default`` (a number where a number is expected)."""
+    if isinstance(default, bool):
+        ok, kind = isinstance(value, bool), "true or false"
+    elif isinstance(default, int):
+        ok, kind = isinstance(value, int) and not isinstance(value, bool), "an integer"
+    elif isinstance(default, float) or default is None:
+        ok, kind = isinstance(value, (int, float)) and not isinstance(value, bool), "a number"
+    else:
+        ok, kind = isinstance(value, type(default)), f"a {type(default).__name__}"
+    if not ok:
+        raise RecipeError(path, key, f"must be {kind}, got {value!r}")
+
+
 def _positive(value, key, path) -> float:
     if not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0:
         raise RecipeError(path, key, f"must be a positive number, got {value!r}")
@@ -150,6 +164,9 @@ def load(path: str | Path, *, _chain: tuple = ()) -> Recipe:
     search_table = _table(data, "search", path)
     allowed = {f.name for f in fields(SearchSettings)}
     _check_keys(search_table, allowed, "search", path)
+    for f in fields(SearchSettings):
+        if f.name in search_table:
+            _check_type(search_table[f.name], f.default, f"search.{f.name}", path)
     try:
         search = SearchSettings(**search_table)
     except ValueError as exc:

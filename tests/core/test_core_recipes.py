@@ -175,12 +175,16 @@ def test_the_good_recipe_loads(tmp_path):
         ('kind = "distance"', 'kind = "height"', "objective"),
         ('local_trials = 4', 'local_trials = -4', "search"),
         ('horizon = 1.0', 'horizon = 1.0\nbase = "no_such_recipe.toml"', "recipe.base"),
+        ('local_trials = 4', 'local_trials = "many"', "search.local_trials"),
+        ('local_trials = 4', 'local_trials = 4.5', "search.local_trials"),
+        ('local_trials = 4', 'local_trials = 4\npaper_exact = 1', "search.paper_exact"),
     ],
     ids=["unknown-recipe-key", "unknown-graph-key", "unknown-objective-key",
          "unknown-search-key", "unknown-table", "bad-topology", "pose-out-of-range",
          "unknown-joint", "zero-period", "zero-duration", "negative-duration",
          "negative-horizon", "unknown-creature", "unwound-without-base", "bad-objective",
-         "negative-trials", "missing-base"],
+         "negative-trials", "missing-base", "trials-not-a-number", "trials-not-an-integer",
+         "flag-not-a-bool"],
 )
 def test_bad_recipe_names_file_and_key(tmp_path, old, new, key):
     assert old in GOOD
