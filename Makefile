@@ -8,7 +8,7 @@ PYTHON := $(VENV)/bin/python
 PYTHON311 := $(VENV311)/bin/python
 DEMO_OUT ?= out/demo
 
-.PHONY: demo test test-core test-311 bench results venv venv311 clean
+.PHONY: demo test test-core test-311 bench results venv venv311 clean package
 
 venv: $(VENV)/.installed
 $(VENV)/.installed: requirements.txt requirements-blender53.txt
@@ -40,6 +40,11 @@ bench: venv
 
 results: venv
 	$(PYTHON) tools/results_table.py README.md
+
+# The extension zips (linux-x64, macos-arm64, windows-x64) with the MuJoCo wheels, built and
+# validated by Blender's own blender_ext.py; wheels are downloaded, never committed.
+package: venv
+	$(PYTHON) tools/package.py --dist dist
 
 clean:
 	rm -rf $(VENV) $(VENV311) dist out

@@ -64,6 +64,7 @@ def build_scene(synthesis, recipe=None, *, fps: int = 25):
     import bpy
 
     from . import operators
+    from .bake import frame_times
     from .rig import add_stage, build_armature, read_rig
 
     bpy.ops.wm.read_homefile(app_template="", use_empty=True)
@@ -78,6 +79,7 @@ def build_scene(synthesis, recipe=None, *, fps: int = 25):
         store_recipe(ob, recipe)
     rig = read_rig(ob)
     result = operators.apply_result(bpy.context, ob, rig, synthesis)
+    scene.frame_end = scene.frame_start + len(frame_times(controller.horizon, fps)) - 1
     return scene, ob, result
 
 

@@ -1,0 +1,79 @@
+import json
+from pathlib import Path
+
+import bpy
+import pytest
+
+from posecontrol.blender import cli as blender_cli
+from posecontrol.blender import render
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_run_blend_render_then_bake_through_the_cli_callback(blank, tmp_path, capsys):
+    out = tmp_path / "luxo"
+    code = blender_cli.command([
+        "run", str(ROOT / "examples" / "luxo_hop.toml"), "--out", str(out), "--trials", "12",
+        "--threads", "1", "--blend", "--render", "--resolution", "160", "90",
+        "--render-step", "20"])
+    assert code == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    blend = Path(summary["blend"])
+    assert blend.exists() and (out / "controller.json").exists()
+    frames = sorted((out / "frames").glob("*.png"))
+    assert len(frames) == summary["frame_count"] >= 5
+    assert render.not_empty(frames[0]) > 0.01  # the creature and the ground are in view
+    assert render.not_empty(Path(summary["strobe"])) > 0.01
+    if summary["clip"]:
+        assert Path(summary["clip"]).stat().st_size > 1000
+
+    baked = tmp_path / "again.blend"
+    code = blender_cli.command(["bake", str(blend), "--armature", summary["armature"],
+                                "--trials", "6", "--threads", "1", "--out", str(baked)])
+    assert code == 0
+    bpy.ops.wm.open_mainfile(filepath=str(baked))
+    ob = bpy.data.objects[summary["armature"]]
+    assert [r.name for r in ob.posecontrol.results] == ["Result 1", "Result 2"]
+    assert ob.animation_data.action is ob.posecontrol.results[1].action
+
+
+def test_bake_names_a_missing_armature(blank, tmp_path, capsys):
+    path = tmp_path / "empty.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    assert blender_cli.command(["bake", str(path), "--armature", "nobody"]) == 2
+    assert "no armature 'nobody'" in capsys.readouterr().err
+
+
+def test_export_mjcf(blank, tmp_path):
+    bpy.ops.posecontrol.add_creature(creature="luxo")
+    path = tmp_path / "luxo.xml"
+    assert bpy.ops.posecontrol.export_mjcf(filepath=str(path)) == {"FINISHED"}
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_path(str(path))
+    assert model.nu == 3
+
+
+def test_register_unregister_twice_through_the_root_entry(registered):
+    import importlib.util
+    import sys
+
+    registered.unregister()
+    try:
+        spec = importlib.util.spec_from_file_location(
+            "posecontrol_entry", ROOT / "__init__.py", submodule_search_locations=[str(ROOT)])
+        entry = importlib.util.module_from_spec(spec)
+        sys.modules["posecontrol_entry"] = entry
+        spec.loader.exec_module(entry)
+        for _ in range(2):
+            entry.register()
+            assert hasattr(bpy.types, "POSECONTROL_OT_synthesize")
+            assert hasattr(bpy.types.Object, "posecontrol")
+            assert hasattr(bpy.types, "VIEW3D_PT_posecontrol")
+            entry.unregister()
+            assert not hasattr(bpy.types, "POSECONTROL_OT_synthesize")
+            assert not hasattr(bpy.types.Object, "posecontrol")
+    finally:
+        for name in [m for m in sys.modules if m.startswith("posecontrol_entry")]:
+            del sys.modules[name]
+        registered.register()
