@@ -24,14 +24,16 @@ def pd_gains(supported_mass: float, lever: float) -> dict:
 def _leg(side: str, masses: dict, gains: dict) -> list[Link]:
     # The foot runs flat from the ankle (its heel) to the toe and is fatter than the shin, so
     # a flat foot keeps the shin's lower end clear of the ground and off the fall detector.
-    hip, knee, ankle, toe = (0.0, 0.95), (0.0, 0.52), (0.0, 0.045), (0.20, 0.045)
+    # The ankle sits 6 cm behind the hip, so that at rest the centre of mass is over the
+    # foot and the walker stands by itself.
+    hip, knee, ankle, toe = (0.0, 0.95), (0.0, 0.52), (-0.06, 0.045), (0.16, 0.045)
     return [
         Link(f"thigh_{side}", "torso", hip, knee, 0.05, masses["thigh"],
              joint_range=(-1.6, 0.6), armature=0.02, **gains["hip"]),
         Link(f"shin_{side}", f"thigh_{side}", knee, ankle, 0.035, masses["shin"],
              joint_range=(0.0, 2.4), armature=0.01, **gains["knee"]),
         Link(f"foot_{side}", f"shin_{side}", ankle, toe, 0.045, masses["foot"],
-             joint_range=(-0.8, 0.8), armature=0.005, ground_contact_allowed=True,
+             joint_range=(-0.8, 0.8), armature=0.02, ground_contact_allowed=True,
              **gains["ankle"]),
     ]
 
@@ -39,10 +41,12 @@ def _leg(side: str, masses: dict, gains: dict) -> list[Link]:
 def walker() -> Creature:
     """The paper's Figure 3: torso, two thighs, shins and feet; 6 actuators; about 70 kg."""
     masses = {"torso": 40.0, "thigh": 8.0, "shin": 4.0, "foot": 1.0}
+    # Open loop, the standing walker is an inverted pendulum on its ankles: the ankles must be
+    # stiffer than its gravity torque per radian (m g h, about 650 N m / rad) to stand at all.
     gains = {
-        "hip": {"kp": 600.0, "kd": 30.0, "torque_limit": 300.0},
-        "knee": {"kp": 500.0, "kd": 25.0, "torque_limit": 250.0},
-        "ankle": {"kp": 200.0, "kd": 10.0, "torque_limit": 120.0},
+        "hip": {"kp": 800.0, "kd": 40.0, "torque_limit": 300.0},
+        "knee": {"kp": 900.0, "kd": 40.0, "torque_limit": 300.0},
+        "ankle": {"kp": 1000.0, "kd": 30.0, "torque_limit": 250.0},
     }
     torso = Link("torso", None, (0.0, 0.95), (0.0, 1.55), 0.10, masses["torso"])
     return Creature(

@@ -249,9 +249,14 @@ class ParameterSpace:
     def clip(self, vector: np.ndarray) -> np.ndarray:
         return np.clip(vector, self.lower, self.upper)
 
-    def sample(self, rng: np.random.Generator, count: int, *, poses_only: bool = True) -> np.ndarray:
-        """Random controllers: angles uniform in their ranges; durations kept as given."""
-        draws = rng.uniform(self.lower, self.upper, size=(count, len(self)))
+    def sample(self, rng: np.random.Generator, count: int, *, poses_only: bool = True,
+               spread: float = 1.0) -> np.ndarray:
+        """Random controllers: angles uniform in their ranges, or in the fraction ``spread``
+        of each range around the rest pose (0); durations kept as given."""
+        centre = np.clip(0.0, self.lower, self.upper)
+        lower = centre + spread * (self.lower - centre)
+        upper = centre + spread * (self.upper - centre)
+        draws = rng.uniform(lower, upper, size=(count, len(self)))
         if poses_only:
             is_time = np.array([n.startswith("time[") for n in self.names], dtype=bool)
             draws[:, is_time] = self.value[is_time]

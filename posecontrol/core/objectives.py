@@ -1,9 +1,10 @@
 """Objectives: what makes one motion better than another. Higher scores are better.
 
 Each measure works on a whole batch of ``Trials`` at once and returns one finite number per
-trial. A trial that fell is scored on its progress up to the fall, minus a penalty that
-shrinks the longer it stayed up, so that search still sees partial progress when (as with
-the paper's random starts) nearly every early trial falls.
+trial. A trial that fell is scored on its progress up to the fall, weighted by the fraction
+of the trial it stayed up, minus a penalty that shrinks the longer it stayed up, so that
+search still sees partial progress when (as with the paper's random starts) nearly every
+early trial falls.
 """
 
 from __future__ import annotations
@@ -107,9 +108,10 @@ class Objective:
             until = progress_frame(trials)
             value = self.measure(trials, allowed, until)
             survived = until / max(1, trials.qpos.shape[1] - 1)
-            value = np.where(
-                trials.fell, value - self.fall_penalty * (2.0 - survived), value
-            )
+            # Progress before a fall counts in proportion to the time stood, so that a lunge
+            # that falls early never outranks staying up longer.
+            fallen = value - np.abs(value) * (1.0 - survived) - self.fall_penalty * (2.0 - survived)
+            value = np.where(trials.fell, fallen, value)
         else:
             value = self.measure(trials, allowed)
         value = value - self.energy_weight * trials.energy / 1000.0

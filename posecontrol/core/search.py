@@ -32,6 +32,7 @@ class SearchSettings:
     temperature: float | None = None  # initial annealing temperature (score units); None: auto
     cooling: float = 1.0e-3  # final temperature as a fraction of the initial one
     seed: int = 0
+    random_spread: float = 1.0  # random poses span this fraction of each joint range about rest
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -39,6 +40,8 @@ class SearchSettings:
         for name in ("random_trials", "local_trials"):
             if getattr(self, name) < 0:
                 raise ValueError(f"search {name} must not be negative")
+        if not 0.0 < self.random_spread <= 1.0:
+            raise ValueError("search random_spread must be in (0, 1]")
         if self.keep < 1 or self.batch < 1:
             raise ValueError("search keep and batch must be at least 1")
 
@@ -140,12 +143,14 @@ def synthesize(space: ParameterSpace, evaluate: Evaluate, settings: SearchSettin
     batches, and the best controller so far is returned either way.
     """
     rng = np.random.default_rng(settings.seed)
-    total = settings.random_trials + settings.local_trials + (start is not None)
+    # The start takes the place of one random controller (or is the only one tested).
+    random_count = max(0, settings.random_trials - (start is not None))
+    total = random_count + settings.local_trials + (start is not None)
     book = _Bookkeeper(total, progress, cancel, archive_size)
 
     # Phase 1: generate-and-test.
     pool: list[Candidate] = []
-    draws = space.sample(rng, settings.random_trials)
+    draws = space.sample(rng, random_count, spread=settings.random_spread)
     if start is not None:
         draws = np.vstack([space.clip(np.asarray(start, dtype=float))[None, :], draws])
     for lo in range(0, len(draws), EVAL_CHUNK):

@@ -177,15 +177,17 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
     if trials is not None:
         settings = scale_budget(settings, trials)
 
-    base_result, graph, start_vector = None, recipe.graph, None
+    base_result, graph = None, recipe.graph
     if recipe.base is not None:
         base_result = run_recipe(recipe.base, threads=threads, cancel=cancel)
         graph = rebase(recipe, base_result.controller.graph)
     problem = Problem(recipe.creature, graph, recipe.objective, recipe.horizon, recipe.start,
                       threads=threads)
     try:
-        if recipe.base is not None or settings.random_trials == 0:
-            start_vector = problem.space.value
+        # The graph as given (the base's controller, or the recipe's poses, by default the
+        # rest pose) competes with the random controllers: a creature that can stand has
+        # a safe place for modify-and-test to climb from when every random start falls.
+        start_vector = problem.space.value
         check = (lambda x: problem.robustness(x)["passed"]) if recipe.validate_gait else None
         base_cancelled = base_result is not None and base_result.search.cancelled
         if base_cancelled:
@@ -243,7 +245,8 @@ def scale_budget(settings: SearchSettings, trials: int) -> SearchSettings:
     if trials < 1 or total == 0:
         raise ValueError(f"--trials must be a positive number, got {trials}")
     random = round(trials * settings.random_trials / total)
-    if settings.random_trials:
-        random = max(1, random)
+    # Synthesis always tests the given graph first: as one of the random trials, or (with
+    # none) as one trial more.
+    random = max(1, random)
     keep = max(1, min(settings.keep, random or settings.keep))
     return replace(settings, random_trials=random, local_trials=trials - random, keep=keep)

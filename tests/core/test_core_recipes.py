@@ -38,6 +38,7 @@ PARAMETERIZED = [p for p, k in KINDS.items() if k == "parameterized"]
 PAPER_RECIPES = ("walker_walk", "cheetah_bound", "luxo_hop", "luxo_leap", "luxo_stop",
                  "luxo_recover_front", "luxo_recover_back", "walker_recover")
 TRIALS = 60  # per recipe (a derived recipe's base runs at its own budget)
+DERIVED_TRIALS = 120
 
 
 def test_the_papers_experiments_are_bundled():
@@ -77,11 +78,14 @@ def test_recipe_loads(path):
 @pytest.mark.parametrize("path", RECIPES, ids=[p.stem for p in RECIPES])
 def test_search_improves_on_the_random_start(path):
     recipe = recipes.load(path)
-    result = run_recipe(recipe, trials=TRIALS, threads=2)
+    # A derived recipe starts at its base's optimum, where every single step is worse:
+    # annealing needs a few more steps to climb out of it than a random start does.
+    budget = DERIVED_TRIALS if recipe.base is not None else TRIALS
+    result = run_recipe(recipe, trials=budget, threads=2)
     s = result.search
-    # The budget covers both phases; a derived recipe also scores its starting controller.
+    # --trials is the whole budget, both phases, the starting controller included.
     assert s.trials == s.phase_trials["generate"] + s.phase_trials["modify"]
-    assert s.trials == TRIALS + (recipe.base is not None and recipe.search.random_trials == 0)
+    assert s.trials == budget
     assert s.phase_trials["modify"] > 0
     # The search ends better than it started: standing where the start fell, or scoring more.
     assert better(s.best, s.start), (s.best, s.start)

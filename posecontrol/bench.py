@@ -1,0 +1,110 @@
+"""``make bench``: throughput and synthesis wall times, measured side by side in one run.
+
+Prints one line per measurement and a JSON object with all of them on the last line.
+Targets (issue 2): engine / raw rollout >= 0.9; paper-scale gait synthesis (100 + 400
+trials x 5 s) <= 5 s; the Luxo leap <= 2 s (the paper: about an hour).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from .core import recipes
+from .core.creature import build_model
+from .core.creatures import walker
+from .core.graph import cyclic
+from .core.synthesis import run_recipe
+from .core.trials import Simulator, default_threads
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+REPEATS = 5
+
+
+def _best_of_interleaved(*fns, repeats=REPEATS) -> list[float]:
+    """Best wall time of each function, alternating them so that load from elsewhere on the
+    machine and warm-up hit all of them alike."""
+    best = [np.inf] * len(fns)
+    for _ in range(repeats):
+        for i, fn in enumerate(fns):
+            t = time.perf_counter()
+            fn()
+            best[i] = min(best[i], time.perf_counter() - t)
+    return best
+
+
+def throughput(threads: int) -> dict:
+    """100 random walker controllers x 5 s: the engine (rollout + trial analysis) against a
+    bare ``mujoco.rollout`` call on the same model, initial state and controls."""
+    creature = walker()
+    cm = build_model(creature)
+    graph = cyclic(creature.joint_names, "ABCD", 1.2)
+    space = graph.parameter_space(creature.joint_ranges)
+    vectors = space.sample(np.random.default_rng(0), 100)
+    sim = Simulator(cm, threads=threads)
+    ctrl = sim.controls([graph.with_vector(space, x) for x in vectors], 5.0)
+    init = sim.initial_state[None, :]
+    with rollout.Rollout(nthread=threads if threads > 1 else 0) as pool:
+        datas = [mujoco.MjData(cm.model) for _ in range(threads)]
+        raw, engine = _best_of_interleaved(
+            lambda: pool.rollout([cm.model], datas, init, ctrl), lambda: sim.run(ctrl))
+    sim.close()
+    steps = ctrl.shape[0] * ctrl.shape[1]
+    return {
+        "trials": ctrl.shape[0],
+        "steps": steps,
+        "raw_rollout_s": round(raw, 4),
+        "engine_s": round(engine, 4),
+        "engine_vs_raw": round(raw / engine, 3),
+        "engine_us_per_step": round(1e6 * engine / steps, 3),
+        "sim_s_per_wall_s": round(ctrl.shape[0] * 5.0 / engine, 1),
+    }
+
+
+def synthesis_wall(name: str, threads: int) -> dict:
+    recipe = recipes.load(EXAMPLES / f"{name}.toml")
+    result = run_recipe(recipe, threads=threads)
+    s = result.summary
+    out = {"wall_s": s["wall_s"], "trials": s["trials"], "score": round(s["score"], 4),
+           "distance_m": s["distance_m"], "fell": s["fell"]}
+    if "robustness" in s:
+        out["robust"] = s["robustness"]["passed"]
+    if result.base is not None:
+        out["base_wall_s"] = result.base.summary["wall_s"]
+        out["own_wall_s"] = round(s["wall_s"] - result.base.summary["wall_s"], 3)
+    return out
+
+
+def main() -> int:
+    threads = default_threads()
+    report = {"threads": threads, "timestep_s": walker().timestep}
+    print(f"threads {threads}, timestep {report['timestep_s']} s", file=sys.stderr)
+    report["throughput"] = tp = throughput(threads)
+    print(f"throughput: engine {tp['engine_s']} s vs raw rollout {tp['raw_rollout_s']} s for "
+          f"{tp['trials']} x 5 s walker trials: ratio {tp['engine_vs_raw']} (target >= 0.9), "
+          f"{tp['sim_s_per_wall_s']} simulated s per wall s")
+    for name, target in (("walker_walk", 5.0), ("cheetah_bound", 5.0), ("luxo_leap", 2.0)):
+        report[name] = r = synthesis_wall(name, threads)
+        own = r.get("own_wall_s", r["wall_s"])
+        print(f"{name}: {own} s for its own {r['trials']} trials (target <= {target} s)"
+              + (f", plus {r['base_wall_s']} s for its base recipe" if "base_wall_s" in r else "")
+              + f"; score {r['score']}, fell {r['fell']}"
+              + (f", robust {r['robust']}" if "robust" in r else ""))
+    try:
+        from .core import bench_param
+    except ImportError:
+        bench_param = None
+    if bench_param is not None and hasattr(bench_param, "main_report"):
+        report["parameterization"] = bench_param.main_report()
+    print(json.dumps(report))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
