@@ -55,6 +55,19 @@ def stop_distance(trials: Trials, until: np.ndarray | None = None) -> np.ndarray
     return x_max + (x_max - _frame_values(x, end))
 
 
+def foot_slide(trials: Trials, allowed: np.ndarray, until: np.ndarray | None = None):
+    """Horizontal travel (m) of the links allowed on the ground while they touch it, summed
+    over those links: zero for feet that are planted, the whole distance for a shuffle."""
+    mid_x = trials.endpoints[..., 0][:, :, allowed].mean(axis=-1)  # (nbatch, nframe, nfeet)
+    on_ground = trials.touching[:, :, allowed]
+    planted = on_ground[:, 1:] & on_ground[:, :-1]
+    travel = np.where(planted, np.abs(np.diff(mid_x, axis=1)), 0.0)
+    if until is not None:
+        frames = np.arange(travel.shape[1])
+        travel = np.where((frames[None, :] < until[:, None])[..., None], travel, 0.0)
+    return travel.sum(axis=(1, 2))
+
+
 def base_centre(trials: Trials, allowed: np.ndarray) -> np.ndarray:
     """(nbatch, nframe, 3): mean of the end points of the links allowed on the ground."""
     return trials.endpoints[:, :, allowed].mean(axis=(2, 3))
@@ -72,6 +85,7 @@ def uprightness(trials: Trials, allowed: np.ndarray) -> np.ndarray:
 class Objective:
     kind: str = "distance"
     energy_weight: float = 0.0  # score units per kJ of actuator work
+    slide_weight: float = 0.0  # score units per m of feet sliding on the ground
     falls: str = "penalize"  # penalize | reject (local search never accepts a fall) | ignore
     fall_penalty: float = 1.0  # score units for falling at once; less the longer it stood
 
@@ -80,8 +94,9 @@ class Objective:
             raise ValueError(f"objective kind must be one of {KINDS}, got {self.kind!r}")
         if self.falls not in FALL_RULES:
             raise ValueError(f"objective falls must be one of {FALL_RULES}, got {self.falls!r}")
-        if self.fall_penalty < 0 or self.energy_weight < 0:
-            raise ValueError("objective fall_penalty and energy_weight must not be negative")
+        if self.fall_penalty < 0 or self.energy_weight < 0 or self.slide_weight < 0:
+            raise ValueError(
+                "objective fall_penalty, energy_weight and slide_weight must not be negative")
 
     @property
     def counts_falls(self) -> bool:
@@ -104,8 +119,8 @@ class Objective:
         return np.where(window, angle, 0.0).sum(axis=1) / window.sum(axis=1)
 
     def score(self, trials: Trials, allowed: np.ndarray) -> np.ndarray:
+        until = progress_frame(trials) if self.counts_falls else None
         if self.counts_falls:
-            until = progress_frame(trials)
             value = self.measure(trials, allowed, until)
             survived = until / max(1, trials.qpos.shape[1] - 1)
             # Progress before a fall counts in proportion to the time stood, so that a lunge
@@ -115,9 +130,11 @@ class Objective:
         else:
             value = self.measure(trials, allowed)
         value = value - self.energy_weight * trials.energy / 1000.0
+        if self.slide_weight:
+            value = value - self.slide_weight * foot_slide(trials, allowed, until)
         value = np.where(trials.diverged | ~np.isfinite(value), DIVERGED_SCORE, value)
         return value
 
     def to_dict(self) -> dict:
         return {"kind": self.kind, "energy_weight": self.energy_weight, "falls": self.falls,
-                "fall_penalty": self.fall_penalty}
+                "fall_penalty": self.fall_penalty, "slide_weight": self.slide_weight}

@@ -209,3 +209,17 @@ def test_bad_objectives_are_refused():
         Objective("distance", falls="sometimes")
     with pytest.raises(ValueError):
         Objective("distance", fall_penalty=-1.0)
+
+
+def test_foot_slide_counts_travel_on_the_ground_only():
+    from posecontrol.core.objectives import foot_slide
+
+    # Base 0 slides 0.4 m along the ground; base 1 moves as far but in the air; base 2 stays.
+    moves = np.stack([steady(0.2), steady(0.2), steady(0.0)])
+    trials = make_trials(moves, base_x=moves)
+    trials.touching[0, :, 0] = True
+    trials.touching[2, :, 0] = True
+    np.testing.assert_allclose(foot_slide(trials, ALLOWED), [0.4, 0.0, 0.0], atol=1e-9)
+    sliding = Objective("distance", slide_weight=0.5).score(trials, ALLOWED)
+    plain = Objective("distance").score(trials, ALLOWED)
+    np.testing.assert_allclose(plain - sliding, [0.2, 0.0, 0.0], atol=1e-9)
