@@ -96,12 +96,11 @@ def main() -> int:
               + (f", plus {r['base_wall_s']} s for its base recipe" if "base_wall_s" in r else "")
               + f"; score {r['score']}, fell {r['fell']}"
               + (f", robust {r['robust']}" if "robust" in r else ""))
-    try:
-        from .core import bench_param
-    except ImportError:
-        bench_param = None
-    if bench_param is not None and hasattr(bench_param, "main_report"):
-        report["parameterization"] = bench_param.main_report()
+    from .core.bench_param import bench_blend_resimulate
+
+    report["blend_resimulate"] = b = bench_blend_resimulate()
+    print("slider -> blend -> re-simulated 5-s walker clip: "
+          + ", ".join(f"{k} {v}" for k, v in b.items() if k.endswith("ms")) + " (target <= 100 ms)")
     print(json.dumps(report))
     return 0
 

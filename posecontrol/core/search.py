@@ -137,8 +137,8 @@ def synthesize(space: ParameterSpace, evaluate: Evaluate, settings: SearchSettin
     """Generate-and-test from random controllers (plus ``start``), then modify-and-test.
 
     ``check`` (optional) is a stricter test than the score, such as robustness of a gait:
-    once the local search holds a controller that passes it, it only moves to controllers
-    that pass it too, and the best one that passed is returned.
+    each controller that would be the best so far is checked, and the best one that passed
+    is returned.
     ``cancel`` is anything with ``is_set()`` (a ``threading.Event``); it is checked between
     batches, and the best controller so far is returned either way.
     """
@@ -208,14 +208,9 @@ def _anneal(space, evaluate, settings, rng, origin, kept, book, reject_falls, ch
     per_step = settings.proposals_per_step
     steps = math.ceil(settings.local_trials / per_step)
     t0 = _temperature(settings, kept)
-    current, current_valid = origin, False
-    if check is not None:
-        # Start from the best kept controller that already passes, when there is one.
-        for cand in [c for c in kept if not c.fell]:
-            if check(cand.vector):
-                current, current_valid = cand, True
-                book.validated(cand)
-                break
+    current = origin
+    if check is not None and not origin.fell and check(origin.vector):
+        book.validated(origin)
     done = 0
     for step in range(steps):
         if book.cancelled():
@@ -237,15 +232,13 @@ def _anneal(space, evaluate, settings, rng, origin, kept, book, reject_falls, ch
             accept = draw < math.exp((pick.score - current.score) / temperature)
         else:
             accept = False
-        if accept and check is not None:
-            passed = not pick.fell and check(pick.vector)
-            if current_valid and not passed:
-                continue
-            current_valid = passed
-            if passed:
-                book.validated(pick)
         if accept:
             current = pick
+            # Only a controller that would be the best so far is worth checking.
+            if check is not None and not pick.fell and (
+                    book.best_valid is None or better(pick, book.best_valid)):
+                if check(pick.vector):
+                    book.validated(pick)
 
 
 def _cma(space, evaluate, settings, rng, origin, kept, book, reject_falls, check):
