@@ -1,0 +1,82 @@
+"""Run every synthesis recipe in examples/ and write the README's results table.
+
+Usage: python tools/results_table.py README.md   (``make results``)
+
+The table sits between the README's ``<!-- results:start -->`` and ``<!-- results:end -->``
+markers; everything in it is measured by this run on this machine.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from posecontrol.core import recipes  # noqa: E402
+from posecontrol.core.synthesis import run_recipe  # noqa: E402
+
+START, END = "<!-- results:start -->", "<!-- results:end -->"
+
+
+def synthesis_recipes() -> list[Path]:
+    """Recipes that synthesize (parameterization files have a [parameterized] table)."""
+    paths = []
+    for path in sorted((ROOT / "examples").glob("*.toml")):
+        with path.open("rb") as f:
+            if "parameterized" not in tomllib.load(f):
+                paths.append(path)
+    return paths
+
+
+def row(path: Path) -> str:
+    result = run_recipe(recipes.load(path))
+    s = result.summary
+    checks = s.get("robustness")
+    robust = "-" if checks is None else ("yes" if checks["passed"] else
+                                         f"no ({checks['half_step_distance_change']:.0%})")
+    own = s["wall_s"] - (result.base.summary["wall_s"] if result.base else 0.0)
+    print(f"{s['recipe']}: {s}", file=sys.stderr)
+    return (f"| {s['recipe']} | {s['creature']} | {s['score']:.3f} | {s['distance_m']:.2f} | "
+            f"{s['speed_mps']:.2f} | {'yes' if s['fell'] else 'no'} | {robust} | "
+            f"{s['trials']} | {own:.1f} |")
+
+
+def table() -> str:
+    rows = [row(p) for p in synthesis_recipes()]
+    when = time.strftime("%Y-%m-%d")
+    return "\n".join([
+        f"Measured by `make results` on {when}: {os.cpu_count()} cores, Python "
+        f"{platform.python_version()}, default seeds and budgets. *fell*: the chosen controller "
+        "fell within the horizon (recovery recipes start fallen, so it always reads yes there); "
+        "*robust*: upright for twice the horizon and within 10 % distance at half the timestep "
+        "(gaits only; in brackets the distance change when not). Wall time excludes a derived "
+        "recipe's base synthesis.",
+        "",
+        "| recipe | creature | score | distance (m) | speed (m/s) | fell | robust | trials "
+        "| wall (s) |",
+        "|---|---|---|---|---|---|---|---|---|",
+        *rows,
+    ])
+
+
+def main(argv: list[str]) -> int:
+    readme = Path(argv[1]) if len(argv) > 1 else ROOT / "README.md"
+    text = readme.read_text()
+    if START not in text or END not in text:
+        print(f"{readme}: no {START} ... {END} markers to fill", file=sys.stderr)
+        return 1
+    head, rest = text.split(START, 1)
+    _, tail = rest.split(END, 1)
+    readme.write_text(f"{head}{START}\n{table()}\n{END}{tail}")
+    print(f"wrote the results table to {readme}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))
