@@ -137,8 +137,8 @@ def synthesize(space: ParameterSpace, evaluate: Evaluate, settings: SearchSettin
     """Generate-and-test from random controllers (plus ``start``), then modify-and-test.
 
     ``check`` (optional) is a stricter test than the score, such as robustness of a gait:
-    each controller that would be the best so far is checked, and the best one that passed
-    is returned.
+    once the local search holds a controller that passes it, it only moves to controllers
+    that pass it too, and the best one that passed is returned.
     ``cancel`` is anything with ``is_set()`` (a ``threading.Event``); it is checked between
     batches, and the best controller so far is returned either way.
     """
@@ -208,8 +208,9 @@ def _anneal(space, evaluate, settings, rng, origin, kept, book, reject_falls, ch
     per_step = settings.proposals_per_step
     steps = math.ceil(settings.local_trials / per_step)
     t0 = _temperature(settings, kept)
-    current = origin
+    current, current_valid = origin, False
     if check is not None and not origin.fell and check(origin.vector):
+        current_valid = True
         book.validated(origin)
     done = 0
     for step in range(steps):
@@ -232,13 +233,17 @@ def _anneal(space, evaluate, settings, rng, origin, kept, book, reject_falls, ch
             accept = draw < math.exp((pick.score - current.score) / temperature)
         else:
             accept = False
+        if accept and check is not None:
+            # Once the search holds a controller that passes, it moves only to others that
+            # pass too, so it climbs within the robust region instead of leaving it.
+            passed = not pick.fell and check(pick.vector)
+            if current_valid and not passed:
+                continue
+            current_valid = passed
+            if passed:
+                book.validated(pick)
         if accept:
             current = pick
-            # Only a controller that would be the best so far is worth checking.
-            if check is not None and not pick.fell and (
-                    book.best_valid is None or better(pick, book.best_valid)):
-                if check(pick.vector):
-                    book.validated(pick)
 
 
 def _cma(space, evaluate, settings, rng, origin, kept, book, reject_falls, check):
