@@ -24,9 +24,11 @@ $(VENV311)/.installed: requirements.txt requirements-blender45.txt
 	$(PYTHON311) -m pip install -q -r requirements.txt -r requirements-blender45.txt
 	touch $@
 
+# Synthesize the bundled walker's gait, bake it into a Blender scene, render the clip.
 demo: venv
-	$(PYTHON) -m posecontrol run examples/walker_walk.toml --out $(DEMO_OUT) --filmstrip
-	@echo "results are in $(DEMO_OUT)/"
+	$(PYTHON) -m posecontrol run examples/walker_walk.toml --out $(DEMO_OUT) --filmstrip --render
+	@echo "results are in $(DEMO_OUT)/: summary.json, controller.json, filmstrip.png, score.png,"
+	@echo "scene.blend (open it in Blender 4.5+), clip.mp4, strobe.png and frames/"
 
 test: venv venv311
 	$(PYTHON) -m pytest -q tests
