@@ -40,8 +40,9 @@ def _best_of_interleaved(*fns, repeats=REPEATS) -> list[float]:
 
 
 def throughput(threads: int) -> dict:
-    """100 random walker controllers x 5 s: the engine (rollout + trial analysis) against a
-    bare ``mujoco.rollout`` call on the same model, initial state and controls."""
+    """100 random walker controllers x 5 s: the engine as search uses it (rollout + trial
+    analysis, scratch buffers) against a bare ``mujoco.rollout`` call on the same model,
+    initial state and controls."""
     creature = walker()
     cm = build_model(creature)
     graph = cyclic(creature.joint_names, "ABCD", 1.2)
@@ -53,7 +54,8 @@ def throughput(threads: int) -> dict:
     with rollout.Rollout(nthread=threads if threads > 1 else 0) as pool:
         datas = [mujoco.MjData(cm.model) for _ in range(threads)]
         raw, engine = _best_of_interleaved(
-            lambda: pool.rollout([cm.model], datas, init, ctrl), lambda: sim.run(ctrl))
+            lambda: pool.rollout([cm.model], datas, init, ctrl),
+            lambda: sim.run(ctrl, scratch=True))
     sim.close()
     steps = ctrl.shape[0] * ctrl.shape[1]
     return {

@@ -104,7 +104,8 @@ class Problem:
         return self.objective.score(trials, self.cm.ground_allowed)
 
     def evaluate(self, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        trials = self.simulate(vectors)
+        ctrl = self.simulator.controls(self.graphs(vectors), self.horizon)
+        trials = self.simulator.run(ctrl, scratch=True)
         fell = trials.fell if self.objective.counts_falls else trials.diverged
         return self.scores(trials), fell
 

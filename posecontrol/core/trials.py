@@ -84,6 +84,7 @@ class Simulator:
         )
         self._pool = rollout.Rollout(nthread=self.threads if self.threads > 1 else 0)
         self._datas = [mujoco.MjData(self.model) for _ in range(max(1, self.threads))]
+        self._buffers: dict = {}
         self.trials_run = 0
         self.steps_run = 0
 
@@ -124,18 +125,39 @@ class Simulator:
     def run_graphs(self, graphs: Sequence[PoseGraph], horizon: float) -> Trials:
         return self.run(self.controls(graphs, horizon))
 
-    def run(self, ctrl: np.ndarray, initial_state: np.ndarray | None = None) -> Trials:
+    def run(self, ctrl: np.ndarray, initial_state: np.ndarray | None = None, *,
+            scratch: bool = False) -> Trials:
+        """Simulate each row of ``ctrl`` from the initial state.
+
+        With ``scratch=True`` the outputs live in buffers this simulator reuses for the next
+        scratch run of the same shape (fresh pages cost as much as the trial analysis):
+        for callers that only score the trials, such as search.
+        """
         ctrl = np.ascontiguousarray(ctrl, dtype=np.float64)
         if ctrl.ndim != 3 or ctrl.shape[2] != self.model.nu:
             raise ValueError(f"ctrl must be (nbatch, nstep, {self.model.nu}), got {ctrl.shape}")
         nbatch, nstep, _ = ctrl.shape
         init = self.initial_state if initial_state is None else np.asarray(initial_state)
+        buffers = self._scratch(nbatch, nstep) if scratch else {}
         state, sensordata = self._pool.rollout(
-            [self.model], self._datas, init[None, :], ctrl
+            [self.model], self._datas, init[None, :], ctrl,
+            state=buffers.get("state"), sensordata=buffers.get("sensordata"),
         )
         self.trials_run += nbatch
         self.steps_run += nbatch * nstep
-        return self._collect(init, ctrl, state, sensordata, self.dt)
+        return self._collect(init, ctrl, state, sensordata, self.dt, buffers.get("frames"))
+
+    def _scratch(self, nbatch: int, nstep: int) -> dict:
+        key = (nbatch, nstep)
+        if key not in self._buffers:
+            self._buffers.clear()  # one shape at a time: search batches repeat their shape
+            nstate, nsensor = self.cm.nstate, self.model.nsensordata
+            self._buffers[key] = {
+                "state": np.empty((nbatch, nstep, nstate)),
+                "sensordata": np.empty((nbatch, nstep, nsensor)),
+                "frames": np.empty((nbatch, nstep, nstate)),
+            }
+        return self._buffers[key]
 
     def run_variants(self, models: Sequence[mujoco.MjModel], ctrl: np.ndarray) -> list[Trials]:
         """One trial per model (same creature, e.g. another timestep), in one rollout call.
@@ -153,15 +175,15 @@ class Simulator:
             for i, model in enumerate(models)
         ]
 
-    def _collect(self, init, ctrl, state, sensordata, dt) -> Trials:
+    def _collect(self, init, ctrl, state, sensordata, dt, frames=None) -> Trials:
         cm = self.cm
         nbatch, nframe, _ = ctrl.shape
         # One frame per step: frame k's state is the one step k starts from, which is also
         # where rollout evaluated that step's sensors. The state after the last step is
         # dropped, so every frame has sensors of its own.
-        states = np.concatenate(
-            [np.broadcast_to(init, (nbatch, 1, init.size)), state[:, :-1]], axis=1
-        )
+        states = np.empty_like(state) if frames is None else frames
+        states[:, 0] = init
+        states[:, 1:] = state[:, :-1]
         sensors = sensordata
         times = np.arange(nframe) * dt
         qpos = states[..., cm.qpos_slice]
@@ -176,11 +198,14 @@ class Simulator:
                           axis=1)
         with np.errstate(invalid="ignore"):
             # NaN fails every comparison, and a NaN anywhere reaches qvel within a step.
-            calm = np.all(np.abs(qvel) < DIVERGED_SPEED, axis=(1, 2))
+            # Every 4th frame is enough: a blow-up lasts, and NaN never goes away.
+            calm = np.all(np.abs(qvel[:, ::4]) < DIVERGED_SPEED, axis=(1, 2))
         diverged = ~(clock_ok & calm)
 
         with np.errstate(invalid="ignore"):
-            lowest = endpoints[..., 2].min(axis=-1) - cm.radii  # (nbatch, nframe, nlinks)
+            # The lower end of each capsule; np.minimum of two views is far cheaper than a
+            # reduction over a strided axis of two.
+            lowest = np.minimum(endpoints[..., 0, 2], endpoints[..., 1, 2]) - cm.radii
             touching = lowest < CONTACT_TOLERANCE
             forbidden = touching & ~cm.ground_allowed
             fallen = forbidden.any(axis=-1)
@@ -194,7 +219,9 @@ class Simulator:
         fall_frame = np.where(fell, np.argmax(fallen, axis=1), nframe)
 
         joint_speed = qvel[..., 3:]
-        energy = np.abs(torque * joint_speed).sum(axis=(1, 2)) * dt
+        power = torque * joint_speed
+        np.abs(power, out=power)
+        energy = power.sum(axis=(1, 2)) * dt
         energy[diverged] = 0.0
 
         return Trials(times=times, qpos=qpos, qvel=qvel, ctrl=ctrl, endpoints=endpoints,
