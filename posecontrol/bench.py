@@ -83,6 +83,37 @@ def synthesis_wall(name: str, threads: int) -> dict:
     return out
 
 
+METHODS = {  # label: search settings overrides
+    "anneal, batch 4": {"method": "anneal"},
+    "greedy, batch 4": {"method": "greedy"},
+    "cma-es": {"method": "cma"},
+    "paper (anneal, one at a time)": {"method": "anneal", "paper_exact": True},
+}
+COMPARE_SEEDS = (1, 2, 3)
+
+
+def compare_methods(name: str, threads: int) -> dict:
+    """The local phase's methods on one recipe, over a few seeds: mean best score, how many
+    results pass the gait checks, and mean wall time."""
+    from dataclasses import replace
+
+    recipe = recipes.load(EXAMPLES / f"{name}.toml")
+    out = {}
+    for label, overrides in METHODS.items():
+        scores, robust, walls = [], 0, []
+        for seed in COMPARE_SEEDS:
+            variant = replace(recipe, search=replace(recipe.search, seed=seed, **overrides))
+            s = run_recipe(variant, threads=threads).summary
+            scores.append(s["score"])
+            robust += bool(s.get("robustness", {}).get("passed", False))
+            walls.append(s["wall_s"])
+        out[label] = {"mean_score": round(float(np.mean(scores)), 4),
+                      "scores": [round(v, 4) for v in scores],
+                      "robust": f"{robust}/{len(COMPARE_SEEDS)}",
+                      "mean_wall_s": round(float(np.mean(walls)), 2)}
+    return out
+
+
 def main() -> int:
     threads = default_threads()
     report = {"threads": threads, "timestep_s": walker().timestep}
@@ -98,6 +129,13 @@ def main() -> int:
               + (f", plus {r['base_wall_s']} s for its base recipe" if "base_wall_s" in r else "")
               + f"; score {r['score']}, fell {r['fell']}"
               + (f", robust {r['robust']}" if "robust" in r else ""))
+    for name in ("luxo_hop", "cheetah_bound"):
+        report[f"methods_{name}"] = table = compare_methods(name, threads)
+        for label, r in table.items():
+            print(f"{name} with {label}: mean score {r['mean_score']} over seeds "
+                  f"{list(COMPARE_SEEDS)} {r['scores']}, robust {r['robust']}, "
+                  f"{r['mean_wall_s']} s each")
+
     from .core.bench_param import bench_blend_resimulate
 
     report["blend_resimulate"] = b = bench_blend_resimulate()
