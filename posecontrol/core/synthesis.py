@@ -89,6 +89,7 @@ class Problem:
         init = self.cm.initial_state(start.joint_vector(creature), start.pitch)
         self.simulator = Simulator(self.cm, threads=threads, initial_state=init)
         self._fine = None
+        self._checked: dict[bytes, dict] = {}  # the search's checks, reused for the summary
         self.checks_run = 0
 
     def close(self) -> None:
@@ -112,6 +113,12 @@ class Problem:
     def robustness(self, vector: np.ndarray) -> dict:
         """Gait checks in one rollout call: upright for twice the horizon, and at half the
         timestep still upright with a distance within ``HALF_STEP_TOLERANCE``."""
+        key = np.asarray(vector, dtype=float).tobytes()
+        if key not in self._checked:
+            self._checked[key] = self._robustness(vector)
+        return self._checked[key]
+
+    def _robustness(self, vector: np.ndarray) -> dict:
         if self._fine is None:
             self._fine = build_model(self.creature, self.cm.model.opt.timestep / 2).model
         graph = self.graphs(vector)
@@ -180,7 +187,7 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
 
     base_result, graph = None, recipe.graph
     if recipe.base is not None:
-        base_result = run_recipe(recipe.base, threads=threads, cancel=cancel)
+        base_result = run_recipe(recipe.base, threads=threads, progress=progress, cancel=cancel)
         graph = rebase(recipe, base_result.controller.graph)
     problem = Problem(recipe.creature, graph, recipe.objective, recipe.horizon, recipe.start,
                       threads=threads)
@@ -235,9 +242,10 @@ def rebase(recipe: Recipe, base_graph: PoseGraph) -> PoseGraph:
     mod = [s.name for s in recipe.graph.states if s.modifiable]
     cycles = sum(1 for s in recipe.graph.states if s.name.startswith(base_graph.start + "@"))
     then = "cycle" if any(s.name == base_graph.start for s in recipe.graph.states) else "hold"
-    fixed_base = replace(base_graph, states=base_graph.states, arcs=tuple(
-        replace(a, nominal=None) for a in base_graph.arcs))
-    return unwind(fixed_base, cycles, mod, then=then)
+    # The base's synthesized durations become the "original" ones the derived search steps
+    # from (5 % of them) and bounds against.
+    synthesized = replace(base_graph, arcs=tuple(replace(a, nominal=None) for a in base_graph.arcs))
+    return unwind(synthesized, cycles, mod, then=then)
 
 
 def scale_budget(settings: SearchSettings, trials: int) -> SearchSettings:
@@ -245,9 +253,7 @@ def scale_budget(settings: SearchSettings, trials: int) -> SearchSettings:
     total = settings.random_trials + settings.local_trials
     if trials < 1 or total == 0:
         raise ValueError(f"--trials must be a positive number, got {trials}")
-    random = round(trials * settings.random_trials / total)
-    # Synthesis always tests the given graph first: as one of the random trials, or (with
-    # none) as one trial more.
-    random = max(1, random)
-    keep = max(1, min(settings.keep, random or settings.keep))
+    # Synthesis always tests the given graph first, as one of the generate-phase trials.
+    random = max(1, round(trials * settings.random_trials / total))
+    keep = min(settings.keep, random)
     return replace(settings, random_trials=random, local_trials=trials - random, keep=keep)
