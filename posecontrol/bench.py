@@ -74,7 +74,8 @@ def synthesis_wall(name: str, threads: int) -> dict:
     result = run_recipe(recipe, threads=threads)
     s = result.summary
     out = {"wall_s": s["wall_s"], "trials": s["trials"], "score": round(s["score"], 4),
-           "distance_m": s["distance_m"], "fell": s["fell"]}
+           "distance_m": s["distance_m"], "fell": s["fell"], "check_s": s["check_s"],
+           "check_trials": s["check_trials"]}
     if "robustness" in s:
         out["robust"] = s["robustness"]["passed"]
     if result.base is not None:
@@ -125,7 +126,8 @@ def main() -> int:
     for name, target in (("walker_walk", 5.0), ("cheetah_bound", 5.0), ("luxo_leap", 2.0)):
         report[name] = r = synthesis_wall(name, threads)
         own = r.get("own_wall_s", r["wall_s"])
-        print(f"{name}: {own} s for its own {r['trials']} trials (target <= {target} s)"
+        print(f"{name}: {own} s for its own {r['trials']} trials (target <= {target} s), of "
+              f"which {r['check_s']} s for {r['check_trials']} robustness-check trials"
               + (f", plus {r['base_wall_s']} s for its base recipe" if "base_wall_s" in r else "")
               + f"; score {r['score']}, fell {r['fell']}"
               + (f", robust {r['robust']}" if "robust" in r else ""))

@@ -91,6 +91,7 @@ class Problem:
         self._fine = None
         self._checked: dict[bytes, dict] = {}  # the search's checks, reused for the summary
         self.checks_run = 0
+        self.checks_s = 0.0
 
     def close(self) -> None:
         self.simulator.close()
@@ -115,7 +116,9 @@ class Problem:
         timestep still upright with a distance within ``HALF_STEP_TOLERANCE``."""
         key = np.asarray(vector, dtype=float).tobytes()
         if key not in self._checked:
+            started = time.perf_counter()
             self._checked[key] = self._robustness(vector)
+            self.checks_s += time.perf_counter() - started
         return self._checked[key]
 
     def _robustness(self, vector: np.ndarray) -> dict:
@@ -225,6 +228,7 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
             "cancelled": result.cancelled,
             "seed": settings.seed,
             "check_trials": problem.checks_run,
+            "check_s": round(problem.checks_s, 3),
             "threads": problem.simulator.threads,
             "timestep": float(problem.cm.model.opt.timestep),
             **({"robustness": checks} if checks is not None else {}),
