@@ -1,4 +1,5 @@
-"""Download the native MuJoCo wheels the extension bundles (never committed: wheels/ is ignored).
+"""Download the wheels the extension bundles (never committed: wheels/ is ignored): the native
+MuJoCo module per platform and Python, and pure-Python cma.
 
 MuJoCo 4.x ships its compiled module, and ``mujoco/__init__.py`` itself, in ``mujoco_core``;
 the ``mujoco`` wheel is pure Python and not needed inside Blender.
@@ -15,6 +16,7 @@ import sysconfig
 from pathlib import Path
 
 MUJOCO_VERSION = "4.0.1"  # keep in step with requirements.txt
+CMA_VERSION = "4.5.0"  # pure Python; the CMA-ES local search (numpy comes with Blender)
 PYTHONS = ("3.11", "3.13")  # Blender 4.5-5.0, Blender 5.1+
 PLATFORMS = ("manylinux_2_28_x86_64", "macosx_11_0_arm64", "win_amd64")
 
@@ -39,7 +41,14 @@ def fetch(dest: Path, pythons, platforms) -> list[Path]:
                  "--dest", str(dest), f"mujoco_core=={MUJOCO_VERSION}"],
                 check=True,
             )
-    return sorted(dest.glob(f"mujoco_core-{MUJOCO_VERSION}-*.whl"))
+    if not list(dest.glob(f"cma-{CMA_VERSION}-*.whl")):
+        subprocess.run(
+            [sys.executable, "-m", "pip", "download", "--quiet", "--no-deps",
+             "--only-binary=:all:", "--dest", str(dest), f"cma=={CMA_VERSION}"],
+            check=True,
+        )
+    return sorted([*dest.glob(f"mujoco_core-{MUJOCO_VERSION}-*.whl"),
+                   *dest.glob(f"cma-{CMA_VERSION}-*.whl")])
 
 
 def main(argv=None) -> int:

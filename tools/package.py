@@ -77,6 +77,7 @@ def main(argv=None) -> int:
         wheels = sorted((ROOT / "wheels").glob(f"mujoco_core-*-{tag}-*manylinux*.whl"))
     else:
         wheels = sorted((ROOT / "wheels").glob("mujoco_core-*.whl"))
+    wheels += sorted((ROOT / "wheels").glob(f"cma-{fetch_wheels.CMA_VERSION}-py3-none-any.whl"))
     dist = Path(args.dist)
     dist.mkdir(parents=True, exist_ok=True)
     source = stage(wheels, dist / "stage")
