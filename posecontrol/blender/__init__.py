@@ -6,7 +6,7 @@ argument hooks); ``register`` does. Modules register in order and unregister in 
 
 from __future__ import annotations
 
-_MODULES = ("props", "operators", "panels", "cli")
+_MODULES = ("props", "operators", "background", "variations", "design", "panels", "cli")
 
 
 def _modules():

@@ -139,6 +139,106 @@ class VIEW3D_PT_posecontrol_synthesize(_Tab, bpy.types.Panel):
             col.operator("posecontrol.rebake", icon="FILE_REFRESH")
 
 
+class VIEW3D_PT_posecontrol_variations(_Tab, bpy.types.Panel):
+    """Design through selection (Figure 11): a palette of similar variations and one slider
+    per member blending the creature's controller toward it."""
+
+    bl_label = "Variations"
+    bl_parent_id = "VIEW3D_PT_posecontrol"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        from .background import running
+
+        layout = self.layout
+        ob = context.active_object
+        d = ob.posecontrol.design
+        work = running(ob.name, "Variations")
+        col = layout.column(align=True)
+        row = col.row(align=True)
+        row.prop(d, "count")
+        row.prop(d, "seed")
+        row = col.row(align=True)
+        row.prop(d, "tolerance")
+        row.prop(d, "upright", text="Upright")
+        row = col.row(align=True)
+        row.prop(d, "directions_per_round")
+        row.prop(d, "rounds")
+        col.prop(d, "copy_scale")
+        if work is not None:
+            layout.label(text=work.status(), icon="TIME")
+            layout.progress(factor=work.fraction, text=work.text)
+            layout.label(text="Esc cancels")
+            return
+        layout.operator("posecontrol.variations_generate", icon="LIGHTPROBE_GRID")
+        if not len(d.variations):
+            return
+        box = layout.box()
+        box.label(text=f"Centre {d.metric} {d.nominal_value:.3f} {d.unit}, band "
+                       f"{d.band_low:.3f}..{d.band_high:.3f}", icon="ARMATURE_DATA")
+        col = box.column(align=True)
+        for i, item in enumerate(d.variations):
+            col.prop(item, "weight", slider=True,
+                     text=f"{i + 1}: {item.value:.3f} {d.unit}")
+        box.label(text=f"Blend: {d.blend_speed:.3f} {d.unit}, re-baked in "
+                       f"{d.last_rebake_ms:.0f} ms")
+        if d.message:
+            for line in _wrap(d.message):
+                box.label(text=line, icon="ERROR")
+        row = layout.row(align=True)
+        row.operator("posecontrol.design_keep", icon="CHECKMARK")
+        row.operator("posecontrol.design_reset", icon="LOOP_BACK", text="Reset")
+        row = layout.row(align=True)
+        row.operator("posecontrol.variations_generate", text="Replace Palette",
+                     icon="FILE_REFRESH").source = "BLEND"
+        row.operator("posecontrol.variations_clear", icon="TRASH", text="")
+        if d.collection is not None:
+            layout.prop(d.collection, "hide_viewport", text="Hide Copies")
+
+
+class VIEW3D_PT_posecontrol_family(_Tab, bpy.types.Panel):
+    """Speed and leap-size sliders: the family's blend that reaches the value."""
+
+    bl_label = "Family"
+    bl_parent_id = "VIEW3D_PT_posecontrol"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        from .background import running
+
+        layout = self.layout
+        ob = context.active_object
+        d = ob.posecontrol.design
+        layout.prop(d, "family_kind", expand=True)
+        layout.prop(d, "family_end", expand=True)
+        col = layout.column(align=True)
+        if d.family_end == "RESULT":
+            col.prop(d, "family_result")
+        else:
+            row = col.row(align=True)
+            row.prop(d, "family_directions")
+            row.prop(d, "family_local_trials")
+        work = running(ob.name, "Family")
+        if work is not None:
+            layout.label(text=work.status(), icon="TIME")
+            layout.progress(factor=work.fraction, text=work.text)
+            return
+        layout.operator("posecontrol.family_build", icon="DRIVER_DISTANCE")
+        if not d.family_token:
+            return
+        if d.family_built_kind != d.family_kind:
+            layout.label(text="Built for another kind: build again", icon="ERROR")
+            return
+        unit = "m/s" if d.family_kind == "GAIT" else "m"
+        box = layout.box()
+        box.label(text=f"Reachable {d.family_low:.3f}..{d.family_high:.3f} {unit}, "
+                       f"monotone {d.family_monotone:.0%}")
+        box.prop(d, "family_speed" if d.family_kind == "GAIT" else "family_leap")
+        box.prop(d, "family_accuracy")
+        for line in _wrap(d.family_message):
+            box.label(text=line)
+
+
 class BONE_PT_posecontrol(bpy.types.Panel):
     bl_label = "Pose Control Link"
     bl_space_type = "PROPERTIES"
@@ -199,7 +299,8 @@ def _wrap(text: str, width: int = 42) -> list[str]:
 
 classes = (POSECONTROL_UL_states, POSECONTROL_UL_results, VIEW3D_PT_posecontrol,
            VIEW3D_PT_posecontrol_graph, VIEW3D_PT_posecontrol_objective,
-           VIEW3D_PT_posecontrol_synthesize, BONE_PT_posecontrol,
+           VIEW3D_PT_posecontrol_synthesize, VIEW3D_PT_posecontrol_variations,
+           VIEW3D_PT_posecontrol_family, BONE_PT_posecontrol,
            VIEW3D_MT_posecontrol_creature_add)
 _register, _unregister = bpy.utils.register_classes_factory(classes)
 

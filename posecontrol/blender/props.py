@@ -55,6 +55,91 @@ class POSECONTROL_PG_result(bpy.types.PropertyGroup):
     seed: IntProperty(name="Seed")
 
 
+def _on_weight(self, context):
+    from . import design
+
+    design.on_weight(self, context)
+
+
+def _on_family_value(self, context):
+    from . import design
+
+    design.on_family_value(self, context)
+
+
+class POSECONTROL_PG_variation(bpy.types.PropertyGroup):
+    # ``name`` (inherited): "Variation i"
+    controller_json: StringProperty(name="Controller", options={"HIDDEN"},
+                                    description="The member's controller (JSON)")
+    value: FloatProperty(name="Speed", description="The similarity metric (m/s for speed)")
+    object: PointerProperty(name="Copy", type=bpy.types.Object,
+                            description="The small copy of the creature playing this member")
+    label: PointerProperty(name="Label", type=bpy.types.Object)
+    weight: FloatProperty(name="Blend", min=0.0, max=1.0, default=0.0, update=_on_weight,
+                          description="Blend the main creature's controller toward this "
+                          "variation; re-simulates and re-bakes at once")
+
+
+class POSECONTROL_PG_design(bpy.types.PropertyGroup):
+    # the palette (design through selection, Figure 11)
+    count: IntProperty(name="Variations", default=9, min=1, max=9)
+    seed: IntProperty(name="Seed", default=0, min=0, description="Seed of the random "
+                      "directions explored")
+    tolerance: FloatProperty(name="Similarity", default=0.30, min=0.01, max=1.0,
+                             subtype="FACTOR", description="Members keep their speed within "
+                             "this fraction of the centre's")
+    upright: BoolProperty(name="Must Not Fall", default=True)
+    directions_per_round: IntProperty(name="Directions", default=12, min=1, max=64,
+                                      description="Random directions explored per round")
+    rounds: IntProperty(name="Rounds", default=4, min=1, max=16)
+    copy_scale: FloatProperty(name="Copy Size", default=0.33, min=0.05, max=1.0)
+    variations: CollectionProperty(type=POSECONTROL_PG_variation)
+    collection: PointerProperty(name="Collection", type=bpy.types.Collection)
+    nominal_json: StringProperty(options={"HIDDEN"}, description="The palette's centre")
+    nominal_value: FloatProperty(name="Centre Speed")
+    band_low: FloatProperty()
+    band_high: FloatProperty()
+    metric: StringProperty(default="speed")
+    unit: StringProperty(default="m/s")
+    token: StringProperty(options={"HIDDEN"})  # changes with every palette (cache key)
+    action: PointerProperty(name="Design Action", type=bpy.types.Action,
+                            description="The one action the sliders re-bake into")
+    last_rebake_ms: FloatProperty(name="Re-bake ms")
+    blend_speed: FloatProperty(name="Blend Speed")
+    message: StringProperty()
+    # families
+    family_kind: EnumProperty(name="Family", items=[
+        ("GAIT", "Speed", "A gait family: speed in m/s"),
+        ("LEAP", "Leap Size", "A leap family: the longest flight in m")], default="GAIT")
+    family_end: EnumProperty(name="Other End", items=[
+        ("SEARCH", "Search", "Search from the active result (faster gait / further travel)"),
+        ("RESULT", "Result", "Another result of the same graph")], default="SEARCH")
+    family_result: IntProperty(name="Result", default=1, min=1,
+                               description="The family's other end (result number)")
+    family_directions: IntProperty(name="Directions", default=24, min=1)
+    family_local_trials: IntProperty(name="Local Trials", default=100, min=0)
+    family_token: StringProperty(options={"HIDDEN"})
+    family_built_kind: StringProperty(options={"HIDDEN"})  # family_kind when it was built
+    family_nominal_json: StringProperty(options={"HIDDEN"})
+    family_optimized_json: StringProperty(options={"HIDDEN"})
+    family_low: FloatProperty()
+    family_high: FloatProperty()
+    family_monotone: FloatProperty()
+    family_speed: FloatProperty(name="Speed", unit="VELOCITY", soft_min=0.0, soft_max=3.0,
+                                update=_on_family_value,
+                                description="Re-bake with the family's gait at this speed")
+    family_leap: FloatProperty(name="Leap Size", unit="LENGTH", soft_min=0.0, soft_max=3.0,
+                               update=_on_family_value,
+                               description="Re-bake with the family's leap of this length")
+    family_accuracy: FloatProperty(name="Tolerance", default=0.0, min=0.0, precision=4,
+                                   description="How close to the value the solver must get "
+                                   "(m/s or m); 0: 2 % of the family's range")
+    family_reached: FloatProperty(name="Reached")
+    family_t: FloatProperty(name="Blend t")
+    family_tolerance: FloatProperty()
+    family_message: StringProperty()
+
+
 OBJECTIVES = [("distance", "Distance", "Travel as far forward as possible"),
               ("speed", "Speed", "Highest mean forward speed"),
               ("stop", "Stop", "Stop as soon as possible"),
@@ -119,10 +204,12 @@ class POSECONTROL_PG_settings(bpy.types.PropertyGroup):
     # results
     results: CollectionProperty(type=POSECONTROL_PG_result)
     active_result: IntProperty(name="Active Result")
+    # variations, sliders and families (design through selection)
+    design: PointerProperty(type=POSECONTROL_PG_design)
 
 
 classes = (POSECONTROL_PG_bone, POSECONTROL_PG_state, POSECONTROL_PG_result,
-           POSECONTROL_PG_settings)
+           POSECONTROL_PG_variation, POSECONTROL_PG_design, POSECONTROL_PG_settings)
 _register, _unregister = bpy.utils.register_classes_factory(classes)
 
 

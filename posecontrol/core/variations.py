@@ -174,8 +174,11 @@ def sensitivity(problem: Problem, nominal: np.ndarray, similarity: Similarity = 
 def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
             similarity: Similarity = Similarity(), threads: int | None = 1,
             steps: np.ndarray = STEPS, directions_per_round: int = DIRECTIONS_PER_ROUND,
-            rounds: int = ROUNDS, cancel=None) -> Palette:
-    """A palette of ``count`` similar variations of ``nominal``, deterministic by ``seed``."""
+            rounds: int = ROUNDS, cancel=None, progress=None) -> Palette:
+    """A palette of ``count`` similar variations of ``nominal``, deterministic by ``seed``.
+
+    ``progress(found, count, simulations)``, if given, is called after each round.
+    """
     problem = Problem(nominal.creature, nominal.graph, nominal.objective, nominal.horizon,
                       nominal.start, threads=threads)
     try:
@@ -219,6 +222,8 @@ def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
                               seed=seed)
                 found.append(Variation(ctl, rays[d, last].copy(), dirs[d], float(steps[last]),
                                        float(values[d, last]), bool(fell[d, last])))
+            if progress is not None:
+                progress(len(found), count, simulations)
         if not found:
             raise VariationError(f"no direction out of {tried} stays similar to "
                                  f"{nominal.recipe!r} even at the smallest step")

@@ -1,0 +1,175 @@
+"""Long work off the main thread, the way ``posecontrol.synthesize`` does it.
+
+An operator reads the scene once into plain data (``prepare``), a ``Work`` runs a plain
+function on it in a worker thread (or blocking in background mode, where timers never fire)
+and never touches ``bpy``; the operator applies the outcome on the main thread (``apply``).
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import traceback
+from collections.abc import Callable
+
+import bpy
+from bpy.app.handlers import persistent
+
+
+class Work:
+    """``fn(cancel, progress)`` in a worker; ``progress(fraction, text)`` from any thread."""
+
+    def __init__(self, key: str, label: str, fn: Callable, payload=None):
+        self.key, self.label, self.fn, self.payload = key, label, fn, payload
+        self.cancel = threading.Event()
+        self.fraction = 0.0
+        self.text = "starting"
+        self.result = None
+        self.error: str | None = None
+        self.thread: threading.Thread | None = None
+
+    def progress(self, fraction: float, text: str) -> None:
+        self.fraction, self.text = float(fraction), text
+
+    def run(self) -> None:
+        try:
+            self.result = self.fn(self.cancel, self.progress)
+        except Exception as exc:  # reaches the user as a report from the main thread
+            self.error = f"{type(exc).__name__}: {exc}"
+            traceback.print_exc(file=sys.stderr)
+
+    def start(self) -> None:
+        # daemon: quitting Blender mid-run must not hang on the worker
+        self.thread = threading.Thread(target=self.run, name=f"posecontrol {self.label}",
+                                       daemon=True)
+        self.thread.start()
+
+    @property
+    def running(self) -> bool:
+        return self.thread is not None and self.thread.is_alive()
+
+    def status(self) -> str:
+        return f"Pose Control: {self.label}: {self.text}"
+
+
+WORK: dict[tuple[str, str], Work] = {}  # (object name, label) -> the work running for it
+
+
+def running(object_name: str, label: str) -> Work | None:
+    return WORK.get((object_name, label))
+
+
+def cancel_all(join: float = 10.0) -> None:
+    for work in list(WORK.values()):
+        work.cancel.set()
+    for work in list(WORK.values()):
+        if work.thread is not None:
+            work.thread.join(join)
+    WORK.clear()
+
+
+@persistent
+def _cancel_on_file_change(*_args):
+    # Loading, reloading or undoing replaces the data the work would write into.
+    cancel_all()
+
+
+class BackgroundOperator:
+    """Mixin: ``prepare(context) -> Work | None`` (report and return None on bad input) and
+    ``apply(context, work) -> (status, level, message)``, both on the main thread."""
+
+    _work: Work | None = None
+    _timer = None
+
+    def prepare(self, context) -> Work | None:
+        raise NotImplementedError
+
+    def apply(self, context, work: Work) -> tuple[str, str, str]:
+        raise NotImplementedError
+
+    def _finish(self, context, work: Work):
+        if work.error is not None:
+            status, level, message = "CANCELLED", "ERROR", f"{work.label} failed: {work.error}"
+        elif work.cancel.is_set():
+            status, level, message = "CANCELLED", "INFO", f"{work.label} cancelled; nothing changed"
+        else:
+            status, level, message = self.apply(context, work)
+        self.report({level}, message)
+        return {status}
+
+    def execute(self, context):
+        # Background mode (blender -b, the bpy module): no timers fire, so run blocking.
+        work = self.prepare(context)
+        if work is None:
+            return {"CANCELLED"}
+        work.run()
+        return self._finish(context, work)
+
+    def invoke(self, context, event):
+        if bpy.app.background:
+            return self.execute(context)
+        work = self.prepare(context)
+        if work is None:
+            return {"CANCELLED"}
+        self._work = work
+        WORK[(work.key, work.label)] = work
+        work.start()
+        wm = context.window_manager
+        self._timer = wm.event_timer_add(0.1, window=context.window)
+        wm.modal_handler_add(self)
+        wm.progress_begin(0, 1000)
+        return {"RUNNING_MODAL"}
+
+    def _cleanup(self, context) -> None:
+        wm = context.window_manager
+        if self._timer is not None:
+            wm.event_timer_remove(self._timer)
+            self._timer = None
+        wm.progress_end()
+        if context.workspace is not None:
+            context.workspace.status_text_set(None)
+        WORK.pop((self._work.key, self._work.label), None)
+        redraw(context)
+
+    def modal(self, context, event):
+        work = self._work
+        if event.type == "ESC" and event.value == "PRESS":
+            work.cancel.set()
+            work.thread.join()
+            self._cleanup(context)
+            self.report({"INFO"}, f"{work.label} cancelled; nothing changed")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}  # the viewport stays usable meanwhile
+        if work.running:
+            context.window_manager.progress_update(int(1000 * work.fraction))
+            if context.workspace is not None:
+                context.workspace.status_text_set(work.status() + "  (Esc to cancel)")
+            redraw(context)
+            return {"PASS_THROUGH"}
+        self._cleanup(context)
+        return self._finish(context, work)
+
+
+def redraw(context) -> None:
+    screen = context.screen
+    if screen is None:
+        return
+    for area in screen.areas:
+        if area.type == "VIEW_3D":
+            area.tag_redraw()
+
+
+HANDLERS = (bpy.app.handlers.load_pre, bpy.app.handlers.undo_pre, bpy.app.handlers.redo_pre)
+
+
+def register():
+    for handlers in HANDLERS:
+        handlers.append(_cancel_on_file_change)
+
+
+def unregister():
+    cancel_all()
+    for handlers in HANDLERS:
+        if _cancel_on_file_change in handlers:
+            handlers.remove(_cancel_on_file_change)
