@@ -8,6 +8,7 @@ trials x 5 s) <= 5 s; the Luxo leap <= 2 s (the paper: about an hour).
 from __future__ import annotations
 
 import json
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -143,6 +144,16 @@ def main() -> int:
     report["blend_resimulate"] = b = bench_blend_resimulate()
     print("slider -> blend -> re-simulated 5-s walker clip: "
           + ", ".join(f"{k} {v}" for k, v in b.items() if k.endswith("ms")) + " (target <= 100 ms)")
+    # The Blender slider needs bpy and resets the scene: measured in a process of its own.
+    done = subprocess.run([sys.executable, "-m", "posecontrol.blender.bench_design"],
+                          capture_output=True, text=True, cwd=EXAMPLES.parent)
+    if done.returncode == 0:
+        report["slider_rebake"] = b = json.loads(done.stdout.strip().splitlines()[-1])
+        print(f"Blender {b['blender']} variation slider -> re-simulate -> re-bake of a "
+              f"{b['horizon_s']}-s clip: median {b['total_ms_median']} ms, worst "
+              f"{b['total_ms_max']} ms (target <= 100 ms)")
+    else:
+        print(f"Blender slider bench failed: {done.stderr.strip()[-300:]}")
     print(json.dumps(report))
     return 0
 
