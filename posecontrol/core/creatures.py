@@ -22,18 +22,23 @@ def pd_gains(supported_mass: float, lever: float) -> dict:
 
 
 def _leg(side: str, masses: dict, gains: dict) -> list[Link]:
-    # The foot runs flat from the ankle (its heel) to the toe and is fatter than the shin, so
-    # a flat foot keeps the shin's lower end clear of the ground and off the fall detector.
+    # The foot runs flat from the ankle (its heel) to the toe and is fatter than the shin
+    # (5 cm against 3 cm), so the shin's lower end stays 2 cm above the ground even on a
+    # loaded heel that sinks into the soft contact: with only 1 cm, lifting a foot rolled
+    # the stance heel enough to put the shin on the ground, and that counts as a fall.
     # The ankle sits 6 cm behind the hip, so that at rest the centre of mass is over the
-    # foot and the walker stands by itself.
-    hip, knee, ankle, toe = (0.0, 0.95), (0.0, 0.52), (-0.06, 0.045), (0.16, 0.045)
+    # foot and the walker stands by itself; the foot is 26 cm long, heel to toe.
+    # The ankle's rotor inertia (armature) is what MuJoCo's soft contact scales its stiffness
+    # by at the toe: with 0.02 kg m^2 a push-off sank the toe 6 cm into the ground and search
+    # learnt to exploit it; with 0.2 it sinks about 1 cm.
+    hip, knee, ankle, toe = (0.0, 0.95), (0.0, 0.52), (-0.06, 0.05), (0.20, 0.05)
     return [
         Link(f"thigh_{side}", "torso", hip, knee, 0.05, masses["thigh"],
              joint_range=(-1.6, 0.6), armature=0.02, **gains["hip"]),
-        Link(f"shin_{side}", f"thigh_{side}", knee, ankle, 0.035, masses["shin"],
+        Link(f"shin_{side}", f"thigh_{side}", knee, ankle, 0.03, masses["shin"],
              joint_range=(0.0, 2.4), armature=0.01, **gains["knee"]),
-        Link(f"foot_{side}", f"shin_{side}", ankle, toe, 0.045, masses["foot"],
-             joint_range=(-0.8, 0.8), armature=0.02, ground_contact_allowed=True,
+        Link(f"foot_{side}", f"shin_{side}", ankle, toe, 0.05, masses["foot"],
+             joint_range=(-0.8, 0.8), armature=0.2, ground_contact_allowed=True,
              **gains["ankle"]),
     ]
 
