@@ -142,8 +142,9 @@ def main() -> int:
     from .core.bench_param import bench_blend_resimulate
 
     report["blend_resimulate"] = b = bench_blend_resimulate()
-    print("slider -> blend -> re-simulated 5-s walker clip: "
-          + ", ".join(f"{k} {v}" for k, v in b.items() if k.endswith("ms")) + " (target <= 100 ms)")
+    print(f"blend -> re-simulated 5-s walker clip (core): median {b['total_ms_median']} ms, "
+          f"worst {b['total_ms_max']} ms, of which blending {b['blend_ms_median']} ms "
+          "(target <= 100 ms)")
     # The Blender slider needs bpy and resets the scene: measured in a process of its own.
     done = subprocess.run([sys.executable, "-m", "posecontrol.blender.bench_design"],
                           capture_output=True, text=True, cwd=EXAMPLES.parent)
