@@ -70,7 +70,8 @@ def _figures(out: Path, synthesis_or_trials, controller: Controller, history=Non
     from .core import figures
 
     made = [str(figures.filmstrip(synthesis_or_trials, controller.creature,
-                                  out / "filmstrip.png", title=controller.recipe))]
+                                  out / "filmstrip.png", title=controller.recipe,
+                                  mark_falls=controller.objective.counts_falls))]
     if history is not None and len(history):
         made.append(str(figures.score_curve(history, out / "score.png", title=controller.recipe)))
     return made
@@ -121,7 +122,8 @@ def cmd_plot(args) -> int:
     history = np.loadtxt(history_path, delimiter=",", skiprows=1, ndmin=2) if (
         history_path.exists()) else None
     made = [str(figures.filmstrip(trials, controller.creature, result / "filmstrip.png",
-                                  title=controller.recipe))]
+                                  title=controller.recipe,
+                                  mark_falls=controller.objective.counts_falls))]
     if history is not None and len(history):
         made.append(str(figures.score_curve(history, result / "score.png",
                                             title=controller.recipe)))

@@ -22,15 +22,16 @@ def _pyplot():
 
 
 def filmstrip(trials: Trials, creature: Creature, path: str | Path, *, title: str = "",
-              interval: float = STROBE_INTERVAL, index: int = 0) -> Path:
-    """Every link as a segment, one pose per ``interval``, darker as time goes on; the
-    frames where the creature had fallen are drawn in red."""
+              interval: float = STROBE_INTERVAL, index: int = 0,
+              mark_falls: bool = True) -> Path:
+    """Every link as a segment, one pose per ``interval``, darker as time goes on; with
+    ``mark_falls`` (off for recoveries, which start fallen) the frames after a fall are red."""
     plt = _pyplot()
     ends = trials.endpoints[index]  # (nframe, nlinks, 2, 3)
     dt = trials.times[1] - trials.times[0]
     stride = max(1, int(round(interval / dt)))
     frames = np.arange(0, ends.shape[0], stride)
-    fall = int(trials.fall_frame[index])
+    fall = int(trials.fall_frame[index]) if mark_falls else ends.shape[0]
     xs = ends[..., 0]
     span = float(np.nanmax(xs) - np.nanmin(xs)) + 0.5
     height = float(np.nanmax(ends[..., 2])) + 0.2
@@ -49,7 +50,7 @@ def filmstrip(trials: Trials, creature: Creature, path: str | Path, *, title: st
     ax.set_xlim(np.nanmin(xs) - 0.25, np.nanmax(xs) + 0.25)
     ax.set_ylim(-0.05, height)
     ax.set_xlabel("x (m)")
-    fell = " (fell)" if trials.fell[index] else ""
+    fell = " (fell)" if mark_falls and trials.fell[index] else ""
     ax.set_title(f"{title or creature.name}: {trials.times[-1]:.1f} s, one pose every "
                  f"{stride * dt:.2f} s{fell}", fontsize=9)
     fig.tight_layout()
