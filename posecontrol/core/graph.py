@@ -164,9 +164,10 @@ class PoseGraph:
 
     def with_vector(self, space: ParameterSpace, vector: np.ndarray) -> PoseGraph:
         """The same graph with its modifiable parameters set from ``vector`` (clipped)."""
-        vector = space.clip(np.asarray(vector, dtype=float))
+        vector = np.asarray(vector, dtype=float)
         if vector.shape != (len(space),):
             raise GraphError(f"vector has shape {vector.shape}, the space has {len(space)}")
+        vector = space.clip(vector)
         values = dict(zip(space.names, vector))
         states = []
         for state in self.states:
@@ -184,10 +185,6 @@ class PoseGraph:
                 )
             arcs.append(arc)
         return replace(self, states=tuple(states), arcs=tuple(arcs))
-
-    def vector(self, space: ParameterSpace | None = None) -> np.ndarray:
-        space = space or self.parameter_space(np.full((len(self.joints), 2), [-np.inf, np.inf]))
-        return space.value.copy()
 
     # -- storage ---------------------------------------------------------------------------
     def to_dict(self) -> dict:
