@@ -54,10 +54,6 @@ class Trials:
     def joints(self) -> np.ndarray:
         return self.qpos[..., 3:]
 
-    @property
-    def failed(self) -> np.ndarray:
-        return self.diverged
-
     def take(self, index: int) -> Trials:
         """One trial, still with a batch axis of one."""
         fields = {}
