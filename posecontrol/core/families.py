@@ -163,6 +163,19 @@ class Family:
     def close(self) -> None:
         self._space.close()
 
+    @property
+    def space(self) -> ControllerSpace:
+        """The controller space the blends are simulated in (its simulator included)."""
+        return self._space
+
+    def clone(self) -> Family:
+        """The same family (ends, sampled curve) with a simulator of its own: simulators are
+        not thread-safe, so a worker thread gets a clone instead of sharing a cached family."""
+        other = Family(self.name, self.nominal, self.optimized, self.measure,
+                       threads=self.threads, grid=self.grid)
+        other._curve = self._curve
+        return other
+
     def controller_at(self, t: float) -> Controller:
         """The blend ``t P_optimized + (1 - t) P_nominal`` (t = 0, 1 give the ends exactly)."""
         t = float(t)
