@@ -7,6 +7,13 @@ instead of piling up actions, and every change is one ordinary undo step. That i
 a 5-s clip, so it runs synchronously on the main thread. The design space (which owns a
 simulator) is cached per creature and palette, and rebuilt from the stored controllers after
 the file is reloaded.
+
+The Speed / Leap Size slider can be keyframed (it is an ordinary animatable property).
+"Bake Along Animated Value" samples its F-curve at every simulation frame on the main thread,
+hands the plain arrays to ``core.scheduled.schedule`` in a worker (a clone of the family with a
+simulator of its own) and bakes the result into the same design action: each state takes the
+controller for the value when it is entered. The F-curve is copied into the design action when
+it lived in another one, so the slider keeps following its keys after the bake.
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ import json
 import time
 import uuid
 from contextlib import contextmanager
+from dataclasses import dataclass
 
 import bpy
 import numpy as np
@@ -48,6 +56,7 @@ def clear_caches() -> None:
         family.close()
     _SPACES.clear()
     _FAMILIES.clear()
+    _SCHEDULE_CACHES.clear()
 
 
 @persistent
@@ -256,6 +265,7 @@ def apply_family(context, ob, value: float) -> tuple[bool, str]:
     trials = solution.trials
     write_motion(ob, rig, trials.times, trials.qpos[0], scene=context.scene,
                  horizon=solution.controller.horizon)
+    d.family_schedule_json = ""  # one controller now, no schedule
     d.family_reached = solution.value
     d.family_t = solution.t
     d.family_tolerance = solution.tolerance
@@ -274,6 +284,141 @@ def on_family_value(settings, context) -> None:
     ob = settings.id_data
     value = settings.family_speed if settings.family_kind == "GAIT" else settings.family_leap
     apply_family(context, ob, value)
+
+
+# -- a keyframed family value: the bake follows it state by state --------------------------
+
+FAMILY_VALUE_PROPS = {"GAIT": "family_speed", "LEAP": "family_leap"}
+_SCHEDULE_CACHES: dict[str, tuple[str, dict]] = {}  # object name -> (family token, solutions)
+
+
+def family_value_path(kind: str) -> str:
+    """The data path, from the object, of the kind's family slider (what its keys animate)."""
+    return f"posecontrol.design.{FAMILY_VALUE_PROPS[kind]}"
+
+
+def _bag_fcurve(action, path: str, slot=None):
+    if action is None:
+        return None
+    if slot is None:
+        slot = next((s for s in action.slots if s.target_id_type == "OBJECT"), None)
+    if slot is None:
+        return None
+    bag = anim_utils.action_get_channelbag_for_slot(action, slot)
+    return None if bag is None else bag.fcurves.find(path)
+
+
+def family_value_fcurve(ob, kind: str):
+    """The F-curve animating the family slider: in the object's current action (where a key
+    typed over the slider goes), else in the design action; None when it is not animated."""
+    path = family_value_path(kind)
+    ad = ob.animation_data
+    fc = None
+    if ad is not None and ad.action is not None:
+        fc = _bag_fcurve(ad.action, path, ad.action_slot)
+    if fc is None:
+        fc = _bag_fcurve(ob.posecontrol.design.action, path)
+    return fc if fc is not None and len(fc.keyframe_points) else None
+
+
+KEY_FIELDS = (("co", 2), ("handle_left", 2), ("handle_right", 2), ("interpolation", 0),
+              ("handle_left_type", 0), ("handle_right_type", 0), ("easing", 0))
+
+
+@dataclass(frozen=True)
+class ValueKeys:
+    """An F-curve's keys as plain data, to carry it into the design action the bake assigns
+    (the slider keeps following its keys after the bake; the original stays where it was)."""
+
+    path: str
+    extrapolation: str
+    fields: dict  # key field -> flat list, as foreach_get gives it
+
+    @classmethod
+    def read(cls, fc) -> ValueKeys:
+        n = len(fc.keyframe_points)
+        fields = {}
+        for name, width in KEY_FIELDS:
+            if width:
+                buf = [0.0] * (width * n)
+            else:  # enums read back as their indices
+                buf = [0] * n
+            fc.keyframe_points.foreach_get(name, buf)
+            fields[name] = buf
+        return cls(fc.data_path, fc.extrapolation, fields)
+
+    def write(self, action, ob):
+        slot = action.slots[0] if len(action.slots) else action.slots.new("OBJECT", ob.name)
+        bag = anim_utils.action_get_channelbag_for_slot(action, slot)
+        if bag is None:
+            layer = action.layers[0] if len(action.layers) else action.layers.new("Layer")
+            strip = layer.strips[0] if len(layer.strips) else layer.strips.new(type="KEYFRAME")
+            bag = strip.channelbag(slot, ensure=True)
+        fc = bag.fcurves.find(self.path) or bag.fcurves.new(self.path)
+        points = fc.keyframe_points
+        points.clear()
+        points.add(len(self.fields["co"]) // 2)
+        for name, _ in KEY_FIELDS:
+            points.foreach_set(name, self.fields[name])
+        fc.extrapolation = self.extrapolation
+        fc.update()
+        return fc
+
+
+def sample_value(fc, scene, times: np.ndarray) -> np.ndarray:
+    """The F-curve at the scene frames of ``times`` (s from the bake's first frame)."""
+    frames = scene.frame_start + np.asarray(times, dtype=float) * bake.scene_fps(scene)
+    return np.array([fc.evaluate(float(f)) for f in frames])
+
+
+def simulation_clock(controller: Controller) -> np.ndarray:
+    """Times (s) of the simulation frames of ``controller``'s horizon (Simulator.controls)."""
+    dt = controller.timestep
+    return np.arange(int(round(controller.horizon / dt)) + 1) * dt
+
+
+def schedule_cache(ob) -> dict:
+    """Solutions of this object's family by rounded value, kept while the family lasts."""
+    token = ob.posecontrol.design.family_token
+    cached = _SCHEDULE_CACHES.get(ob.name)
+    if cached is None or cached[0] != token:
+        cached = (token, {})
+        _SCHEDULE_CACHES[ob.name] = cached
+    return cached[1]
+
+
+def schedule_message(summary: dict, measure: str) -> str:
+    unit = summary["unit"]
+    (r0, r1), (q0, q1) = summary["reached"], summary["requested"]
+    changes = summary["changes_at"]
+    text = (f"followed the animated {measure}: {summary['visits']} states, "
+            f"{summary['controllers']} controllers, reached {r0:.3f}..{r1:.3f} {unit} for "
+            f"{q0:.3f}..{q1:.3f} {unit}")
+    if changes:
+        text += ", changes at " + ", ".join(f"{t:.2f}" for t in changes[:6]) + (
+            " ..." if len(changes) > 6 else "") + " s"
+    if summary["clipped"]:
+        text += f"; {summary['clipped']} states clipped to the reachable range"
+    if summary["fell"]:
+        text += "; falls"
+    return text
+
+
+def apply_schedule(context, ob, scheduled, keys: ValueKeys | None) -> str:
+    """Bake a scheduled motion into the design action (main thread); the message shown."""
+    d = ob.posecontrol.design
+    fam = family(ob)
+    rig = _checked_rig(ob, fam.nominal)
+    trials = scheduled.trials
+    action = write_motion(ob, rig, trials.times, trials.qpos[0], scene=context.scene,
+                          horizon=fam.nominal.horizon)
+    if keys is not None and _bag_fcurve(action, keys.path) is None:
+        keys.write(action, ob)
+    summary = scheduled.summary()
+    d.family_schedule_json = json.dumps(summary)
+    d.family_tolerance = scheduled.tolerance
+    d.family_message = schedule_message(summary, fam.measure)
+    return d.family_message
 
 
 # -- operators -----------------------------------------------------------------------------
@@ -459,8 +604,90 @@ class POSECONTROL_OT_family_set(bpy.types.Operator):
         return {"FINISHED"}
 
 
+class POSECONTROL_OT_family_bake_animated(BackgroundOperator, bpy.types.Operator):
+    """Re-bake following the keyframed Speed / Leap Size: each state takes its pose and
+    duration from the family's controller for the value when it is entered (not animated:
+    a plain re-bake at the slider's value)"""
+
+    bl_idname = "posecontrol.family_bake_animated"
+    bl_label = "Bake Along Animated Value"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        ob = context.active_object
+        if ob is None or ob.type != "ARMATURE" or not ob.posecontrol.design.family_token:
+            cls.poll_message_set("Build a family first")
+            return False
+        from .background import running
+
+        if running(ob.name, "Scheduled bake") is not None:
+            cls.poll_message_set("Already baking along the animated value")
+            return False
+        return True
+
+    def prepare(self, context):
+        ob = context.active_object
+        d = ob.posecontrol.design
+        try:
+            fam = family(ob)
+            _checked_rig(ob, fam.nominal)
+        except (RigError, BlendError, ValueError) as exc:
+            self.report({"ERROR"}, str(exc))
+            return None
+        kind = d.family_kind
+        fc = family_value_fcurve(ob, kind)
+        if fc is None:
+            value = float(getattr(d, FAMILY_VALUE_PROPS[kind]))
+            return Work(ob.name, "Scheduled bake", lambda cancel, progress: None,
+                        payload=("CONSTANT", value))
+        # Plain data for the worker: the F-curve sampled at every simulation frame (the core
+        # reads it where states begin), a clone of the family (own simulator), the cache.
+        times = simulation_clock(fam.nominal)
+        values = sample_value(fc, context.scene, times)
+        keys = ValueKeys.read(fc)
+        worker = fam.clone()
+        cache = schedule_cache(ob)
+        tolerance = d.family_accuracy or None
+
+        def fn(cancel, progress):
+            from ..core.scheduled import schedule
+
+            progress(0.1, "solving the family along the animated value")
+            try:
+                return schedule(worker, (times, values), tolerance=tolerance, cache=cache)
+            finally:
+                worker.close()
+
+        return Work(ob.name, "Scheduled bake", fn, payload=("ANIMATED", (keys, d.family_token)))
+
+    def apply(self, context, work):
+        ob = bpy.data.objects.get(work.key)
+        if ob is None:
+            return "CANCELLED", "INFO", "The creature is gone; nothing changed"
+        mode, data = work.payload
+        if mode == "CONSTANT":
+            ok, message = apply_family(context, ob, data)
+            if not ok and not ob.posecontrol.design.family_message.startswith("reached"):
+                return "CANCELLED", "ERROR", message
+            return "FINISHED", "INFO" if ok else "WARNING", f"not animated: {message}"
+        if work.result is None:
+            return "CANCELLED", "INFO", "Scheduled bake cancelled; nothing changed"
+        keys, token = data
+        if ob.posecontrol.design.family_token != token:
+            return "CANCELLED", "INFO", "The family was rebuilt meanwhile; nothing changed"
+        try:
+            message = apply_schedule(context, ob, work.result, keys)
+        except (RigError, BlendError, ValueError) as exc:
+            return "CANCELLED", "ERROR", str(exc)
+        s = work.result.summary()
+        level = "WARNING" if s["clipped"] or s["fell"] else "INFO"
+        return "FINISHED", level, f"{message} ({1e3 * work.result.wall_s:.0f} ms)"
+
+
 classes = (POSECONTROL_OT_design_keep, POSECONTROL_OT_design_reset,
-           POSECONTROL_OT_family_build, POSECONTROL_OT_family_set)
+           POSECONTROL_OT_family_build, POSECONTROL_OT_family_set,
+           POSECONTROL_OT_family_bake_animated)
 _register, _unregister = bpy.utils.register_classes_factory(classes)
 
 

@@ -233,10 +233,18 @@ class VIEW3D_PT_posecontrol_family(_Tab, bpy.types.Panel):
         box = layout.box()
         box.label(text=f"Reachable {d.family_low:.3f}..{d.family_high:.3f} {unit}, "
                        f"monotone {d.family_monotone:.0%}")
-        box.prop(d, "family_speed" if d.family_kind == "GAIT" else "family_leap")
+        row = box.row(align=True)
+        row.prop(d, "family_speed" if d.family_kind == "GAIT" else "family_leap")
+        work = running(ob.name, "Scheduled bake")
+        if work is not None:
+            row.label(text="baking", icon="TIME")
+        else:  # key the slider (I over it) across the timeline, then bake along it
+            row.operator("posecontrol.family_bake_animated", text="Bake Animated",
+                         icon="ACTION")
         box.prop(d, "family_accuracy")
         for line in _wrap(d.family_message):
             box.label(text=line)
+        _draw_schedule(box, d.family_schedule_json)
 
 
 class BONE_PT_posecontrol(bpy.types.Panel):
@@ -284,6 +292,23 @@ def _menu_add(self, context):
 
 def _menu_export(self, context):
     self.layout.operator("posecontrol.export_mjcf", text="Pose-Control Creature (MJCF .xml)")
+
+
+def _draw_schedule(layout, text: str, rows: int = 8) -> None:
+    """Where the animated value changed the controller: time, state, value asked, reached."""
+    if not text:
+        return
+    import json
+
+    visits = json.loads(text).get("schedule", [])
+    shown = [v for i, v in enumerate(visits) if i == 0 or v["target"] != visits[i - 1]["target"]]
+    col = layout.column(align=True)
+    for v in shown[:rows]:
+        col.label(text=f"{v['time']:.2f} s {v['state']}: {v['requested']:.3f} -> "
+                       f"{v['reached']:.3f}" + (" (clipped)" if v["clipped"] else ""),
+                  icon="KEYFRAME" if not v["clipped"] else "ERROR")
+    if len(shown) > rows:
+        col.label(text=f"... {len(shown) - rows} more changes")
 
 
 def _wrap(text: str, width: int = 42) -> list[str]:

@@ -138,6 +138,9 @@ class POSECONTROL_PG_design(bpy.types.PropertyGroup):
     family_t: FloatProperty(name="Blend t")
     family_tolerance: FloatProperty()
     family_message: StringProperty()
+    family_schedule_json: StringProperty(options={"HIDDEN"},
+                                         description="The last bake along the animated "
+                                         "value: per state visit, the value asked and reached")
 
 
 OBJECTIVES = [("distance", "Distance", "Travel as far forward as possible"),
