@@ -52,6 +52,8 @@ def cmd_family(args) -> int:
         from dataclasses import replace
 
         exp = replace(exp, measure=args.measure)
+    if args.schedule:
+        return _family_schedule(args, exp)
     value = exp.value if args.value is None else args.value
     try:
         fam, solution, summary = parameterized.run_family(
@@ -71,6 +73,42 @@ def cmd_family(args) -> int:
         summary["out"] = str(out)
     print(json.dumps(summary))
     return 0
+
+
+def _family_schedule(args, exp) -> int:
+    """``family RECIPE --schedule 0:V1,2.5:V2``: one motion following the keyed value, each
+    state taking the controller solved for the value when it is entered."""
+    from .core.scheduled import keyed, parse_keys, schedule
+
+    times, values = parse_keys(args.schedule)
+    fn = keyed(times, values, interpolation="linear" if args.ramp else "step")
+    fam, _ = parameterized.family(exp, threads=args.threads, trials=args.trials)
+    try:
+        run = schedule(fam, fn, horizon=args.horizon, tolerance=args.tolerance,
+                       strict=not args.closest)
+    except parameterized.FamilyRangeError as exc:
+        print(json.dumps({"family": exp.name, "error": str(exc), "target": exc.target,
+                          "reachable": list(exc.reachable)}))
+        return 3
+    else:
+        summary = {"family": exp.name, "recipe": exp.recipe.name, "measure": fam.measure,
+                   "reachable": [round(v, 4) for v in fam.reachable()],
+                   "keys": [list(k) for k in zip(times, values)],
+                   "interpolation": "linear" if args.ramp else "step", **run.summary()}
+        if args.out:
+            from .cli import write_trajectory
+
+            out = Path(args.out)
+            out.mkdir(parents=True, exist_ok=True)
+            fam.nominal.save(out / "nominal.json")
+            fam.optimized.save(out / "optimized.json")
+            write_trajectory(out / "trajectory.npz", run.trials, fam.nominal)
+            (out / "summary.json").write_text(json.dumps(summary, indent=1))
+            summary["out"] = str(out)
+        print(json.dumps(summary))
+        return 0
+    finally:
+        fam.close()
 
 
 def cmd_figure12(args) -> int:
@@ -114,6 +152,15 @@ def configure(sub) -> None:
     f.add_argument("--closest", action="store_true",
                    help="out of range: return the closest blend instead of refusing")
     f.add_argument("--out", help="folder for nominal/optimized/controller.json, summary.json")
+    f.add_argument("--schedule", metavar="T:V,...",
+                   help="a value changing over time, e.g. 0:0.4,2.5:0.6 (s:value): one motion "
+                   "whose states take the controller for the value when they are entered "
+                   "(with --out: trajectory.npz); out of range: refused, or clipped and "
+                   "flagged with --closest")
+    f.add_argument("--ramp", action="store_true",
+                   help="with --schedule: ramp linearly between keys (default: steps)")
+    f.add_argument("--horizon", type=float,
+                   help="with --schedule: seconds simulated (default: the recipe's horizon)")
     for name, kw in common.items():
         f.add_argument(f"--{name}", **kw)
     f.set_defaults(func=cmd_family)
