@@ -1,0 +1,87 @@
+"""Figure 9: the walker, lying on its back, gets up and stays standing on its feet."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from posecontrol.core import recipes
+from posecontrol.core.creature import build_model
+from posecontrol.core.objectives import base_centre, uprightness
+from posecontrol.core.synthesis import run_recipe, simulate_controller
+
+RECIPE = Path(__file__).resolve().parents[2] / "examples" / "walker_recover.toml"
+
+
+def _standing(trials, cm):
+    """What a user sees at the end: uprightness, torso pitch, hips and COM over the feet."""
+    up = uprightness(trials, cm.ground_allowed)[0]
+    feet = trials.endpoints[0, -1][[i for i, a in enumerate(cm.ground_allowed) if a]]
+    foot_x = feet[..., 0]
+    com = trials.com[0, -1]
+    return {
+        "up": float(up[-max(1, len(up) // 10):].mean()),
+        "pitch": float(trials.qpos[0, -1, 2]),
+        "hip_z": float(trials.endpoints[0, -1, cm.root_index, 0, 2]),
+        "com_over_feet": bool(foot_x.min() <= com[0] <= foot_x.max()),
+        "feet_down": bool(np.all(feet[..., 2] < 0.15)),
+        "com_above_base": float(com[2] - base_centre(trials, cm.ground_allowed)[0, -1, 2]),
+    }
+
+
+@pytest.fixture(scope="module")
+def synthesis():
+    return run_recipe(recipes.load(RECIPE), trials=60, threads=2)
+
+
+def test_it_starts_lying_on_its_back():
+    recipe = recipes.load(RECIPE)
+    assert recipe.start.pitch == pytest.approx(-1.57)
+    assert recipe.graph.topology == "linear" and len(recipe.graph.states) == 4
+    assert [s.modifiable for s in recipe.graph.states] == [True, True, True, False]
+
+
+def test_the_fixed_final_pose_stands_by_itself():
+    """Held from an upright start, even tipped 0.2 rad either way, the final pose stands."""
+    recipe = recipes.load(RECIPE)
+    cm = build_model(recipe.creature)
+    from posecontrol.core.graph import linear
+    from posecontrol.core.trials import Simulator
+
+    final = recipe.graph.states[-1].pose
+    hold = linear(recipe.creature.joint_names, ["D"], [], {"D": final})
+    for tilt in (-0.2, 0.0, 0.2):
+        init = cm.initial_state(np.array(final), tilt)
+        with Simulator(cm, threads=1, initial_state=init) as sim:
+            trials = sim.run_graphs([hold], 5.0)
+        s = _standing(trials, cm)
+        assert s["up"] > 1.3 and abs(s["pitch"]) < 0.3, (tilt, s)
+
+
+def test_synthesized_recovery_ends_standing_on_its_feet(synthesis):
+    cm = build_model(synthesis.controller.creature)
+    assert synthesis.summary["score"] > 1.2
+    s = _standing(synthesis.trials, cm)
+    assert s["up"] > 1.2, s
+    assert abs(s["pitch"]) < 0.35, s  # torso up
+    assert s["hip_z"] > 0.7, s  # on its feet, not kneeling or sitting
+    assert s["com_over_feet"] and s["feet_down"], s
+    assert s["com_above_base"] > 0.7, s
+
+
+def test_it_stays_up_for_twice_the_horizon_and_at_half_the_timestep(synthesis):
+    c = synthesis.controller
+    cm = build_model(c.creature)
+    for horizon, timestep in ((2 * c.horizon, None), (c.horizon, c.timestep / 2)):
+        s = _standing(simulate_controller(c, horizon=horizon, timestep=timestep), cm)
+        assert s["up"] > 1.2 and abs(s["pitch"]) < 0.35 and s["hip_z"] > 0.7, (horizon, s)
+
+
+def test_same_seed_same_recovery():
+    recipe = recipes.load(RECIPE)
+    a = run_recipe(recipe, trials=20, threads=2)
+    b = run_recipe(recipe, trials=20, threads=2)
+    assert np.array_equal(a.search.best.vector, b.search.best.vector)
+    assert a.summary["score"] == b.summary["score"]
