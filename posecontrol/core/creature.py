@@ -235,9 +235,11 @@ def to_mjcf(creature: Creature) -> str:
         pos = (link.head[0] - parent_head[0], 0.0, link.head[1] - parent_head[1])
         body = ET.SubElement(parent_el, "body", name=link.name, pos=_fmt(*pos))
         if link.parent is None:
-            ET.SubElement(body, "joint", name="root_x", type="slide", axis="1 0 0")
-            ET.SubElement(body, "joint", name="root_z", type="slide", axis="0 0 1")
-            ET.SubElement(body, "joint", name="root_pitch", type="hinge", axis="0 1 0")
+            # The root moves freely in the plane: no joint damping (a drag on the whole body).
+            ET.SubElement(body, "joint", name="root_x", type="slide", axis="1 0 0", damping="0")
+            ET.SubElement(body, "joint", name="root_z", type="slide", axis="0 0 1", damping="0")
+            ET.SubElement(body, "joint", name="root_pitch", type="hinge", axis="0 1 0",
+                          damping="0")
         else:
             ET.SubElement(
                 body,
