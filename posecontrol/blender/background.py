@@ -1,8 +1,9 @@
-"""Long work off the main thread, the way ``posecontrol.synthesize`` does it.
+"""Long work off the main thread: Synthesize, Variations, Family and the scheduled bake.
 
 An operator reads the scene once into plain data (``prepare``), a ``Work`` runs a plain
 function on it in a worker thread (or blocking in background mode, where timers never fire)
 and never touches ``bpy``; the operator applies the outcome on the main thread (``apply``).
+One registry (``WORK``) holds what is running, and loading, undoing or redoing cancels it.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 import sys
 import threading
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, MutableMapping
 
 import bpy
 from bpy.app.handlers import persistent
@@ -51,12 +52,37 @@ class Work:
     def status(self) -> str:
         return f"Pose Control: {self.label}: {self.text}"
 
+    def cancelled_message(self) -> str:
+        return f"{self.label} cancelled; nothing changed"
+
 
 WORK: dict[tuple[str, str], Work] = {}  # (object name, label) -> the work running for it
 
 
 def running(object_name: str, label: str) -> Work | None:
     return WORK.get((object_name, label))
+
+
+class Running(MutableMapping):
+    """``WORK``'s entries of one label, by object name (``operators.JOBS["Walker"]``)."""
+
+    def __init__(self, label: str):
+        self.label = label
+
+    def __getitem__(self, object_name: str) -> Work:
+        return WORK[(object_name, self.label)]
+
+    def __setitem__(self, object_name: str, work: Work) -> None:
+        WORK[(object_name, self.label)] = work
+
+    def __delitem__(self, object_name: str) -> None:
+        del WORK[(object_name, self.label)]
+
+    def __iter__(self):
+        return iter([name for name, label in WORK if label == self.label])
+
+    def __len__(self) -> int:
+        return sum(1 for _, label in WORK if label == self.label)
 
 
 def cancel_all(join: float = 10.0) -> None:
@@ -87,13 +113,12 @@ class BackgroundOperator:
     def apply(self, context, work: Work) -> tuple[str, str, str]:
         raise NotImplementedError
 
+    def run_blocking(self, work: Work) -> None:
+        """The work on the calling thread (override to show progress without a UI)."""
+        work.run()
+
     def _finish(self, context, work: Work):
-        if work.error is not None:
-            status, level, message = "CANCELLED", "ERROR", f"{work.label} failed: {work.error}"
-        elif work.cancel.is_set():
-            status, level, message = "CANCELLED", "INFO", f"{work.label} cancelled; nothing changed"
-        else:
-            status, level, message = self.apply(context, work)
+        status, level, message = finish(context, work, self.apply)
         self.report({level}, message)
         return {status}
 
@@ -102,12 +127,16 @@ class BackgroundOperator:
         work = self.prepare(context)
         if work is None:
             return {"CANCELLED"}
-        work.run()
+        self.run_blocking(work)
         return self._finish(context, work)
 
     def invoke(self, context, event):
         if bpy.app.background:
             return self.execute(context)
+        return self._start_modal(context)
+
+    def _start_modal(self, context):
+        """Start the worker and poll it from timer events (the UI's path)."""
         work = self.prepare(context)
         if work is None:
             return {"CANCELLED"}
@@ -137,7 +166,7 @@ class BackgroundOperator:
             work.cancel.set()
             work.thread.join()
             self._cleanup(context)
-            self.report({"INFO"}, f"{work.label} cancelled; nothing changed")
+            self.report({"INFO"}, work.cancelled_message())
             return {"CANCELLED"}
         if event.type != "TIMER":
             return {"PASS_THROUGH"}  # the viewport stays usable meanwhile
@@ -149,6 +178,16 @@ class BackgroundOperator:
             return {"PASS_THROUGH"}
         self._cleanup(context)
         return self._finish(context, work)
+
+
+def finish(context, work: Work, apply) -> tuple[str, str, str]:
+    """(operator status, report level, message) for a finished work: ``apply(context, work)``
+    unless it failed or was cancelled, which change nothing."""
+    if work.error is not None:
+        return "CANCELLED", "ERROR", f"{work.label} failed: {work.error}"
+    if work.cancel.is_set():
+        return "CANCELLED", "INFO", work.cancelled_message()
+    return apply(context, work)
 
 
 def redraw(context) -> None:

@@ -2,20 +2,17 @@
 
 A synthesis request follows one path: ``read_request`` reads the armature once into plain
 settings (a core ``Recipe``) on the main thread; ``Job.run`` searches on plain data (in a
-worker thread in the UI, blocking in background mode) and never touches ``bpy``;
-``apply_result`` writes the new pose assets, the controller and the bake on the main thread.
+worker thread in the UI, blocking in background mode; the machinery is ``background.py``'s)
+and never touches ``bpy``; ``apply_result`` writes the new pose assets, the controller and
+the bake on the main thread.
 """
 
 from __future__ import annotations
 
 import json
-import sys
-import threading
-import traceback
 from dataclasses import dataclass
 
 import bpy
-from bpy.app.handlers import persistent
 from bpy.props import EnumProperty, IntProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
@@ -27,6 +24,8 @@ from ..core.recipes import Recipe, Start
 from ..core.search import Progress, SearchSettings
 from ..core.synthesis import Controller, Synthesis, run_recipe, simulate_controller
 from . import bake, poselib
+from .background import BackgroundOperator, Running, Work
+from .background import finish as finish_work
 from .rig import Rig, RigError, add_stage, build_armature, read_rig
 
 # Default graphs for the bundled creatures: (topology, states, seconds per state).
@@ -94,64 +93,36 @@ def read_request(ob, *, trials: int | None = None) -> Request:
 
 # -- the work (any thread; no bpy) ----------------------------------------------------------
 
-class Job:
-    """One synthesis run; ``run`` is the worker's body and never touches bpy."""
+class Job(Work):
+    """One synthesis run; ``run`` is the worker's body and never touches bpy. ``echo(p)``
+    also gets every core ``Progress`` (stderr lines where there is no UI)."""
+
+    label = "Synthesis"
 
     def __init__(self, request: Request, echo=None):
+        super().__init__(request.object_name, self.label, self._search)
         self.request = request
-        self.cancel = threading.Event()
-        self.progress: Progress | None = None
-        self.synthesis: Synthesis | None = None
-        self.error: str | None = None
         self.echo = echo
-        self.thread: threading.Thread | None = None
 
-    def _progress(self, p: Progress) -> None:
-        self.progress = p
-        if self.echo is not None:
-            self.echo(p)
+    def _search(self, cancel, progress) -> Synthesis:
+        def searched(p: Progress) -> None:
+            progress(p.trials / p.total if p.total else 0.0,
+                     f"{p.phase} trial {p.trials} of {p.total}, best {p.best_score:.3f}")
+            if self.echo is not None:
+                self.echo(p)
 
-    def run(self) -> None:
-        try:
-            self.synthesis = run_recipe(self.request.recipe, trials=self.request.trials,
-                                        threads=self.request.threads,
-                                        progress=self._progress, cancel=self.cancel)
-        except Exception as exc:  # reaches the user as a report from the main thread
-            self.error = f"{type(exc).__name__}: {exc}"
-            traceback.print_exc(file=sys.stderr)
-
-    def start(self) -> None:
-        # daemon: quitting Blender mid-search must not hang on the worker
-        self.thread = threading.Thread(target=self.run, name="posecontrol search", daemon=True)
-        self.thread.start()
+        return run_recipe(self.request.recipe, trials=self.request.trials,
+                          threads=self.request.threads, progress=searched, cancel=cancel)
 
     @property
-    def running(self) -> bool:
-        return self.thread is not None and self.thread.is_alive()
+    def synthesis(self) -> Synthesis | None:
+        return self.result
 
-    def status(self) -> str:
-        p = self.progress
-        if p is None:
-            return "Pose Control: starting"
-        return f"Pose Control: {p.phase} trial {p.trials} of {p.total}, best {p.best_score:.3f}"
+    def cancelled_message(self) -> str:
+        return "Synthesis cancelled; nothing was changed"
 
 
-JOBS: dict[str, Job] = {}  # object name -> the job running for it
-
-
-def cancel_all(join: float = 10.0) -> None:
-    for job in list(JOBS.values()):
-        job.cancel.set()
-    for job in list(JOBS.values()):
-        if job.thread is not None:
-            job.thread.join(join)
-    JOBS.clear()
-
-
-@persistent
-def _cancel_on_file_change(*_args):
-    # Loading, reloading or undoing replaces the data the run would write into.
-    cancel_all()
+JOBS = Running(Job.label)  # object name -> the synthesis running for it
 
 
 # -- writing the result (main thread) --------------------------------------------------------
@@ -207,11 +178,13 @@ def rebake(context, ob, result):
 def finish(context, job: Job) -> tuple[str, str, str]:
     """Apply a finished job on the main thread: (operator status, report level, message).
     A cancelled or failed job changes nothing."""
-    if job.error is not None:
-        return "CANCELLED", "ERROR", f"Synthesis failed: {job.error}"
+    return finish_work(context, job, _apply_job)
+
+
+def _apply_job(context, job: Job) -> tuple[str, str, str]:
     ob = bpy.data.objects.get(job.request.object_name)
-    if job.cancel.is_set() or job.synthesis is None or ob is None:
-        return "CANCELLED", "INFO", "Synthesis cancelled; nothing was changed"
+    if job.synthesis is None or ob is None:
+        return "CANCELLED", "INFO", job.cancelled_message()
     result = apply_result(context, ob, job.request.rig, job.synthesis)
     s = job.synthesis.summary
     return "FINISHED", "INFO", (
@@ -361,7 +334,30 @@ class POSECONTROL_OT_state_apply(bpy.types.Operator):
         return {"FINISHED"}
 
 
-class POSECONTROL_OT_synthesize(bpy.types.Operator):
+class Synthesize(BackgroundOperator):
+    """The synthesize operator's work, plain Python: ``trials`` is the operator's property."""
+
+    trials: int
+
+    def prepare(self, context) -> Job | None:
+        try:
+            request = read_request(context.active_object, trials=self.trials or None)
+        except (RigError, GraphError, ValueError) as exc:
+            self.report({"ERROR"}, str(exc))
+            return None
+        return Job(request)
+
+    def run_blocking(self, work: Job) -> None:
+        from ..cli import ProgressPrinter
+
+        work.echo = ProgressPrinter(work.key)  # without a UI, progress goes to stderr
+        work.run()
+
+    def apply(self, context, work: Job) -> tuple[str, str, str]:
+        return _apply_job(context, work)
+
+
+class POSECONTROL_OT_synthesize(Synthesize, bpy.types.Operator):
     """Search for the graph's poses and timings that best meet the objective, then bake"""
 
     bl_idname = "posecontrol.synthesize"
@@ -371,9 +367,6 @@ class POSECONTROL_OT_synthesize(bpy.types.Operator):
     trials: IntProperty(name="Trials", min=0, default=0,
                         description="Total trial budget (0: the panel's settings)")
 
-    _job: Job | None = None
-    _timer = None
-
     @classmethod
     def poll(cls, context):
         if not _armature_poll(cls, context):
@@ -382,76 +375,6 @@ class POSECONTROL_OT_synthesize(bpy.types.Operator):
             cls.poll_message_set("A synthesis is already running for this creature")
             return False
         return True
-
-    def _request(self, context) -> Request | None:
-        try:
-            return read_request(context.active_object, trials=self.trials or None)
-        except (RigError, GraphError, ValueError) as exc:
-            self.report({"ERROR"}, str(exc))
-            return None
-
-    def execute(self, context):
-        # Background mode (blender -b, the bpy module): no timers fire, so run blocking.
-        request = self._request(context)
-        if request is None:
-            return {"CANCELLED"}
-        from ..cli import ProgressPrinter
-
-        job = Job(request, echo=ProgressPrinter(request.object_name))
-        job.run()
-        return self._finish(context, job)
-
-    def invoke(self, context, event):
-        if bpy.app.background:
-            return self.execute(context)
-        request = self._request(context)
-        if request is None:
-            return {"CANCELLED"}
-        self._job = Job(request)
-        JOBS[request.object_name] = self._job
-        self._job.start()
-        wm = context.window_manager
-        self._timer = wm.event_timer_add(0.1, window=context.window)
-        wm.modal_handler_add(self)
-        wm.progress_begin(0, 1000)
-        return {"RUNNING_MODAL"}
-
-    def _cleanup(self, context) -> None:
-        wm = context.window_manager
-        if self._timer is not None:
-            wm.event_timer_remove(self._timer)
-            self._timer = None
-        wm.progress_end()
-        if context.workspace is not None:
-            context.workspace.status_text_set(None)
-        JOBS.pop(self._job.request.object_name, None)
-        _redraw(context)
-
-    def modal(self, context, event):
-        job = self._job
-        if event.type == "ESC" and event.value == "PRESS":
-            job.cancel.set()
-            job.thread.join()
-            self._cleanup(context)
-            self.report({"INFO"}, "Synthesis cancelled; nothing was changed")
-            return {"CANCELLED"}
-        if event.type != "TIMER":
-            return {"PASS_THROUGH"}  # the viewport stays usable while the search runs
-        if job.running:
-            p = job.progress
-            if p is not None and p.total:
-                context.window_manager.progress_update(int(1000 * p.trials / p.total))
-            if context.workspace is not None:
-                context.workspace.status_text_set(job.status() + "  (Esc to cancel)")
-            _redraw(context)
-            return {"PASS_THROUGH"}
-        self._cleanup(context)
-        return self._finish(context, job)
-
-    def _finish(self, context, job: Job):
-        status, level, message = finish(context, job)
-        self.report({level}, message)
-        return {status}
 
 
 class POSECONTROL_OT_rebake(bpy.types.Operator):
@@ -505,31 +428,7 @@ class POSECONTROL_OT_export_mjcf(bpy.types.Operator, ExportHelper):
         return {"FINISHED"}
 
 
-def _redraw(context) -> None:
-    screen = context.screen
-    if screen is None:
-        return
-    for area in screen.areas:
-        if area.type == "VIEW_3D":
-            area.tag_redraw()
-
-
 classes = (POSECONTROL_OT_add_creature, POSECONTROL_OT_state_add, POSECONTROL_OT_state_remove,
            POSECONTROL_OT_state_move, POSECONTROL_OT_state_apply, POSECONTROL_OT_synthesize,
            POSECONTROL_OT_rebake, POSECONTROL_OT_export_mjcf)
-_register, _unregister = bpy.utils.register_classes_factory(classes)
-HANDLERS = (bpy.app.handlers.load_pre, bpy.app.handlers.undo_pre, bpy.app.handlers.redo_pre)
-
-
-def register():
-    _register()
-    for handlers in HANDLERS:
-        handlers.append(_cancel_on_file_change)
-
-
-def unregister():
-    cancel_all()
-    for handlers in HANDLERS:
-        if _cancel_on_file_change in handlers:
-            handlers.remove(_cancel_on_file_change)
-    _unregister()
+register, unregister = bpy.utils.register_classes_factory(classes)

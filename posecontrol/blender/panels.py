@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import bpy
 
+from .background import Work, running
 from .operators import JOBS
 from .rig import RigError, read_rig
 
@@ -121,11 +122,7 @@ class VIEW3D_PT_posecontrol_synthesize(_Tab, bpy.types.Panel):
         ob = context.active_object
         job = JOBS.get(ob.name)
         if job is not None:
-            layout.label(text=job.status(), icon="TIME")
-            if job.progress is not None and job.progress.total:
-                layout.progress(factor=job.progress.trials / job.progress.total,
-                                text=f"{job.progress.trials} / {job.progress.total}")
-            layout.label(text="Esc cancels")
+            _draw_running(layout, job)
         else:
             layout.operator("posecontrol.synthesize", icon="PLAY")
         s = ob.posecontrol
@@ -148,8 +145,6 @@ class VIEW3D_PT_posecontrol_variations(_Tab, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        from .background import running
-
         layout = self.layout
         ob = context.active_object
         d = ob.posecontrol.design
@@ -166,9 +161,7 @@ class VIEW3D_PT_posecontrol_variations(_Tab, bpy.types.Panel):
         row.prop(d, "rounds")
         col.prop(d, "copy_scale")
         if work is not None:
-            layout.label(text=work.status(), icon="TIME")
-            layout.progress(factor=work.fraction, text=work.text)
-            layout.label(text="Esc cancels")
+            _draw_running(layout, work)
             return
         layout.operator("posecontrol.variations_generate", icon="LIGHTPROBE_GRID")
         if not len(d.variations):
@@ -204,8 +197,6 @@ class VIEW3D_PT_posecontrol_family(_Tab, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context):
-        from .background import running
-
         layout = self.layout
         ob = context.active_object
         d = ob.posecontrol.design
@@ -220,8 +211,7 @@ class VIEW3D_PT_posecontrol_family(_Tab, bpy.types.Panel):
             row.prop(d, "family_local_trials")
         work = running(ob.name, "Family")
         if work is not None:
-            layout.label(text=work.status(), icon="TIME")
-            layout.progress(factor=work.fraction, text=work.text)
+            _draw_running(layout, work, esc=False)
             return
         layout.operator("posecontrol.family_build", icon="DRIVER_DISTANCE")
         if not d.family_token:
@@ -292,6 +282,13 @@ def _menu_add(self, context):
 
 def _menu_export(self, context):
     self.layout.operator("posecontrol.export_mjcf", text="Pose-Control Creature (MJCF .xml)")
+
+
+def _draw_running(layout, work: Work, *, esc: bool = True) -> None:
+    layout.label(text=work.status(), icon="TIME")
+    layout.progress(factor=work.fraction, text=work.text)
+    if esc:
+        layout.label(text="Esc cancels")
 
 
 def _draw_schedule(layout, text: str, rows: int = 8) -> None:
