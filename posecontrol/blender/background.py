@@ -85,6 +85,15 @@ class Running(MutableMapping):
         return sum(1 for _, label in WORK if label == self.label)
 
 
+def poll_idle(cls, context, label: str, message: str) -> bool:
+    """An operator's poll: False, with ``message``, while ``label`` runs for the active
+    object."""
+    if running(context.active_object.name, label) is not None:
+        cls.poll_message_set(message)
+        return False
+    return True
+
+
 def cancel_all(join: float = 10.0) -> None:
     for work in list(WORK.values()):
         work.cancel.set()

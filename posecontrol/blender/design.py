@@ -35,7 +35,7 @@ from ..core.families import Family, FamilyRangeError
 from ..core.objectives import Objective
 from ..core.synthesis import Controller, Synthesis, summarize
 from . import bake, operators
-from .background import BackgroundOperator, Work
+from .background import BackgroundOperator, Work, poll_idle
 from .poselib import new_fcurve
 from .rig import Rig, RigError, read_rig
 
@@ -423,24 +423,16 @@ def apply_schedule(context, ob, scheduled, keys: ValueKeys | None) -> str:
 
 # -- operators -----------------------------------------------------------------------------
 
-def _result_poll(cls, context) -> bool:
-    ob = context.active_object
-    if ob is None or ob.type != "ARMATURE":
-        cls.poll_message_set("Select an armature (a creature drawn in front view)")
-        return False
-    if not len(ob.posecontrol.results):
-        cls.poll_message_set("Synthesize a motion first: variations start from its controller")
-        return False
-    return True
+result_poll = operators.armature_poll_with(
+    lambda s: s.results, "Synthesize a motion first: variations start from its controller")
+_palette_poll = operators.armature_poll_with(
+    lambda s: s.design.variations, "Generate a palette of variations first")
 
 
-def _palette_poll(cls, context) -> bool:
+def _family_poll(cls, context) -> bool:
     ob = context.active_object
-    if ob is None or ob.type != "ARMATURE":
-        cls.poll_message_set("Select an armature (a creature drawn in front view)")
-        return False
-    if not len(ob.posecontrol.design.variations):
-        cls.poll_message_set("Generate a palette of variations first")
+    if ob is None or ob.type != "ARMATURE" or not ob.posecontrol.design.family_token:
+        cls.poll_message_set("Build a family first")
         return False
     return True
 
@@ -496,7 +488,7 @@ class POSECONTROL_OT_family_build(BackgroundOperator, bpy.types.Operator):
     bl_label = "Build Family"
     bl_options = {"REGISTER", "UNDO"}
 
-    poll = classmethod(_result_poll)
+    poll = classmethod(result_poll)
 
     def prepare(self, context):
         ob = context.active_object
@@ -580,13 +572,7 @@ class POSECONTROL_OT_family_set(bpy.types.Operator):
 
     value: FloatProperty(name="Value", description="Speed (m/s) or leap size (m)")
 
-    @classmethod
-    def poll(cls, context):
-        ob = context.active_object
-        if ob is None or ob.type != "ARMATURE" or not ob.posecontrol.design.family_token:
-            cls.poll_message_set("Build a family first")
-            return False
-        return True
+    poll = classmethod(_family_poll)
 
     def execute(self, context):
         ob = context.active_object
@@ -615,16 +601,8 @@ class POSECONTROL_OT_family_bake_animated(BackgroundOperator, bpy.types.Operator
 
     @classmethod
     def poll(cls, context):
-        ob = context.active_object
-        if ob is None or ob.type != "ARMATURE" or not ob.posecontrol.design.family_token:
-            cls.poll_message_set("Build a family first")
-            return False
-        from .background import running
-
-        if running(ob.name, "Scheduled bake") is not None:
-            cls.poll_message_set("Already baking along the animated value")
-            return False
-        return True
+        return _family_poll(cls, context) and poll_idle(
+            cls, context, "Scheduled bake", "Already baking along the animated value")
 
     def prepare(self, context):
         ob = context.active_object

@@ -24,7 +24,7 @@ from ..core.recipes import Recipe, Start
 from ..core.search import Progress, SearchSettings
 from ..core.synthesis import Controller, Synthesis, run_recipe, simulate_controller
 from . import bake, poselib
-from .background import BackgroundOperator, Running, Work
+from .background import BackgroundOperator, Running, Work, poll_idle
 from .background import finish as finish_work
 from .rig import Rig, RigError, add_stage, build_armature, read_rig
 
@@ -203,6 +203,19 @@ def _armature_poll(cls, context) -> bool:
     return True
 
 
+def armature_poll_with(items, message: str):
+    """A poll: an armature whose ``items(ob.posecontrol)`` is not empty, else ``message``."""
+    def poll(cls, context) -> bool:
+        if not _armature_poll(cls, context):
+            return False
+        if not len(items(context.active_object.posecontrol)):
+            cls.poll_message_set(message)
+            return False
+        return True
+
+    return poll
+
+
 class POSECONTROL_OT_add_creature(bpy.types.Operator):
     """Add one of the paper's creatures with a skin, a ground plane and a following camera"""
 
@@ -276,14 +289,7 @@ class POSECONTROL_OT_state_remove(bpy.types.Operator):
     bl_label = "Remove State"
     bl_options = {"REGISTER", "UNDO"}
 
-    @classmethod
-    def poll(cls, context):
-        if not _armature_poll(cls, context):
-            return False
-        if not len(context.active_object.posecontrol.states):
-            cls.poll_message_set("The graph has no states")
-            return False
-        return True
+    poll = classmethod(armature_poll_with(lambda s: s.states, "The graph has no states"))
 
     def execute(self, context):
         s = context.active_object.posecontrol
@@ -369,12 +375,8 @@ class POSECONTROL_OT_synthesize(Synthesize, bpy.types.Operator):
 
     @classmethod
     def poll(cls, context):
-        if not _armature_poll(cls, context):
-            return False
-        if context.active_object.name in JOBS:
-            cls.poll_message_set("A synthesis is already running for this creature")
-            return False
-        return True
+        return _armature_poll(cls, context) and poll_idle(
+            cls, context, Job.label, "A synthesis is already running for this creature")
 
 
 class POSECONTROL_OT_rebake(bpy.types.Operator):
@@ -384,14 +386,7 @@ class POSECONTROL_OT_rebake(bpy.types.Operator):
     bl_label = "Re-bake Result"
     bl_options = {"REGISTER", "UNDO"}
 
-    @classmethod
-    def poll(cls, context):
-        if not _armature_poll(cls, context):
-            return False
-        if not len(context.active_object.posecontrol.results):
-            cls.poll_message_set("No synthesized result yet")
-            return False
-        return True
+    poll = classmethod(armature_poll_with(lambda s: s.results, "No synthesized result yet"))
 
     def execute(self, context):
         ob = context.active_object

@@ -23,7 +23,7 @@ from ..core.synthesis import Controller
 from ..core.trials import Trials
 from ..core.variations import Palette, Similarity, explore
 from . import bake, design, operators
-from .background import BackgroundOperator, Work
+from .background import BackgroundOperator, Work, poll_idle
 from .rig import RigError, build_armature, read_rig
 
 GRID_COLUMNS = 3
@@ -175,20 +175,9 @@ class POSECONTROL_OT_variations_generate(BackgroundOperator, bpy.types.Operator)
 
     @classmethod
     def poll(cls, context):
-        ob = context.active_object
-        if ob is None or ob.type != "ARMATURE":
-            cls.poll_message_set("Select an armature (a creature drawn in front view)")
-            return False
-        if not len(ob.posecontrol.results):
-            cls.poll_message_set("Synthesize a motion first: variations start from its "
-                                 "controller")
-            return False
-        from .background import running
-
-        if running(ob.name, "Variations") is not None:
-            cls.poll_message_set("Variations are already being generated for this creature")
-            return False
-        return True
+        return design.result_poll(cls, context) and poll_idle(
+            cls, context, "Variations", "Variations are already being generated for this "
+            "creature")
 
     def prepare(self, context):
         ob = context.active_object

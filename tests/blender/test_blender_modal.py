@@ -265,10 +265,11 @@ def test_panel_shows_a_running_synthesis_and_esc_changes_nothing(blank, clean_re
     status, *_ = layout.labels
     assert PROGRESS.search(status) and status.startswith("Pose Control: Synthesis: ")
     assert "posecontrol.synthesize" not in layout.labels  # no second start while it runs
+    assert not bpy.ops.posecontrol.synthesize.poll()
     [(factor, text)] = layout.bars
     trials, total = map(int, PROGRESS.fullmatch(text).groups()[1:])
     assert total == 100000 and 0 < factor == pytest.approx(trials / total, abs=1e-3)
     assert op.modal(context, ESC) == {"CANCELLED"}
     assert op.reports == [({"INFO"}, "Synthesis cancelled; nothing was changed")]
     assert len(ob.posecontrol.results) == 0 and sorted(a.name for a in bpy.data.actions) == actions
-    assert not operators.JOBS
+    assert not operators.JOBS and bpy.ops.posecontrol.synthesize.poll()
