@@ -233,15 +233,19 @@ def _anneal(space, evaluate, settings, rng, origin, kept, book, reject_falls, ch
             accept = draw < math.exp((pick.score - current.score) / temperature)
         else:
             accept = False
-        if accept and check is not None:
+        if check is not None and (accept or not current_valid) and not pick.fell:
             # Once the search holds a controller that passes, it moves only to others that
-            # pass too, so it climbs within the robust region instead of leaving it.
-            passed = not pick.fell and check(pick.vector)
+            # pass too, so it climbs within the robust region instead of leaving it; until
+            # then a passing controller beats a failing one, as standing beats fallen.
+            passed = check(pick.vector)
             if current_valid and not passed:
                 continue
+            accept = accept or passed
             current_valid = passed
             if passed:
                 book.validated(pick)
+        elif check is not None and accept and current_valid:
+            continue  # a fall never passes
         if accept:
             current = pick
 
@@ -267,6 +271,13 @@ def _cma(space, evaluate, settings, rng, origin, kept, book, reject_falls, check
         scores, fell = evaluate(vectors)
         done += count
         book.record("modify", vectors, scores, fell)
+        if check is not None:
+            # The generation's best is checked when it would be the best that passed so far.
+            i = min(range(count), key=lambda j: (bool(fell[j]), -float(scores[j])))
+            cand = Candidate(vectors[i], float(scores[i]), bool(fell[i]))
+            if not cand.fell and (book.best_valid is None or better(cand, book.best_valid)) \
+                    and check(cand.vector):
+                book.validated(cand)
         if count < popsize:
             break
         penalty = np.where(fell & reject_falls, 1.0e3, 0.0)

@@ -239,3 +239,25 @@ def test_search_improves_a_recipe(hop_recipe):
     assert result.summary["start_score"] == s.start.score
     # The summary describes the stored controller.
     assert result.summary["score"] == pytest.approx(s.best.score)
+
+
+@pytest.mark.parametrize("method", ["anneal", "greedy", "cma"])
+def test_a_check_gates_what_the_search_returns(method):
+    # The bowl's optimum has a = 0.5; the check (say, robustness) only passes a <= 0.4,
+    # so the result is the best controller found that passes, not the best score overall.
+    space, evaluate, _ = bowl_problem()
+    checked = []
+
+    def check(x):
+        checked.append(np.array(x))
+        return bool(x[0] <= 0.4)
+
+    # One generate trial: the given start (a = 0, which passes) is where the search begins.
+    settings = SearchSettings(random_trials=1, keep=1, local_trials=160, method=method, seed=4)
+    result = synthesize(space, evaluate, settings, start=space.value, check=check)
+    assert result.validated is True
+    assert result.best.vector[0] <= 0.4
+    assert result.history[:, 0].max() > result.best.score  # better, unchecked ones were seen
+    assert len(checked) > 1  # the check ran during the search, not only on the result
+    unchecked = synthesize(space, evaluate, settings, start=space.value)
+    assert unchecked.validated is None and unchecked.best.vector[0] > 0.4
