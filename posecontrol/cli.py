@@ -97,9 +97,7 @@ def cmd_run(args) -> int:
 def cmd_simulate(args) -> int:
     controller = Controller.load(args.controller)
     trials = simulate_controller(controller, horizon=args.horizon, timestep=args.timestep)
-    from .core.creature import build_model
-
-    allowed = build_model(controller.creature).ground_allowed
+    allowed = controller.creature.ground_allowed
     summary = {"recipe": controller.recipe, "creature": controller.creature.name,
                **summarize(trials, controller.objective, allowed), "seed": controller.seed}
     if args.out:

@@ -80,6 +80,11 @@ class Creature:
         return np.array([link.joint_range for link in self.actuated], dtype=float)
 
     @property
+    def ground_allowed(self) -> np.ndarray:
+        """(nlinks,) bool: the links (feet, a base) whose touching the ground is no fall."""
+        return np.array([link.ground_contact_allowed for link in self.links])
+
+    @property
     def total_mass(self) -> float:
         return sum(link.mass for link in self.links)
 
@@ -311,6 +316,8 @@ class CreatureModel:
     endpoint_block: slice = field(init=False)  # the same, as slices of sensordata
     com_block: slice = field(init=False)
     torque_block: slice = field(init=False)
+    radii: np.ndarray = field(init=False)  # (nlinks,) m, capsule radii
+    ground_allowed: np.ndarray = field(init=False)  # (nlinks,) see Creature.ground_allowed
 
     def __post_init__(self):
         m = self.model
@@ -337,18 +344,14 @@ class CreatureModel:
         self.endpoint_block = _as_block(self.endpoint_sensor.ravel())
         self.com_block = _as_block(self.com_sensor)
         self.torque_block = _as_block(self.torque_sensor)
+        # Read on every batch of trials: computed once here.
+        self.radii = np.array([link.radius for link in self.creature.links])
+        self.ground_allowed = self.creature.ground_allowed
 
     @property
     def root_index(self) -> int:
         return [link.parent for link in self.creature.links].index(None)
 
-    @property
-    def radii(self) -> np.ndarray:
-        return np.array([link.radius for link in self.creature.links])
-
-    @property
-    def ground_allowed(self) -> np.ndarray:
-        return np.array([link.ground_contact_allowed for link in self.creature.links])
 
     def initial_state(
         self, joints: np.ndarray | None = None, pitch: float = 0.0, x: float = 0.0

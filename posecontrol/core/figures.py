@@ -21,6 +21,21 @@ def _pyplot():
     return plt
 
 
+def draw_pose(ax, link_ends: np.ndarray, colour, widths) -> None:
+    """One pose: each link (head, tail) of ``link_ends`` (nlinks, 2, 3) as a segment in x/z."""
+    widths = np.broadcast_to(widths, link_ends.shape[:1])
+    for ((x0, _, z0), (x1, _, z1)), lw in zip(link_ends, widths):
+        ax.plot([x0, x1], [z0, z1], color=colour, lw=lw, solid_capstyle="round", alpha=0.9)
+
+
+def save(fig, path: str | Path) -> Path:
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    _pyplot().close(fig)
+    return path
+
+
 def filmstrip(trials: Trials, creature: Creature, path: str | Path, *, title: str = "",
               interval: float = STROBE_INTERVAL, index: int = 0,
               mark_falls: bool = True) -> Path:
@@ -38,14 +53,10 @@ def filmstrip(trials: Trials, creature: Creature, path: str | Path, *, title: st
     fig, ax = plt.subplots(figsize=(min(24, max(6, 2.0 * span / height * 2.5)), 2.8), dpi=110)
     ax.axhline(0.0, color="0.3", lw=1.0)
     cmap = plt.get_cmap("Blues")
-    feet = np.array([link.ground_contact_allowed for link in creature.links])
+    widths = np.where(creature.ground_allowed, 2.2, 1.6)
     for n, k in enumerate(frames):
         shade = 0.35 + 0.65 * n / max(1, len(frames) - 1)
-        colour = "tab:red" if k >= fall else cmap(shade)
-        for j in range(ends.shape[1]):
-            (x0, _, z0), (x1, _, z1) = ends[k, j]
-            ax.plot([x0, x1], [z0, z1], color=colour, lw=2.2 if feet[j] else 1.6,
-                    solid_capstyle="round", alpha=0.9)
+        draw_pose(ax, ends[k], "tab:red" if k >= fall else cmap(shade), widths)
     ax.set_aspect("equal")
     ax.set_xlim(np.nanmin(xs) - 0.25, np.nanmax(xs) + 0.25)
     ax.set_ylim(-0.05, height)
@@ -53,11 +64,7 @@ def filmstrip(trials: Trials, creature: Creature, path: str | Path, *, title: st
     fell = " (fell)" if mark_falls and trials.fell[index] else ""
     ax.set_title(f"{title or creature.name}: {trials.times[-1]:.1f} s, one pose every "
                  f"{stride * dt:.2f} s{fell}", fontsize=9)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save(fig, path)
 
 
 def score_curve(history: np.ndarray, path: str | Path, *, title: str = "") -> Path:
@@ -74,8 +81,4 @@ def score_curve(history: np.ndarray, path: str | Path, *, title: str = "") -> Pa
     ax.set_ylabel("score")
     ax.set_title(title, fontsize=9)
     ax.legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save(fig, path)

@@ -243,7 +243,7 @@ def contact_sheet(palette: Palette, path: str | Path, *, interval: float = 0.2,
     """A 3 x 3 (or smaller) grid: each variation's motion as a strobe of stick figures,
     titled with its speed, the nominal's strobe in grey behind it for comparison."""
     from .blend import ControllerSpace
-    from .figures import _pyplot
+    from .figures import _pyplot, draw_pose, save
 
     plt = _pyplot()
     with ControllerSpace(palette.nominal, threads=threads) as cs:
@@ -265,8 +265,7 @@ def contact_sheet(palette: Palette, path: str | Path, *, interval: float = 0.2,
             continue
         for b, colour in ((0, "0.8"), (i + 1, "tab:red" if trials.fell[i + 1] else "tab:blue")):
             for frame in ends[b]:
-                for (x0, _, z0), (x1, _, z1) in frame:
-                    ax.plot([x0, x1], [z0, z1], color=colour, lw=1.2, alpha=0.8)
+                draw_pose(ax, frame, colour, 1.2)
         ax.axhline(0.0, color="0.3", lw=0.8)
         ax.set_xlim(xlo, xhi)
         ax.set_ylim(-0.05, top)
@@ -275,8 +274,4 @@ def contact_sheet(palette: Palette, path: str | Path, *, interval: float = 0.2,
         ax.set_title(f"{i + 1}: {palette.similarity.metric} {v.value:.3f} {unit}", fontsize=8)
     fig.suptitle(f"{palette.nominal.recipe}: {n} variations (nominal "
                  f"{palette.nominal_value:.3f} {unit}, grey), seed {palette.seed}", fontsize=9)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return save(fig, path)
