@@ -17,7 +17,9 @@ from pathlib import Path
 
 MUJOCO_VERSION = "4.0.1"  # keep in step with requirements.txt
 CMA_VERSION = "4.5.0"  # pure Python; the CMA-ES local search (numpy comes with Blender)
-PYTHONS = ("3.11", "3.13")  # Blender 4.5-5.0, Blender 5.1+
+PYTHONS = ("3.11", "3.12", "3.13", "3.14")
+# Blender 4.5-5.0 embed 3.11, 5.1+ embed 3.13; distribution builds (Debian's 5.2 runs on the
+# system Python 3.14) may run on any CPython that MuJoCo ships a wheel for.
 PLATFORMS = ("manylinux_2_28_x86_64", "macosx_11_0_arm64", "win_amd64")
 
 
