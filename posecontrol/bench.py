@@ -77,8 +77,8 @@ def synthesis_wall(name: str, threads: int) -> dict:
     out = {"wall_s": s["wall_s"], "trials": s["trials"], "score": round(s["score"], 4),
            "distance_m": s["distance_m"], "fell": s["fell"], "check_s": s["check_s"],
            "check_trials": s["check_trials"]}
-    if "robustness" in s:
-        out["robust"] = s["robustness"]["passed"]
+    if s.get("gait_check") is not None:
+        out["robust"] = s["gait_check"]["passed"]
     if result.base is not None:
         out["base_wall_s"] = result.base.summary["wall_s"]
         out["own_wall_s"] = round(s["wall_s"] - result.base.summary["wall_s"], 3)
@@ -107,7 +107,7 @@ def compare_methods(name: str, threads: int) -> dict:
             variant = replace(recipe, search=replace(recipe.search, seed=seed, **overrides))
             s = run_recipe(variant, threads=threads).summary
             scores.append(s["score"])
-            robust += bool(s.get("robustness", {}).get("passed", False))
+            robust += bool((s.get("gait_check") or {}).get("passed", False))
             walls.append(s["wall_s"])
         out[label] = {"mean_score": round(float(np.mean(scores)), 4),
                       "scores": [round(v, 4) for v in scores],

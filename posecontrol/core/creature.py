@@ -23,6 +23,9 @@ import numpy as np
 
 ROOT_JOINTS = ("root_x", "root_z", "root_pitch")
 GROUND = "ground"
+# rad: the root turned this far from its start pitch is a cartwheel or a flip, on any rig.
+DEFAULT_FALL_TURN = math.pi / 2
+RESTING_CONTACT = 0.005  # m: a capsule this close to the rest pose's lowest point rests on it
 
 
 class CreatureError(ValueError):
@@ -57,6 +60,9 @@ class Creature:
     friction: float = 1.0
     fall_pitch: float | None = None  # rad: the root tilted further than this has fallen
     fall_height: float | None = None  # m: the root's head lower than this has fallen
+    # rad: the root turned further than this from its start pitch has fallen; None allows
+    # any turn (an objective that asks for one, see synthesis.fall_rules_for)
+    fall_turn: float | None = DEFAULT_FALL_TURN
     description: str = ""
 
     def __post_init__(self):
@@ -87,6 +93,14 @@ class Creature:
     @property
     def total_mass(self) -> float:
         return sum(link.mass for link in self.links)
+
+    @property
+    def fall_rules(self) -> dict:
+        """The rules that make a trial a fall, by name (None: the rule is off)."""
+        return {"fall_pitch": self.fall_pitch, "fall_height": self.fall_height,
+                "fall_turn": self.fall_turn,
+                "ground_contact_allowed": [link.name for link in self.links
+                                           if link.ground_contact_allowed]}
 
     def link(self, name: str) -> Link:
         for candidate in self.links:
@@ -158,6 +172,24 @@ def validate(creature: Creature) -> None:
                 frontier.append(link.name)
     if reachable != seen:
         raise CreatureError(f"links {sorted(seen - reachable)} are not connected to the root")
+    for rule in ("fall_pitch", "fall_height", "fall_turn"):
+        value = getattr(creature, rule)
+        if value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise CreatureError(f"creature {creature.name!r}: {rule} must be a number or "
+                                f"None (off), got {value!r}")
+        if not (math.isfinite(value) and value > 0):
+            raise CreatureError(f"creature {creature.name!r}: {rule} must be positive, "
+                                f"got {value!r} (None turns the rule off)")
+
+
+def resting_contacts(creature: Creature, tolerance: float = RESTING_CONTACT) -> tuple[str, ...]:
+    """The links that touch the ground at the rest pose (every joint at zero, the lowest
+    point on the ground): the ones a rig without marks may leave on the ground."""
+    lows = {link.name: min(link.head[1], link.tail[1]) - link.radius for link in creature.links}
+    lowest = min(lows.values())
+    return tuple(name for name, low in lows.items() if low - lowest < tolerance)
 
 
 def _fmt(*values: float) -> str:

@@ -9,7 +9,7 @@ unwinds it, and searches only the parameters it marks modifiable.
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -131,8 +131,8 @@ def load(path: str | Path, *, _chain: tuple = ()) -> Recipe:
         raise RecipeError(path, "file", f"not valid TOML: {exc}") from None
     _check_keys(data, {"recipe", "graph", "objective", "search", "start"}, "top level", path)
     head = _table(data, "recipe", path)
-    _check_keys(head, {"name", "creature", "horizon", "base", "description", "validate_gait"},
-                "recipe", path)
+    _check_keys(head, {"name", "creature", "horizon", "base", "description", "validate_gait",
+                       "fall_turn"}, "recipe", path)
 
     base = None
     if "base" in head:
@@ -148,6 +148,8 @@ def load(path: str | Path, *, _chain: tuple = ()) -> Recipe:
                               f"must be one of {sorted(BUNDLED)}, got {name!r}")
         creature = bundled(name)
 
+    if "fall_turn" in head:
+        creature = replace(creature, fall_turn=_fall_turn(head["fall_turn"], path))
     horizon = _positive(head.get("horizon", base.horizon if base else 5.0), "recipe.horizon",
                         path)
     g = _graph(_table(data, "graph", path), creature, base, path)
@@ -193,6 +195,14 @@ def load(path: str | Path, *, _chain: tuple = ()) -> Recipe:
         description=head.get("description", ""),
         validate_gait=bool(head.get("validate_gait", g.topology == "cyclic")),
     )
+
+
+def _fall_turn(value, path) -> float | None:
+    """``fall_turn``: how far (rad) the root may turn from its start before it has fallen,
+    or false for a motion that asks for any turn (a flip)."""
+    if value is False:
+        return None
+    return _positive(value, "recipe.fall_turn", path)
 
 
 def _graph(table: dict, creature: Creature, base: Recipe | None, path) -> graphs.PoseGraph:

@@ -14,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .creature import Creature, build_model
+from .creature import Creature, CreatureModel, build_model
 from .graph import ParameterSpace, PoseGraph, unwind
 from .objectives import Objective, distance
 from .recipes import Recipe, Start
 from .search import Candidate, Progress, SearchResult, SearchSettings, synthesize
-from .trials import Simulator, Trials
+from .trials import Simulator, Trials, diagnose_divergence
 
 CONTROLLER_FORMAT = "posecontrol.controller/1"
 HALF_STEP_TOLERANCE = 0.10  # relative distance change allowed when the timestep is halved
@@ -76,12 +76,36 @@ class Controller:
         return cls.from_dict(json.loads(Path(path).read_text()))
 
 
+TURNING_KINDS = ("uprightness",)  # objectives that ask the root to turn: getting up
+
+
+def fall_rules_for(creature: Creature, objective: Objective) -> Creature:
+    """The creature with the fall rules its objective leaves on: getting up from lying down
+    turns the root a quarter turn or more, so an uprightness objective turns the turn rule
+    off (lying there, and falling again once up, are still falls)."""
+    if objective.kind in TURNING_KINDS and creature.fall_turn is not None:
+        return replace(creature, fall_turn=None)
+    return creature
+
+
+def is_cyclic(graph: PoseGraph) -> bool:
+    """Whether the graph's schedule, from its start state, comes round to a state again:
+    a gait (or a chain into one), which must keep going past any horizon."""
+    seen, name = set(), graph.start
+    while name is not None and name not in seen:
+        seen.add(name)
+        arc = graph.arc_from(name)
+        name = arc.target if arc is not None else None
+    return name is not None
+
+
 class Problem:
     """A creature, a graph to vary, an objective and a horizon, as ``evaluate(vectors)``."""
 
     def __init__(self, creature: Creature, graph: PoseGraph, objective: Objective,
                  horizon: float, start: Start = Start(), *, threads: int | None = None,
                  timestep: float | None = None):
+        creature = fall_rules_for(creature, objective)
         self.creature, self.graph, self.objective = creature, graph, objective
         self.horizon, self.start = horizon, start
         self.cm = build_model(creature, timestep)
@@ -136,13 +160,70 @@ class Problem:
         base_distance = float(distance(long, at_horizon)[0])
         half_distance = float(distance(fine)[0])
         change = abs(half_distance - base_distance) / max(abs(base_distance), 1e-6)
+        diverged = bool(long.diverged[0] or fine.diverged[0])
         return {
+            "horizon_s": round(2.0 * self.horizon, 6),
             "fell_2x_horizon": bool(long.fell[0]),
+            "fell_at_s": _fall_time(long),
             "fell_half_step": bool(fine.fell[0]),
-            "half_step_distance_change": round(change, 4),
-            "passed": bool(not long.fell[0] and not fine.fell[0]
+            "fell_half_step_at_s": _fall_time(fine),
+            "half_step_distance_change": None if diverged else round(change, 4),
+            "diverged": diverged,
+            "passed": bool(not long.fell[0] and not fine.fell[0] and not diverged
                            and change <= HALF_STEP_TOLERANCE),
         }
+
+
+def _fall_time(trials: Trials) -> float | None:
+    """Seconds into the trial at which it fell, None if it stayed up."""
+    if not trials.fell[0]:
+        return None
+    return round(float(trials.times[trials.fall_frame[0]]), 4)
+
+
+def gait_check(controller: Controller, *, threads: int | None = None) -> dict | None:
+    """The gait check of a controller with a cyclic graph: it must stay up for twice its
+    horizon, and at half the timestep stay up and go the same distance (within
+    ``HALF_STEP_TOLERANCE``). None for a graph that does not cycle (a one-off motion).
+
+    The result is plain data: ``passed``, ``horizon_s`` (the long run's length),
+    ``fell_2x_horizon`` and ``fell_at_s`` (None when it stayed up), ``fell_half_step`` and
+    ``fell_half_step_at_s``, ``half_step_distance_change`` (relative) and ``diverged``.
+    """
+    if not is_cyclic(controller.graph):
+        return None
+    problem = Problem(controller.creature, controller.graph, controller.objective,
+                      controller.horizon, controller.start, threads=threads or 1)
+    try:
+        return problem.robustness(problem.space.value)
+    finally:
+        problem.close()
+
+
+def gait_check_text(check: dict | None) -> str:
+    """One line for a person: "stays up for 2x horizon ✓" or "falls at 7.3 s"."""
+    if check is None:
+        return "no gait check (the graph does not cycle)"
+    if check["passed"]:
+        return "stays up for 2× horizon ✓"
+    if check["diverged"]:
+        return "the simulation diverged in the gait check"
+    if check["fell_2x_horizon"]:
+        return f"falls at {check['fell_at_s']:.1f} s"
+    if check["fell_half_step"]:
+        return f"falls at {check['fell_half_step_at_s']:.1f} s at half the timestep"
+    return (f"distance changes {100 * check['half_step_distance_change']:.0f} % at half the "
+            f"timestep")
+
+
+def divergence_fields(trials: Trials, creature_model: CreatureModel, index: int = 0) -> dict:
+    """Summary fields for trial ``index``: ``{"diverged": False}``, or for a diverged one
+    the diagnosis and the measures nulled, since a blown-up simulation measured nothing."""
+    diagnosis = diagnose_divergence(trials, creature_model, index)
+    if diagnosis is None:
+        return {"diverged": False}
+    return {"diverged": True, "divergence": diagnosis, "score": None, "distance_m": None,
+            "speed_mps": None, "energy_j": None}
 
 
 def simulate_controller(controller: Controller, *, horizon: float | None = None,
@@ -210,16 +291,29 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
                             progress=progress, cancel=None if base_cancelled else cancel)
         result.cancelled = result.cancelled or base_cancelled
         chosen = result.best
-        checks = problem.robustness(chosen.vector) if recipe.validate_gait else None
+        # Every gait is checked, gated in search or not, so that a result never hides that
+        # it topples a moment after the horizon.
+        checks = problem.robustness(chosen.vector) if is_cyclic(graph) else None
         final = problem.simulate(chosen.vector)
         summary = summarize(final, recipe.objective, problem.cm.ground_allowed)
+        summary.update(divergence_fields(final, problem.cm))
         controller = Controller(recipe.creature, problem.graphs(chosen.vector)[0],
                                 recipe.horizon, recipe.start, recipe.objective, recipe.name,
                                 settings.seed)
+        warnings = []
+        if summary["diverged"]:
+            warnings.append(f"the simulation diverged at {summary['divergence']['at_s']} s: "
+                            f"{summary['divergence']['what']}")
+        if checks is not None and not checks["passed"]:
+            warnings.append(f"the best controller fails the gait check: "
+                            f"{gait_check_text(checks)}")
         summary = {
             "recipe": recipe.name,
             "creature": recipe.creature.name,
             **summary,
+            "fall_rules": problem.creature.fall_rules,
+            "gait_check": checks,
+            "warnings": warnings,
             "trials": result.trials,
             "trials_generate": result.phase_trials.get("generate", 0),
             "trials_modify": result.phase_trials.get("modify", 0),
@@ -231,7 +325,6 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
             "check_s": round(problem.checks_s, 3),
             "threads": problem.simulator.threads,
             "timestep": float(problem.cm.model.opt.timestep),
-            **({"robustness": checks} if checks is not None else {}),
             "wall_s": round(time.perf_counter() - started, 3),
         }
         return Synthesis(controller, final, result, summary, base_result)

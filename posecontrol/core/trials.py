@@ -41,6 +41,7 @@ class Trials:
     fall_frame: np.ndarray  # (nbatch,) first frame of the fall; nframe when it did not fall
     diverged: np.ndarray  # (nbatch,) bool: NaN, reset by MuJoCo's instability guard, or absurd speed
     energy: np.ndarray  # (nbatch,) J: actuator work, sum of |torque * joint speed| dt
+    clock: np.ndarray | None = None  # (nbatch, nframe) s, MuJoCo's time: it jumps on a reset
 
     def __len__(self) -> int:
         return self.qpos.shape[0]
@@ -58,8 +59,50 @@ class Trials:
         """One trial, still with a batch axis of one."""
         fields = {}
         for name, value in vars(self).items():
-            fields[name] = value if name == "times" else value[index : index + 1]
+            keep = name == "times" or value is None
+            fields[name] = value if keep else value[index : index + 1]
         return Trials(**fields)
+
+
+def fallen_frames(creature, pitch: np.ndarray, forbidden_contact: np.ndarray,
+                  root_height: np.ndarray) -> np.ndarray:
+    """(nbatch, nframe) bool: the frames in which the creature's fall rules say it is down.
+
+    ``pitch`` is the root's (unwrapped) pitch, rad; ``forbidden_contact`` (nbatch, nframe,
+    nlinks) the links on the ground that may not touch it; ``root_height`` the root's head, m.
+    """
+    fallen = forbidden_contact.any(axis=-1)
+    if creature.fall_pitch is not None:
+        # An orientation: a root that flipped all the way round is upright again (the turn
+        # rule is what calls the flip a fall).
+        tilt = np.abs(np.remainder(pitch + np.pi, 2.0 * np.pi) - np.pi)
+        fallen |= tilt > creature.fall_pitch
+    if creature.fall_height is not None:
+        fallen |= root_height < creature.fall_height
+    if creature.fall_turn is not None:
+        # From the start pitch, unwrapped: a cartwheel turns 2 pi and ends upright.
+        fallen |= np.abs(pitch - pitch[:, :1]) > creature.fall_turn
+    return fallen
+
+
+def first_fall(fallen: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(fell, fall_frame) per trial from (nbatch, nframe) fallen frames.
+
+    A trial that starts down (lying, for a recovery) has not fallen for lying there: it
+    falls when it goes down again after it got up, and one that never gets up has fallen
+    from the start. ``fall_frame`` is nframe for a trial that did not fall.
+    """
+    nframe = fallen.shape[1]
+    counted = fallen
+    started_down = fallen[:, 0]
+    if started_down.any():
+        up = ~fallen
+        up_frame = np.where(up.any(axis=1), np.argmax(up, axis=1), nframe)
+        counted = fallen & (np.arange(nframe)[None, :] >= up_frame[:, None])
+        counted[up_frame == nframe, 0] = True
+    fell = counted.any(axis=1)
+    fall_frame = np.where(fell, np.argmax(counted, axis=1), nframe)
+    return fell, fall_frame
 
 
 def default_threads() -> int:
@@ -203,16 +246,11 @@ class Simulator:
             # reduction over a strided axis of two.
             lowest = np.minimum(endpoints[..., 0, 2], endpoints[..., 1, 2]) - cm.radii
             touching = lowest < CONTACT_TOLERANCE
-            forbidden = touching & ~cm.ground_allowed
-            fallen = forbidden.any(axis=-1)
-            creature = cm.creature
-            if creature.fall_pitch is not None:
-                fallen |= np.abs(qpos[..., 2]) > creature.fall_pitch
-            if creature.fall_height is not None:
-                fallen |= endpoints[..., cm.root_index, 0, 2] < creature.fall_height
-        fallen |= diverged[:, None]
-        fell = fallen.any(axis=1)
-        fall_frame = np.where(fell, np.argmax(fallen, axis=1), nframe)
+            fallen = fallen_frames(cm.creature, qpos[..., 2], touching & ~cm.ground_allowed,
+                                   endpoints[..., cm.root_index, 0, 2])
+        fell, fall_frame = first_fall(fallen)
+        fell |= diverged
+        fall_frame[diverged] = 0
 
         joint_speed = qvel[..., 3:]
         power = torque * joint_speed
@@ -222,4 +260,106 @@ class Simulator:
 
         return Trials(times=times, qpos=qpos, qvel=qvel, ctrl=ctrl, endpoints=endpoints,
                       com=com, torque=torque, touching=touching, fell=fell,
-                      fall_frame=fall_frame, diverged=diverged, energy=energy)
+                      fall_frame=fall_frame, diverged=diverged, energy=energy,
+                      clock=states[..., 0])
+
+
+def diagnose_divergence(trials: Trials, creature_model: CreatureModel,
+                        index: int = 0) -> dict | None:
+    """Where trial ``index`` blew up and the likely cause, as plain data; None if it did not.
+
+    The cause is the first thing to go wrong, in frame order: a desired angle that is not
+    a number (an actuator), a joint or root coordinate that is NaN or moves faster than
+    ``DIVERGED_SPEED``, or MuJoCo resetting the state after unstable accelerations (it
+    puts every coordinate back at the model's reference and every speed to zero). ``what``
+    names it for a person: "joint shin_l speed 1.2e+05 rad/s".
+    """
+    if not trials.diverged[index]:
+        return None
+    m = creature_model.model
+    dof_names = [m.joint(int(m.dof_jntid[i])).name for i in range(m.nv)]
+    actuator_names = [m.actuator(i).name for i in range(m.nu)]
+    root = creature_model.creature.root.name
+    times = trials.times
+    qpos, qvel, ctrl = trials.qpos[index], trials.qvel[index], trials.ctrl[index]
+    with np.errstate(invalid="ignore"):
+        bad_ctrl = ~np.isfinite(ctrl)
+        speed = np.where(np.isfinite(qvel), np.abs(qvel), np.inf)
+        speed = np.where(np.isfinite(qpos), speed, np.inf)  # qpos and qvel share indices
+        wild = speed >= DIVERGED_SPEED
+    reset = np.zeros(len(times), dtype=bool)
+    if trials.clock is not None:
+        clock = trials.clock[index]
+        reset = ~(np.abs(clock - (clock[0] + times)) < 0.5 * (times[1] - times[0]))
+    candidates = {
+        "ctrl": np.flatnonzero(bad_ctrl.any(axis=1)),
+        "speed": np.flatnonzero(wild.any(axis=1)),
+        "reset": np.flatnonzero(reset),
+    }
+    firsts = {kind: int(frames[0]) for kind, frames in candidates.items() if frames.size}
+    stiff_name, stiffness = stiffest_actuator(creature_model)
+    stiff = {"stiffest_actuator": stiff_name, "kp_dt2_over_inertia": round(stiffness, 3)}
+    if not firsts:
+        return {"at_s": None, "frame": None, "kind": "unknown", "joint": stiff_name,
+                "value": None, **stiff,
+                "what": f"unknown; the stiffest actuator is {stiff_name} "
+                        f"(kp dt^2 / inertia {stiffness:.3g})"}
+    kind = min(firsts, key=lambda k: (firsts[k], ("ctrl", "speed", "reset").index(k)))
+    frame = firsts[kind]
+
+    def label(dof: int) -> str:
+        name = dof_names[dof]
+        if name == "root_pitch":
+            return f"root {root} pitch"
+        if name in ("root_x", "root_z"):
+            return f"root {root} {name[-1]}"
+        return f"joint {name}"
+
+    def unit(dof: int) -> str:
+        return "m/s" if dof_names[dof] in ("root_x", "root_z") else "rad/s"
+
+    if kind == "ctrl":
+        actuator = int(np.flatnonzero(bad_ctrl[frame])[0])
+        joint, value = actuator_names[actuator], None
+        what = f"actuator {joint} desired angle {ctrl[frame, actuator]}"
+    elif kind == "speed":
+        dof = int(np.argmax(speed[frame]))
+        joint = dof_names[dof]
+        raw = float(qvel[frame, dof])
+        value = raw if np.isfinite(raw) and np.isfinite(qpos[frame, dof]) else None
+        what = (f"{label(dof)} speed {abs(raw):.3g} {unit(dof)}" if value is not None
+                else f"{label(dof)} is NaN")
+    else:
+        # The step before this frame blew up and MuJoCo started over; its speeds were still
+        # sane, so the likely cause is a gain too stiff for its joint's inertia.
+        frame = max(frame - 1, 0)
+        joint, value = stiff_name, None
+        what = (f"MuJoCo reset the simulation after unstable accelerations; the stiffest "
+                f"actuator is {stiff_name} (kp dt^2 / inertia {stiffness:.3g}, stable "
+                f"below about {STABLE_STIFFNESS:g})")
+    return {"at_s": round(float(times[frame]), 4), "frame": frame, "kind": kind,
+            "joint": joint, "value": value, **stiff, "what": what}
+
+
+STABLE_STIFFNESS = 1.0  # kp dt^2 / inertia: above about this, explicit PD springs blow up
+
+
+def stiffest_actuator(creature_model: CreatureModel) -> tuple[str, float]:
+    """The actuator whose kp is largest for its joint's inertia, and kp dt^2 / inertia.
+
+    MuJoCo's implicitfast integrator takes the damping kv implicitly but the spring kp
+    explicitly, which is stable only while kp dt^2 is small against the joint's inertia
+    (its diagonal of the mass matrix at rest, rotor armature included).
+    """
+    m = creature_model.model
+    data = mujoco.MjData(m)
+    mujoco.mj_forward(m, data)
+    dense = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, data, dense)
+    inertia = np.diag(dense)
+    ratios = []
+    for i in range(m.nu):
+        dof = m.jnt_dofadr[m.actuator_trnid[i, 0]]
+        ratios.append(m.actuator_gainprm[i, 0] * m.opt.timestep**2 / max(inertia[dof], 1e-12))
+    best = int(np.argmax(ratios))
+    return m.actuator(best).name, float(ratios[best])
