@@ -22,6 +22,7 @@ from .creature import CreatureModel
 from .graph import PoseGraph
 
 CONTACT_TOLERANCE = 0.005  # m: a capsule this close to the ground is touching it
+GOT_UP_S = 0.5  # s: a creature that starts down has got up once it stays up this long
 DIVERGED_SPEED = 200.0  # m/s or rad/s: no creature moves this fast unless the solver blew up
 
 
@@ -85,20 +86,25 @@ def fallen_frames(creature, pitch: np.ndarray, forbidden_contact: np.ndarray,
     return fallen
 
 
-def first_fall(fallen: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def first_fall(fallen: np.ndarray, hold_frames: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """(fell, fall_frame) per trial from (nbatch, nframe) fallen frames.
 
     A trial that starts down (lying, for a recovery) has not fallen for lying there: it
-    falls when it goes down again after it got up, and one that never gets up has fallen
-    from the start. ``fall_frame`` is nframe for a trial that did not fall.
+    has got up once it stays up for ``hold_frames`` frames (or to the end), and falls when
+    it goes down again after that; one that never gets up has fallen from the start. The
+    hold keeps a get-up that passes upright for a moment, then crouches low on its way up,
+    from counting as a fall. ``fall_frame`` is nframe for a trial that did not fall.
     """
     nframe = fallen.shape[1]
     counted = fallen
-    started_down = fallen[:, 0]
-    if started_down.any():
-        up = ~fallen
-        up_frame = np.where(up.any(axis=1), np.argmax(up, axis=1), nframe)
-        counted = fallen & (np.arange(nframe)[None, :] >= up_frame[:, None])
+    if fallen[:, 0].any():
+        down_so_far = np.zeros((fallen.shape[0], nframe + 1), dtype=np.int32)
+        np.cumsum(fallen, axis=1, out=down_so_far[:, 1:])
+        frames = np.arange(nframe)
+        window_end = np.minimum(frames + max(1, hold_frames), nframe)
+        stays_up = down_so_far[:, window_end] == down_so_far[:, :nframe]
+        up_frame = np.where(stays_up.any(axis=1), np.argmax(stays_up, axis=1), nframe)
+        counted = fallen & (frames[None, :] >= up_frame[:, None])
         counted[up_frame == nframe, 0] = True
     fell = counted.any(axis=1)
     fall_frame = np.where(fell, np.argmax(counted, axis=1), nframe)
@@ -248,7 +254,7 @@ class Simulator:
             touching = lowest < CONTACT_TOLERANCE
             fallen = fallen_frames(cm.creature, qpos[..., 2], touching & ~cm.ground_allowed,
                                    endpoints[..., cm.root_index, 0, 2])
-        fell, fall_frame = first_fall(fallen)
+        fell, fall_frame = first_fall(fallen, int(round(GOT_UP_S / dt)))
         fell |= diverged
         fall_frame[diverged] = 0
 
