@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from posecontrol.core import recipes  # noqa: E402
-from posecontrol.core.synthesis import run_recipe  # noqa: E402
+from posecontrol.core.synthesis import gait_check_text, run_recipe  # noqa: E402
 
 START, END = "<!-- results:start -->", "<!-- results:end -->"
 
@@ -37,9 +37,12 @@ def synthesis_recipes() -> list[Path]:
 def row(path: Path) -> str:
     result = run_recipe(recipes.load(path))
     s = result.summary
-    checks = s.get("robustness")
+    checks = s.get("gait_check")
     robust = "-" if checks is None else ("yes" if checks["passed"] else
-                                         f"no ({checks['half_step_distance_change']:.0%})")
+                                         f"no ({gait_check_text(checks)})")
+    if s["diverged"]:
+        return (f"| {s['recipe']} | {s['creature']} | diverged: {s['divergence']['what']} "
+                f"| | | | {robust} | {s['trials']} | |")
     own = s["wall_s"] - (result.base.summary["wall_s"] if result.base else 0.0)
     print(f"{s['recipe']}: {s}", file=sys.stderr)
     return (f"| {s['recipe']} | {s['creature']} | {s['score']:.3f} | {s['distance_m']:.2f} | "
@@ -53,10 +56,10 @@ def table() -> str:
     return "\n".join([
         f"Measured by `make results` on {when}: {os.cpu_count()} cores, Python "
         f"{platform.python_version()}, default seeds and budgets. *fell*: the chosen controller "
-        "fell within the horizon (recovery recipes start fallen, so it always reads yes there); "
-        "*robust*: upright for twice the horizon and within 10 % distance at half the timestep "
-        "(gaits only; in brackets the distance change when not). Wall time excludes a derived "
-        "recipe's base synthesis.",
+        "fell within the horizon (a recovery, which starts fallen, fell if it did not get up "
+        "and stay up); *robust*: the gait check, upright for twice the horizon and within 10 % "
+        "distance at half the timestep (every recipe whose graph cycles; in brackets why not). "
+        "Wall time excludes a derived recipe's base synthesis.",
         "",
         "| recipe | creature | score | distance (m) | speed (m/s) | fell | robust | trials "
         "| wall (s) |",
