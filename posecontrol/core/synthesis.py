@@ -147,20 +147,22 @@ class Problem:
 
     def _robustness(self, vector: np.ndarray) -> dict:
         if self._fine is None:
-            self._fine = build_model(self.creature, self.cm.model.opt.timestep / 2).model
+            self._fine = build_model(self.creature, self.cm.model.opt.timestep / 2)
         graph = self.graphs(vector)
         dt = self.simulator.dt
         ctrl = np.concatenate([
             self.simulator.controls(graph, 2.0 * self.horizon),
             self.simulator.controls(graph, self.horizon, dt=dt / 2),
         ])
-        long, fine = self.simulator.run_variants([self.cm.model, self._fine], ctrl)
+        long, fine = self.simulator.run_variants([self.cm.model, self._fine.model], ctrl)
         self.checks_run += 2
         at_horizon = np.array([int(round(self.horizon / dt))])
         base_distance = float(distance(long, at_horizon)[0])
         half_distance = float(distance(fine)[0])
         change = abs(half_distance - base_distance) / max(abs(base_distance), 1e-6)
         diverged = bool(long.diverged[0] or fine.diverged[0])
+        divergence = (diagnose_divergence(long, self.cm) if long.diverged[0] else
+                      diagnose_divergence(fine, self._fine))
         return {
             "horizon_s": round(2.0 * self.horizon, 6),
             "fell_2x_horizon": bool(long.fell[0]),
@@ -169,6 +171,7 @@ class Problem:
             "fell_half_step_at_s": _fall_time(fine),
             "half_step_distance_change": None if diverged else round(change, 4),
             "diverged": diverged,
+            **({"divergence": divergence} if diverged else {}),
             "passed": bool(not long.fell[0] and not fine.fell[0] and not diverged
                            and change <= HALF_STEP_TOLERANCE),
         }
@@ -201,13 +204,14 @@ def gait_check(controller: Controller, *, threads: int | None = None) -> dict | 
 
 
 def gait_check_text(check: dict | None) -> str:
-    """One line for a person: "stays up for 2x horizon ✓" or "falls at 7.3 s"."""
+    """One line for a person: "stays up for 2× horizon ✓" or "falls at 7.3 s"."""
     if check is None:
         return "no gait check (the graph does not cycle)"
     if check["passed"]:
         return "stays up for 2× horizon ✓"
     if check["diverged"]:
-        return "the simulation diverged in the gait check"
+        cause = check["divergence"]
+        return f"diverges at {cause['at_s']} s: {cause['what']}"
     if check["fell_2x_horizon"]:
         return f"falls at {check['fell_at_s']:.1f} s"
     if check["fell_half_step"]:

@@ -310,3 +310,15 @@ def test_a_start_lying_down_keeps_its_start():
     turned = np.abs(trials.root[0, :, 2] - trials.root[0, 0, 2])
     assert turned.max() < DEFAULT_FALL_TURN
     assert trials.fell[0] and trials.fall_frame[0] == 0  # still down: it never got up
+
+
+def test_a_gait_check_that_diverges_says_where_and_fails():
+    creature = absurd_head(luxo())
+    controller = Controller(creature, graphs.cyclic(creature.joint_names, ["A", "B"], 0.4, {}),
+                            1.0)
+    check = gait_check(controller)
+    assert check["diverged"] and not check["passed"]
+    assert check["half_step_distance_change"] is None
+    assert check["divergence"]["joint"] == "head"
+    assert gait_check_text(check).startswith("diverges at ") and "head" in gait_check_text(check)
+    json.dumps(check, allow_nan=False)
