@@ -254,7 +254,7 @@ class Simulator:
             touching = lowest < CONTACT_TOLERANCE
             fallen = fallen_frames(cm.creature, qpos[..., 2], touching & ~cm.ground_allowed,
                                    endpoints[..., cm.root_index, 0, 2])
-        fell, fall_frame = first_fall(fallen, int(round(GOT_UP_S / dt)))
+        fell, fall_frame = first_fall(fallen, round(GOT_UP_S / dt))
         fell |= diverged
         fall_frame[diverged] = 0
 
