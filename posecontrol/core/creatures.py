@@ -95,17 +95,25 @@ def cheetah() -> Creature:
                  **gains[2]),
         ]
 
-    strong = {"kp": 400.0, "kd": 12.0, "torque_limit": 240.0}
-    medium = {"kp": 300.0, "kd": 9.0, "torque_limit": 180.0}
-    weak = {"kp": 150.0, "kd": 5.0, "torque_limit": 90.0}
+    # A bound of two body lengths at 1.4 Hz is about 3.5 m/s: each leg pair must swing through
+    # a radian within a tenth of a second and push the 40 kg body off at twice its weight.
+    # With a quarter of these gains (kp 400 N m / rad at the hip) a leg lagged its pose by
+    # half a swing and the best gait found was a 1.4 m/s shuffle. kd grows with the square
+    # root of kp, twice over, which keeps each joint near half of critical damping: with less,
+    # the stiff legs rang after every landing and the gait never settled into a cycle.
+    strong = {"kp": 1600.0, "kd": 48.0, "torque_limit": 480.0}
+    medium = {"kp": 1200.0, "kd": 36.0, "torque_limit": 360.0}
+    weak = {"kp": 600.0, "kd": 20.0, "torque_limit": 180.0}
+    # The hips reach 63 degrees forward (a reaching front leg, a gathered back leg) as well
+    # as back: with 30 degrees the back leg could not come under the body for the next stance.
     return Creature(
         "cheetah",
         (
             Link("torso", None, (-0.5, 0.70), (0.6, 0.70), 0.06, 24.0),
             *limb("b", (-0.5, 0.70), (-0.62, 0.45), (-0.45, 0.22), (-0.50, 0.03),
-                  ((-0.52, 1.05), (-0.785, 0.785), (-0.4, 0.785)), (strong, medium, weak)),
+                  ((-1.1, 1.05), (-0.785, 0.785), (-0.4, 0.785)), (strong, medium, weak)),
             *limb("f", (0.5, 0.70), (0.40, 0.47), (0.48, 0.24), (0.52, 0.03),
-                  ((-1.0, 0.7), (-1.2, 0.87), (-0.5, 0.5)), (strong, medium, weak)),
+                  ((-1.1, 0.9), (-1.2, 0.87), (-0.5, 0.5)), (strong, medium, weak)),
         ),
         fall_pitch=1.0,  # the torso pitched past 57 degrees is flipping over
         description="Planar quadruped in side view: 7 links, 6 actuators.",

@@ -15,7 +15,7 @@ import numpy as np
 
 from .trials import Trials
 
-KINDS = ("distance", "speed", "stop", "uprightness")
+KINDS = ("distance", "speed", "stop", "uprightness", "cycle_speed")
 FALL_RULES = ("penalize", "reject", "ignore")
 DIVERGED_SCORE = -1.0e3  # below anything a real trial scores; finite so statistics stay sane
 SETTLE_FRACTION = 0.1  # uprightness is judged over this last part of the trial
@@ -44,6 +44,28 @@ def speed(trials: Trials, until: np.ndarray | None = None) -> np.ndarray:
     end = np.full(len(trials), trials.qpos.shape[1] - 1) if until is None else until
     elapsed = np.maximum(trials.times[end], trials.times[1])
     return distance(trials, end) / elapsed
+
+
+def cycle_speed(trials: Trials, cycle_s: float, until: np.ndarray | None = None) -> np.ndarray:
+    """Speed (m/s) of the centre of mass over its slowest whole cycle of ``cycle_s`` seconds,
+    the first cycle (the start from rest) left out; up to frame ``until``.
+
+    A gait scored by its slowest cycle cannot trade a few stumbles for a few long leaps:
+    every bound must be long. Where fewer than two cycles end before ``until``, the mean
+    speed up to there stands in.
+    """
+    nframe = trials.qpos.shape[1]
+    end = np.full(len(trials), nframe - 1) if until is None else until
+    dt = float(trials.times[1])
+    per = max(1, round(cycle_s / dt))
+    marks = np.arange(per, nframe, per)  # frames where the second and later cycles start
+    x = trials.com[..., 0]
+    if marks.size < 2:
+        return speed(trials, end)
+    advance = np.diff(x[:, marks], axis=1) / (per * dt)  # (nbatch, cycles after the first)
+    complete = marks[1:][None, :] <= end[:, None]
+    slowest = np.where(complete, advance, np.inf).min(axis=1)
+    return np.where(complete.any(axis=1), slowest, speed(trials, end))
 
 
 def stop_distance(trials: Trials, until: np.ndarray | None = None) -> np.ndarray:
@@ -88,6 +110,7 @@ class Objective:
     slide_weight: float = 0.0  # score units per m of feet sliding on the ground
     falls: str = "penalize"  # penalize | reject (local search never accepts a fall) | ignore
     fall_penalty: float = 1.0  # score units for falling at once; less the longer it stood
+    cycle_s: float = 0.0  # s, the gait's period: the cycle that cycle_speed judges
 
     def __post_init__(self):
         if self.kind not in KINDS:
@@ -97,19 +120,25 @@ class Objective:
         if self.fall_penalty < 0 or self.energy_weight < 0 or self.slide_weight < 0:
             raise ValueError(
                 "objective fall_penalty, energy_weight and slide_weight must not be negative")
+        if self.kind == "cycle_speed" and not self.cycle_s > 0:
+            raise ValueError("objective kind 'cycle_speed' needs the cycle's length cycle_s > 0 "
+                             "(a recipe takes it from the graph's fixed period)")
 
     @property
     def counts_falls(self) -> bool:
         return self.falls != "ignore"
 
     def measure(self, trials: Trials, allowed: np.ndarray, until: np.ndarray | None = None):
-        """The raw measure per trial: m, m/s, -m (stop) or rad (uprightness)."""
+        """The raw measure per trial: m, m/s (speed, cycle_speed), -m (stop) or rad
+        (uprightness)."""
         if self.kind == "distance":
             return distance(trials, until)
         if self.kind == "speed":
             return speed(trials, until)
         if self.kind == "stop":
             return -stop_distance(trials, until)
+        if self.kind == "cycle_speed":
+            return cycle_speed(trials, self.cycle_s, until)
         angle = uprightness(trials, allowed)
         nframe = angle.shape[1]
         end = np.full(len(trials), nframe - 1) if until is None else until
@@ -137,4 +166,5 @@ class Objective:
 
     def to_dict(self) -> dict:
         return {"kind": self.kind, "energy_weight": self.energy_weight, "falls": self.falls,
-                "fall_penalty": self.fall_penalty, "slide_weight": self.slide_weight}
+                "fall_penalty": self.fall_penalty, "slide_weight": self.slide_weight,
+                **({"cycle_s": self.cycle_s} if self.cycle_s else {})}

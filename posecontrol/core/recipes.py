@@ -58,7 +58,7 @@ class Recipe:
 
 
 _GRAPH_KEYS = {"topology", "states", "period", "durations", "poses", "fixed", "cycles",
-               "modifiable", "then"}
+               "modifiable", "then", "fixed_timing"}
 
 
 def _table(data: dict, key: str, path) -> dict:
@@ -156,6 +156,8 @@ def load(path: str | Path, *, _chain: tuple = ()) -> Recipe:
 
     obj_table = _table(data, "objective", path)
     inherited = base.objective.to_dict() if base else {}
+    if obj_table.get("kind") == "cycle_speed":
+        obj_table = {**obj_table, "cycle_s": _fixed_period(g, path)}
     try:
         objective = Objective(**{**inherited, **obj_table})
     except TypeError as exc:
@@ -205,8 +207,31 @@ def _fall_turn(value, path) -> float | None:
     return _positive(value, "recipe.fall_turn", path)
 
 
+def _fixed_period(g: graphs.PoseGraph, path) -> float:
+    """The period (s) of a cycle whose timing search leaves alone: what cycle_speed judges."""
+    if g.topology != "cyclic":
+        raise RecipeError(path, "objective.kind", "cycle_speed needs a cyclic graph")
+    if any(arc.modifiable for arc in g.arcs):
+        raise RecipeError(path, "objective.kind",
+                          "cycle_speed judges whole cycles of the graph's period, so the period "
+                          "must not change: set [graph] fixed_timing = true")
+    return sum(arc.duration for arc in g.arcs)
+
+
 def _graph(table: dict, creature: Creature, base: Recipe | None, path) -> graphs.PoseGraph:
     _check_keys(table, _GRAPH_KEYS, "graph", path)
+    fixed_timing = table.get("fixed_timing", False)
+    if not isinstance(fixed_timing, bool):
+        raise RecipeError(path, "graph.fixed_timing", f"must be true or false, got {fixed_timing!r}")
+    g = _graph_of_topology(table, creature, base, path)
+    if fixed_timing:
+        # The timing is a priori information (the paper's section 3): search only the poses.
+        g = replace(g, arcs=tuple(replace(arc, modifiable=False) for arc in g.arcs))
+    return g
+
+
+def _graph_of_topology(table: dict, creature: Creature, base: Recipe | None,
+                       path) -> graphs.PoseGraph:
     topology = table.get("topology")
     if topology not in TOPOLOGIES:
         raise RecipeError(path, "graph.topology", f"must be one of {TOPOLOGIES}, got {topology!r}")

@@ -33,6 +33,7 @@ class SearchSettings:
     cooling: float = 1.0e-3  # final temperature as a fraction of the initial one
     seed: int = 0
     random_spread: float = 1.0  # random poses span this fraction of each joint range about rest
+    cma_sigma: float = 0.1  # CMA-ES initial step, as a fraction of each parameter's range
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -42,6 +43,8 @@ class SearchSettings:
                 raise ValueError(f"search {name} must not be negative")
         if not 0.0 < self.random_spread <= 1.0:
             raise ValueError("search random_spread must be in (0, 1]")
+        if not 0.0 < self.cma_sigma <= 1.0:
+            raise ValueError("search cma_sigma must be in (0, 1]")
         if self.keep < 1 or self.batch < 1:
             raise ValueError("search keep and batch must be at least 1")
 
@@ -259,7 +262,7 @@ def _cma(space, evaluate, settings, rng, origin, kept, book, reject_falls, check
     from_unit = lambda u: space.clip(space.lower + u * span)  # noqa: E731
     popsize = max(4, settings.proposals_per_step * 2)
     es = cma.CMAEvolutionStrategy(
-        to_unit(origin.vector), 0.1,
+        to_unit(origin.vector), settings.cma_sigma,
         {"bounds": [0.0, 1.0], "popsize": popsize, "seed": int(settings.seed) + 1,
          "verbose": -9, "maxfevals": settings.local_trials},
     )
