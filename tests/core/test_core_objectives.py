@@ -223,3 +223,37 @@ def test_foot_slide_counts_travel_on_the_ground_only():
     sliding = Objective("distance", slide_weight=0.5).score(trials, ALLOWED)
     plain = Objective("distance").score(trials, ALLOWED)
     np.testing.assert_allclose(plain - sliding, [0.2, 0.0, 0.0], atol=1e-9)
+
+
+def test_cycle_speed_is_the_slowest_cycle_after_the_first():
+    from posecontrol.core.objectives import cycle_speed
+
+    # Cycles of 0.5 s (50 frames): a slow start from rest, then 1.0, 0.4 and 1.0 m/s.
+    steps = np.concatenate([np.full(50, 0.1), np.full(50, 1.0), np.full(50, 0.4),
+                            np.full(50, 1.0)]) * DT
+    stumbling = np.concatenate([[0.0], np.cumsum(steps)])
+    trials = make_trials(np.stack([stumbling, steady(0.8)]))
+    np.testing.assert_allclose(cycle_speed(trials, 0.5), [0.4, 0.8], atol=1e-9)
+    obj = Objective("cycle_speed", cycle_s=0.5)
+    np.testing.assert_allclose(obj.score(trials, ALLOWED), [0.4, 0.8], atol=1e-9)
+    # The mean speed does not see the slow cycle as such.
+    assert speed(trials)[0] == pytest.approx(0.625)
+
+
+def test_cycle_speed_counts_only_cycles_before_a_fall():
+    from posecontrol.core.objectives import cycle_speed
+
+    steps = np.concatenate([np.full(50, 0.1), np.full(50, 1.0), np.full(50, 0.4),
+                            np.full(50, 1.0)]) * DT
+    x = np.concatenate([[0.0], np.cumsum(steps)])
+    trials = make_trials(x[None])
+    # Fell within the third cycle: only the second (1.0 m/s) was complete.
+    assert cycle_speed(trials, 0.5, until=np.array([120]))[0] == pytest.approx(1.0)
+    # Fell within the second: no cycle after the first ended, the mean speed stands in.
+    assert cycle_speed(trials, 0.5, until=np.array([70]))[0] == pytest.approx(
+        speed(trials, np.array([70]))[0])
+
+
+def test_cycle_speed_needs_its_cycle():
+    with pytest.raises(ValueError, match="cycle_s"):
+        Objective("cycle_speed")

@@ -159,6 +159,18 @@ def test_the_good_recipe_loads(tmp_path):
     assert recipe.graph.state("A").pose[0] == 0.3
 
 
+def test_fixed_timing_searches_poses_only_and_gives_cycle_speed_its_period(tmp_path):
+    text = GOOD.replace('period = 0.6', 'period = 0.6\nfixed_timing = true').replace(
+        'kind = "distance"', 'kind = "cycle_speed"')
+    recipe = recipes.load(write(tmp_path, text))
+    names = recipe.graph.parameter_space(recipe.creature.joint_ranges).names
+    assert names and not any(n.startswith("time[") for n in names)
+    assert recipe.objective.cycle_s == pytest.approx(0.6)
+    free = recipes.load(write(tmp_path, GOOD, "free.toml"))
+    assert any(n.startswith("time[") for n in
+               free.graph.parameter_space(free.creature.joint_ranges).names)
+
+
 @pytest.mark.parametrize(
     "old, new, key",
     [
@@ -182,13 +194,15 @@ def test_the_good_recipe_loads(tmp_path):
         ('local_trials = 4', 'local_trials = "many"', "search.local_trials"),
         ('local_trials = 4', 'local_trials = 4.5', "search.local_trials"),
         ('local_trials = 4', 'local_trials = 4\npaper_exact = 1', "search.paper_exact"),
+        ('period = 0.6', 'period = 0.6\nfixed_timing = 1', "graph.fixed_timing"),
+        ('kind = "distance"', 'kind = "cycle_speed"', "objective.kind"),
     ],
     ids=["unknown-recipe-key", "unknown-graph-key", "unknown-objective-key",
          "unknown-search-key", "unknown-table", "bad-topology", "pose-out-of-range",
          "unknown-joint", "zero-period", "zero-duration", "negative-duration",
          "negative-horizon", "unknown-creature", "unwound-without-base", "bad-objective",
          "negative-trials", "missing-base", "trials-not-a-number", "trials-not-an-integer",
-         "flag-not-a-bool"],
+         "flag-not-a-bool", "fixed-timing-not-a-bool", "cycle-speed-with-a-searched-period"],
 )
 def test_bad_recipe_names_file_and_key(tmp_path, old, new, key):
     assert old in GOOD
