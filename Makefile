@@ -8,7 +8,7 @@ PYTHON := $(VENV)/bin/python
 PYTHON311 := $(VENV311)/bin/python
 DEMO_OUT ?= out/demo
 
-.PHONY: demo test test-core test-311 bench results venv venv311 clean package
+.PHONY: demo test test-core test-311 test-blender bench results venv venv311 clean package
 
 venv: $(VENV)/.installed
 $(VENV)/.installed: requirements.txt requirements-blender53.txt
@@ -36,6 +36,14 @@ test: venv venv311
 
 test-core: venv
 	$(PYTHON) -m pytest -q tests/core
+
+# The extension in a real Blender binary: BLENDER=/path/to/blender, or Debian's Blender
+# provisioned into a chroot (exit 3 from the script: not possible here, said why, skipped).
+test-blender: venv
+	@blender=$$(tools/provision-blender.sh) || { status=$$?; \
+	  if [ $$status -eq 3 ]; then echo "real-Blender tests skipped: see the reason above"; exit 0; fi; \
+	  exit $$status; }; \
+	POSECONTROL_BLENDER=$$blender $(PYTHON) -m pytest -q tests/real_blender
 
 bench: venv
 	$(PYTHON) -m posecontrol.bench

@@ -4,7 +4,7 @@ MuJoCo module per platform and Python, and pure-Python cma.
 MuJoCo 4.x ships its compiled module, and ``mujoco/__init__.py`` itself, in ``mujoco_core``;
 the ``mujoco`` wheel is pure Python and not needed inside Blender.
 
-    python tools/fetch_wheels.py [--dest wheels] [--only-current]
+    python tools/fetch_wheels.py [--dest wheels] [--only-current [--python X.Y]]
 """
 
 from __future__ import annotations
@@ -57,10 +57,12 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dest", default="wheels")
     parser.add_argument("--only-current", action="store_true",
-                        help="just this interpreter's Python on linux x86_64 (for tests)")
+                        help="just one Python (this interpreter's unless --python) on linux "
+                             "x86_64 (for tests)")
+    parser.add_argument("--python", metavar="X.Y", help="with --only-current: that Python")
     args = parser.parse_args(argv)
     if args.only_current:
-        pythons = (f"{sys.version_info.major}.{sys.version_info.minor}",)
+        pythons = (args.python or f"{sys.version_info.major}.{sys.version_info.minor}",)
         platforms = (current_platform(),)
     else:
         pythons, platforms = PYTHONS, PLATFORMS

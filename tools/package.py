@@ -1,6 +1,6 @@
 """Build the extension zips with Blender's own tool and validate them.
 
-    python tools/package.py [--only-current] [--dist dist]
+    python tools/package.py [--only-current [--python X.Y]] [--dist dist]
 
 Downloads the MuJoCo wheels (tools/fetch_wheels.py), stages what ships (the manifest's
 [build] rules apply), and runs ``blender_ext.py build --split-platforms`` then ``validate``
@@ -68,12 +68,16 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dist", default=str(ROOT / "dist"))
     parser.add_argument("--only-current", action="store_true")
+    parser.add_argument("--python", metavar="X.Y",
+                        help="with --only-current: the Python of the Blender that installs the "
+                             "zip (a distribution's Blender runs on the system's), not this one")
     args = parser.parse_args(argv)
-    fetch_args = ["--dest", str(ROOT / "wheels")] + (["--only-current"] if args.only_current
-                                                     else [])
+    python = args.python or f"{sys.version_info.major}.{sys.version_info.minor}"
+    fetch_args = ["--dest", str(ROOT / "wheels")] + (
+        ["--only-current", "--python", python] if args.only_current else [])
     fetch_wheels.main(fetch_args)
     if args.only_current:
-        tag = f"cp{sys.version_info.major}{sys.version_info.minor}"
+        tag = "cp" + python.replace(".", "")
         wheels = sorted((ROOT / "wheels").glob(f"mujoco_core-*-{tag}-*manylinux*.whl"))
     else:
         wheels = sorted((ROOT / "wheels").glob("mujoco_core-*.whl"))

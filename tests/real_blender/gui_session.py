@@ -1,0 +1,148 @@
+"""Runs inside a real Blender GUI (under Xvfb, started by test_real_blender.py): the sidebar's
+Pose Control tab, Synthesize with INVOKE_DEFAULT, progress while it runs, Esc cancelling one
+run (Blender's event simulation), a second run finishing; screenshots along the way.
+
+    blender --enable-event-simulate --python gui_session.py -- REPORT.json SHOTS_DIR
+
+Writes REPORT.json (what it saw) and quits; the pytest side asserts on the report.
+"""
+
+import json
+import subprocess
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import bpy
+
+argv = sys.argv[sys.argv.index("--") + 1:]
+REPORT, SHOTS = Path(argv[0]), Path(argv[1])
+SHOTS.mkdir(parents=True, exist_ok=True)
+REPORT.parent.mkdir(parents=True, exist_ok=True)
+report = {"steps": [], "errors": []}
+
+
+def note(step, **values):
+    report["steps"].append({"step": step, "t": round(time.monotonic() - START, 2), **values})
+
+
+def screenshot(name):
+    # bpy.ops.screen.screenshot writes a black PNG under Xvfb; the X server's own dump works.
+    path = SHOTS / f"{name}.png"
+    try:
+        subprocess.run(f"xwd -root -silent | xwdtopnm 2>/dev/null | pnmtopng > '{path}'",
+                       shell=True, check=True, timeout=30)
+        report.setdefault("screenshots", []).append(str(path))
+    except Exception as exc:  # a missing screenshot is reported, not fatal
+        report["errors"].append(f"screenshot {name}: {exc}")
+
+
+def background_module():
+    for name, module in sys.modules.items():
+        if name.endswith(".blender.background") and name.startswith("bl_ext."):
+            return module
+    raise RuntimeError("the extension's background module is not loaded")
+
+
+def view3d():
+    window = bpy.context.window_manager.windows[0]
+    area = next(a for a in window.screen.areas if a.type == "VIEW_3D")
+    region = next(r for r in area.regions if r.type == "WINDOW")
+    return window, area, region
+
+
+def override():
+    window, area, region = view3d()
+    return bpy.context.temp_override(window=window, area=area, region=region,
+                                     screen=window.screen)
+
+
+def creature():
+    return bpy.data.objects["luxo"]
+
+
+def start_synthesis():
+    with override():
+        status = bpy.ops.posecontrol.synthesize("INVOKE_DEFAULT")
+    return sorted(status)
+
+
+def running():
+    return [w for w in background_module().WORK.values() if w.running]
+
+
+def steps():
+    """The session, one yield per timer tick."""
+    with override():
+        bpy.ops.posecontrol.add_creature(creature="luxo")
+    ob = creature()
+    settings = ob.posecontrol
+    settings.random_trials, settings.local_trials = 20, 200
+    window, area, _ = view3d()
+    area.spaces.active.show_region_ui = True
+    yield 0.5  # the sidebar's region gets its tabs once it has been drawn
+    ui = next(r for r in area.regions if r.type == "UI")
+    ui.active_panel_category = "Pose Control"
+    note("sidebar", category=ui.active_panel_category)
+    yield 1.0
+    screenshot("1-panel")
+
+    note("invoke 1", status=start_synthesis())
+    deadline = time.monotonic() + 60
+    while not running() or running()[0].fraction <= 0.0:
+        if time.monotonic() > deadline:
+            raise RuntimeError("the first synthesis never showed progress")
+        yield 0.1
+    work = running()[0]
+    note("progress", fraction=work.fraction, status=work.status())
+    screenshot("2-running")
+    window.event_simulate(type="ESC", value="PRESS")
+    yield 0.5
+    note("after esc", running=len(running()), results=len(settings.results),
+         actions=sorted(a.name for a in bpy.data.actions if "posecontrol" in a.name))
+
+    settings.local_trials = 60
+    note("invoke 2", status=start_synthesis())
+    deadline = time.monotonic() + 240
+    while running() or not len(settings.results):
+        if time.monotonic() > deadline:
+            raise RuntimeError("the second synthesis did not finish in 240 s")
+        yield 0.25
+    result = settings.results[0]
+    with override():
+        bpy.context.scene.frame_set(60)
+    note("finished", results=len(settings.results), action=result.action.name,
+         animated=ob.animation_data.action.name if ob.animation_data else None,
+         distance=result.distance, trials=result.trials,
+         fcurves=sum(1 for _ in iter_fcurves(result.action)))
+    yield 0.5
+    screenshot("3-result")
+
+
+def iter_fcurves(action):
+    for layer in action.layers:
+        for strip in layer.strips:
+            for bag in strip.channelbags:
+                yield from bag.fcurves
+
+
+SESSION = steps()
+START = time.monotonic()
+
+
+def tick():
+    try:
+        return next(SESSION)
+    except StopIteration:
+        pass
+    except Exception:
+        report["errors"].append(traceback.format_exc())
+    try:
+        REPORT.write_text(json.dumps(report, indent=1))
+    finally:
+        bpy.ops.wm.quit_blender()  # never leave a GUI running that the test waits on
+    return None
+
+
+bpy.app.timers.register(tick, first_interval=2.0)
