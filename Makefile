@@ -8,7 +8,7 @@ PYTHON := $(VENV)/bin/python
 PYTHON311 := $(VENV311)/bin/python
 DEMO_OUT ?= out/demo
 
-.PHONY: demo test test-core test-311 bench results venv venv311 clean package
+.PHONY: demo test lint test-core test-311 bench results venv venv311 clean package
 
 venv: $(VENV)/.installed
 $(VENV)/.installed: requirements.txt requirements-blender53.txt
@@ -30,15 +30,18 @@ demo: venv
 	@echo "results are in $(DEMO_OUT)/: summary.json, controller.json, filmstrip.png, score.png,"
 	@echo "scene.blend (open it in Blender 4.5+), clip.mp4, strobe.png and frames/"
 
-test: venv venv311
+test: venv venv311 lint
 	$(PYTHON) -m pytest -q tests
 	$(PYTHON311) -m pytest -q tests
+
+lint: venv
+	$(PYTHON) -m ruff check .
 
 test-core: venv
 	$(PYTHON) -m pytest -q tests/core
 
 bench: venv
-	$(PYTHON) -m posecontrol.bench
+	$(PYTHON) -m benchmarks.bench_synthesis
 
 results: venv
 	$(PYTHON) tools/results_table.py README.md

@@ -2,7 +2,7 @@
 rewritten in the design action (the whole live loop of Figure 11, property update included).
 
 ``bench_slider_rebake()`` needs ``bpy`` (it registers the extension if it is not yet);
-``python -m posecontrol.blender.bench_design`` runs it alone and prints one JSON line.
+``python -m benchmarks.bench_design`` runs it alone and prints one JSON line.
 The palette is made of perturbed copies of a short synthesis's controller: the timing does
 not depend on the gaits' quality, only on the clip's length and the rig.
 """
@@ -21,12 +21,11 @@ def bench_slider_rebake(*, creature: str = "walker", horizon: float = 5.0, trial
                         members: int = 9, repeats: int = 30) -> dict:
     import bpy
 
-    from ..core.blend import ControllerSpace
-    from . import design, operators
+    from posecontrol import blender
+    from posecontrol.blender import blend, synthesis
+    from posecontrol.core.blend import ControllerSpace
 
     if not hasattr(bpy.types.Object, "posecontrol"):
-        from .. import blender
-
         blender.register()
     bpy.ops.wm.read_homefile(app_template="")
     bpy.context.scene.render.fps = 25
@@ -35,7 +34,7 @@ def bench_slider_rebake(*, creature: str = "walker", horizon: float = 5.0, trial
     s = ob.posecontrol
     s.horizon, s.threads = horizon, 1
     bpy.ops.posecontrol.synthesize(trials=trials)
-    nominal = operators.stored_controller(s.results[0])
+    nominal = synthesis.stored_controller(s.results[0])
     d = s.design
     rng = np.random.default_rng(0)
     with ControllerSpace(nominal) as cs:
@@ -43,14 +42,14 @@ def bench_slider_rebake(*, creature: str = "walker", horizon: float = 5.0, trial
         axes = [cs.controller(np.clip(x + 0.05 * (cs.upper - cs.lower)
                                       * rng.standard_normal(len(x)), cs.lower, cs.upper))
                 for _ in range(members)]
-    with design.suspended():
+    with blend.suspended():
         for i, axis in enumerate(axes):
             item = d.variations.add()
             item.name = f"Variation {i + 1}"
             item.controller_json = json.dumps(axis.to_dict())
     d.nominal_json = json.dumps(nominal.to_dict())
-    d.token = design.new_token()
-    design.rebake_blend(bpy.context, ob)  # builds the cached space and the design action
+    d.token = blend.new_token()
+    blend.rebake_blend(bpy.context, ob)  # builds the cached space and the design action
     wall = []
     for k in np.linspace(0.0, 1.0, repeats):
         item = d.variations[int(k * (members - 1))]

@@ -1,7 +1,7 @@
 """Benchmark: slider -> blended controller -> re-simulated 5-s clip (the design loop).
 
-``bench_blend_resimulate()`` is what ``make bench`` (``python -m posecontrol.bench``) calls;
-``python -m posecontrol.core.bench_param`` runs it alone. The controllers only need to be of
+``bench_blend_resimulate()`` is what ``make bench`` (``python -m benchmarks.bench_synthesis``)
+calls; ``python -m benchmarks.bench_param`` runs it alone. The controllers only need to be of
 one graph, so a short synthesis gives them; the timing does not depend on their quality.
 """
 
@@ -13,12 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import recipes
-from .blend import ControllerSpace
-from .synthesis import run_recipe
+from posecontrol.core import recipes
+from posecontrol.core.blend import ControllerSpace
+from posecontrol.core.synthesis import run_recipe
 
 TARGET_MS = 100.0  # the issue's budget for one slider change on a 5-s clip
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def bench_blend_resimulate(recipe: str | Path = ROOT / "examples" / "walker_walk.toml", *,
@@ -30,8 +30,8 @@ def bench_blend_resimulate(recipe: str | Path = ROOT / "examples" / "walker_walk
     with ControllerSpace(a, threads=threads) as cs:
         x = cs.vector(a)
         rng = np.random.default_rng(0)
-        other = cs.controller(np.clip(x + 0.05 * (cs.upper - cs.lower) * rng.standard_normal(len(x)),
-                                      cs.lower, cs.upper))
+        step = 0.05 * (cs.upper - cs.lower) * rng.standard_normal(len(x))
+        other = cs.controller(np.clip(x + step, cs.lower, cs.upper))
         cs.simulate([a], horizon)  # warm the simulator
         blend_ms, total_ms = [], []
         for k in np.linspace(0.0, 1.0, repeats):

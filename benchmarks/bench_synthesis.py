@@ -17,14 +17,16 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from .core import recipes
-from .core.creature import build_model
-from .core.creatures import walker
-from .core.graph import cyclic
-from .core.synthesis import run_recipe
-from .core.trials import Simulator, default_threads
+from benchmarks.bench_param import bench_blend_resimulate
+from posecontrol.core import recipes
+from posecontrol.core.creature import build_model
+from posecontrol.core.creatures import walker
+from posecontrol.core.graph import cyclic
+from posecontrol.core.synthesis import run_recipe
+from posecontrol.core.trials import Simulator, default_threads
 
-EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+REPO = Path(__file__).resolve().parents[1]
+EXAMPLES = REPO / "examples"
 REPEATS = 5
 
 
@@ -139,15 +141,13 @@ def main() -> int:
                   f"{list(COMPARE_SEEDS)} {r['scores']}, robust {r['robust']}, "
                   f"{r['mean_wall_s']} s each")
 
-    from .core.bench_param import bench_blend_resimulate
-
     report["blend_resimulate"] = b = bench_blend_resimulate()
     print(f"blend -> re-simulated 5-s walker clip (core): median {b['total_ms_median']} ms, "
           f"worst {b['total_ms_max']} ms, of which blending {b['blend_ms_median']} ms "
           "(target <= 100 ms)")
     # The Blender slider needs bpy and resets the scene: measured in a process of its own.
-    done = subprocess.run([sys.executable, "-m", "posecontrol.blender.bench_design"],
-                          capture_output=True, text=True, cwd=EXAMPLES.parent)
+    done = subprocess.run([sys.executable, "-m", "benchmarks.bench_design"],
+                          capture_output=True, text=True, cwd=REPO)
     if done.returncode == 0:
         report["slider_rebake"] = b = json.loads(done.stdout.strip().splitlines()[-1])
         print(f"Blender {b['blender']} variation slider -> re-simulate -> re-bake of a "

@@ -1,5 +1,6 @@
 import sys
 
+from .blender import configure_cli  # imports bpy only when its subcommands run
 from .cli import main
 
-sys.exit(main())
+sys.exit(main(extensions=[configure_cli]))

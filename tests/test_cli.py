@@ -6,11 +6,10 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
+from testkit import REPO
 
-REPO = Path(__file__).resolve().parents[2]
 SUMMARY_KEYS = {"recipe", "creature", "score", "trials", "wall_s", "sim_s", "distance_m",
                 "speed_mps", "fell", "seed"}
 

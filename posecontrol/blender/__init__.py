@@ -1,18 +1,28 @@
 """The Blender layer: bpy only, on top of posecontrol.core.
 
-Importing this package does not import bpy (the command line imports ``blender.cli`` for its
-argument hooks); ``register`` does. Modules register in order and unregister in reverse.
+Importing this package does not import bpy; ``register`` does. Modules register in order
+(property groups first, the command-line entry last) and unregister in reverse.
 """
 
 from __future__ import annotations
 
-_MODULES = ("props", "operators", "background", "variations", "design", "panels", "cli")
-
 
 def _modules():
-    import importlib
+    from . import (
+        background,
+        blend,
+        cli,
+        creatures,
+        families,
+        graph,
+        panels,
+        props,
+        synthesis,
+        variations,
+    )
 
-    return [importlib.import_module(f".{name}", __name__) for name in _MODULES]
+    return (props, background, creatures, graph, synthesis, variations, blend, families,
+            panels, cli)
 
 
 def register():
@@ -23,3 +33,10 @@ def register():
 def unregister():
     for module in reversed(_modules()):
         module.unregister()
+
+
+def configure_cli(subparsers) -> None:
+    """The command line's Blender extension (``run --blend/--render``, ``bake``)."""
+    from . import cli
+
+    cli.configure(subparsers, register=register)

@@ -12,11 +12,15 @@ import sys
 import time
 from pathlib import Path
 
+from ..cli import add_budget_options, main
+
 CLI_ID = "posecontrol"
 _handle = None
 
 
-def configure(sub) -> None:
+def configure(sub, *, register=None) -> None:
+    """Add ``run --blend/--render`` and ``bake`` to the command line's subparsers;
+    ``register`` registers the extension where Blender has not (``python -m posecontrol``)."""
     run = sub.choices["run"]
     group = run.add_argument_group("Blender (needs bpy)")
     group.add_argument("--blend", action="store_true",
@@ -26,19 +30,19 @@ def configure(sub) -> None:
                        help="render the clip (PNG frames, clip.mp4) and strobe.png (implies "
                        "--blend)")
     _render_options(group)
-    run.set_defaults(after_run=[*run.get_default("after_run"), after_run])
+    run.set_defaults(after_run=[*run.get_default("after_run"), after_run], register=register)
 
     bake = sub.add_parser("bake", help="synthesize from the graph stored on an armature in a "
                           ".blend, bake it and save (needs bpy)")
     bake.add_argument("blend", help=".blend file holding the armature")
     bake.add_argument("--armature", required=True, help="name of the armature object")
     bake.add_argument("--out", help="save to this .blend instead of overwriting the input")
-    bake.add_argument("--trials", type=int, help="total trial budget (both phases)")
-    bake.add_argument("--seed", type=int, help="override the seed stored on the armature")
-    bake.add_argument("--threads", type=int, help="simulation threads (default: per core)")
+    add_budget_options(bake, "trials", "seed", "threads",
+                       seed="override the seed stored on the armature",
+                       threads="simulation threads (default: per core)")
     bake.add_argument("--render", metavar="DIR", help="also render the clip and strobe here")
     _render_options(bake)
-    bake.set_defaults(func=cmd_bake)
+    bake.set_defaults(func=cmd_bake, register=register)
 
 
 def _render_options(parser) -> None:
@@ -50,25 +54,24 @@ def _render_options(parser) -> None:
                         help="render every n-th baked frame (the clip plays at fps / n)")
 
 
-def _ensure_registered() -> None:
+def _ensure_registered(register) -> None:
     import bpy
 
-    if not hasattr(bpy.types.Object, "posecontrol"):
-        from . import register
-
+    if register is not None and not hasattr(bpy.types.Object, "posecontrol"):
         register()
 
 
-def build_scene(synthesis, recipe=None, *, fps: int = 25):
+def build_scene(synthesis, recipe=None, *, fps: int = 25, register=None):
     """A fresh scene with the creature's rig, stage, graph settings and the baked result."""
     import bpy
 
-    from . import operators
+    from . import synthesis as synthesis_ui
     from .bake import frame_times
-    from .rig import add_stage, build_armature, read_rig
+    from .creatures import add_stage
+    from .rig import build_armature, read_rig
 
     bpy.ops.wm.read_homefile(app_template="", use_empty=True)
-    _ensure_registered()
+    _ensure_registered(register)
     scene = bpy.context.scene
     scene.render.fps, scene.render.fps_base = fps, 1.0
     scene.frame_start = 1
@@ -76,30 +79,11 @@ def build_scene(synthesis, recipe=None, *, fps: int = 25):
     ob = build_armature(controller.creature)
     add_stage(ob)
     if recipe is not None:
-        store_recipe(ob, recipe)
+        synthesis_ui.store_recipe(ob, recipe)
     rig = read_rig(ob)
-    result = operators.apply_result(bpy.context, ob, rig, synthesis)
+    result = synthesis_ui.apply_result(bpy.context, ob, rig, synthesis)
     scene.frame_end = scene.frame_start + len(frame_times(controller.horizon, fps)) - 1
     return scene, ob, result
-
-
-def store_recipe(ob, recipe) -> None:
-    """The recipe's graph, objective and search on the armature, so `bake` can redo it."""
-    s = ob.posecontrol
-    o, g, sr = recipe.objective, recipe.graph, recipe.search
-    s.objective, s.falls, s.fall_penalty, s.energy_weight = (o.kind, o.falls, o.fall_penalty,
-                                                             o.energy_weight)
-    s.horizon, s.start_pitch = recipe.horizon, recipe.start.pitch
-    s.random_trials, s.keep, s.local_trials = sr.random_trials, sr.keep, sr.local_trials
-    s.method, s.batch, s.seed = sr.method, sr.batch, sr.seed
-    if g.topology in ("cyclic", "linear"):
-        s.topology = g.topology
-        for state in g.states:
-            item = s.states.add()
-            item.name, item.modifiable = state.name, state.modifiable
-            arc = g.arc_from(state.name)
-            if arc is not None:
-                item.duration, item.duration_modifiable = arc.duration, arc.modifiable
 
 
 def render_outputs(scene, ob, out: Path, args) -> dict:
@@ -116,15 +100,13 @@ def render_outputs(scene, ob, out: Path, args) -> dict:
             "render_s": round(time.perf_counter() - started, 2)}
 
 
-def after_run(args, synthesis, out: Path) -> dict:
+def after_run(args, recipe, synthesis, out: Path) -> dict:
     if not (args.blend or args.render):
         return {}
     import bpy
 
-    from ..core import recipes
-
     started = time.perf_counter()
-    scene, ob, result = build_scene(synthesis, recipes.load(args.recipe), fps=args.fps)
+    scene, ob, result = build_scene(synthesis, recipe, fps=args.fps, register=args.register)
     blend = out.resolve() / "scene.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(blend))
     summary = {"blend": str(blend), "armature": ob.name, "action": result.action.name,
@@ -137,11 +119,11 @@ def after_run(args, synthesis, out: Path) -> dict:
 def cmd_bake(args) -> int:
     import bpy
 
-    from ..cli import ProgressPrinter
-    from . import operators
+    from ..core.progress import ProgressPrinter
+    from . import synthesis as synthesis_ui
 
     bpy.ops.wm.open_mainfile(filepath=str(Path(args.blend).resolve()))
-    _ensure_registered()
+    _ensure_registered(args.register)
     ob = bpy.data.objects.get(args.armature)
     if ob is None or ob.type != "ARMATURE":
         print(f"posecontrol: error: {args.blend} has no armature {args.armature!r}",
@@ -151,15 +133,15 @@ def cmd_bake(args) -> int:
         ob.posecontrol.seed = args.seed
     if args.threads is not None:
         ob.posecontrol.threads = args.threads
-    request = operators.read_request(ob, trials=args.trials)
-    job = operators.Job(request, echo=ProgressPrinter(ob.name))
+    request = synthesis_ui.read_request(ob, trials=args.trials)
+    job = synthesis_ui.Job(request, echo=ProgressPrinter(ob.name))
     job.run()
     if job.error is not None:
         print(f"posecontrol: error: synthesis failed: {job.error}", file=sys.stderr)
         return 1
     scene = bpy.context.scene
     scene.render.fps, scene.render.fps_base = args.fps, 1.0
-    result = operators.apply_result(bpy.context, ob, request.rig, job.synthesis)
+    result = synthesis_ui.apply_result(bpy.context, ob, request.rig, job.synthesis)
     target = Path(args.out or args.blend).resolve()
     bpy.ops.wm.save_as_mainfile(filepath=str(target))
     summary = {**job.synthesis.summary, "blend": str(target), "armature": ob.name,
@@ -172,9 +154,7 @@ def cmd_bake(args) -> int:
 
 def command(argv) -> int:
     """``blender -c posecontrol ARGS``: Blender passes the arguments after the id."""
-    from ..cli import main
-
-    return main(list(argv))
+    return main(list(argv), extensions=[configure])
 
 
 def register():

@@ -5,8 +5,8 @@ from __future__ import annotations
 import bpy
 
 from .background import Work, running
-from .operators import JOBS
 from .rig import RigError, read_rig
+from .synthesis import JOBS
 
 
 class POSECONTROL_UL_states(bpy.types.UIList):

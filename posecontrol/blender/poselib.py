@@ -9,6 +9,7 @@ from __future__ import annotations
 import re
 
 import bpy
+from bpy_extras import anim_utils
 
 from .rig import Rig
 
@@ -20,6 +21,17 @@ def new_channelbag(action, ob):
     slot = action.slots.new("OBJECT", ob.name)
     strip = action.layers.new("Layer").strips.new(type="KEYFRAME")
     return slot, strip.channelbag(slot, ensure=True)
+
+
+def channelbag(action, ob):
+    """``action``'s first slot and its keyframe channelbag, made where they are missing."""
+    slot = action.slots[0] if len(action.slots) else action.slots.new("OBJECT", ob.name)
+    bag = anim_utils.action_get_channelbag_for_slot(action, slot)
+    if bag is None:
+        layer = action.layers[0] if len(action.layers) else action.layers.new("Layer")
+        strip = layer.strips[0] if len(layer.strips) else layer.strips.new(type="KEYFRAME")
+        bag = strip.channelbag(slot, ensure=True)
+    return slot, bag
 
 
 def new_fcurve(channelbag, path: str, index: int, group: str):

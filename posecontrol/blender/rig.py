@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import bmesh
 import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty
 from mathutils import Matrix, Vector
 
 from ..core.creature import ROOT_JOINTS, Creature, CreatureError, Link
@@ -31,6 +32,29 @@ DEFAULT_RANGE = (-math.pi / 2, math.pi / 2)  # rad, for bones without rotation l
 GROUND_SLACK = 0.02  # m: a link this close to the rig's lowest point may touch the ground
 SUPPORTED_CONSTRAINTS = {"LIMIT_ROTATION"}
 NORMAL = Vector((0.0, 1.0, 0.0))  # the hinge axis in armature space
+
+
+class POSECONTROL_PG_bone(bpy.types.PropertyGroup):
+    mass: FloatProperty(name="Mass", description="Link mass; 0: from the capsule's volume "
+                        "at the density of water", min=0.0, soft_max=100.0, unit="MASS")
+    radius: FloatProperty(name="Radius", description="Collision capsule radius; 0: a tenth "
+                          "of the bone's length", min=0.0, soft_max=1.0, unit="LENGTH")
+    ground_contact: EnumProperty(
+        name="Ground Contact",
+        description="Whether this link touching the ground counts as a fall",
+        items=[("AUTO", "Automatic", "Allowed for links that touch the ground at rest"),
+               ("YES", "Allowed", "A foot or base: touching the ground is fine"),
+               ("NO", "Fall", "Touching the ground means the creature fell")],
+        default="AUTO")
+    use_gains: BoolProperty(name="Custom Gains", description="Use these PD gains instead "
+                            "of defaults scaled by the carried mass and lever")
+    kp: FloatProperty(name="Stiffness (kp)", description="N m / rad", min=1e-6, default=100.0)
+    kd: FloatProperty(name="Damping (kd)", description="N m s / rad", min=0.0, default=5.0)
+    torque_limit: FloatProperty(name="Torque Limit", description="N m", min=1e-6,
+                                default=100.0)
+    rotor_inertia: FloatProperty(name="Rotor Inertia", description="kg m^2: armature "
+                                 "inertia that steadies stiff gains on light links",
+                                 min=0.0, default=0.0, precision=4)
 
 
 class RigError(ValueError):
@@ -270,8 +294,35 @@ def read_rig(ob) -> Rig:
     return Rig(ob.name, creature, tuple(channels))
 
 
-def creature_from_armature(ob) -> Creature:
-    return read_rig(ob).creature
+def checked_rig(ob, controller) -> Rig:
+    """``ob``'s rig, refused when its joints no longer match ``controller``'s."""
+    rig = read_rig(ob)
+    if rig.creature.joint_names != controller.creature.joint_names:
+        raise RigError(f"the rig's joints {list(rig.creature.joint_names)} no longer match "
+                       f"the controller's {list(controller.creature.joint_names)}")
+    return rig
+
+
+def armature_poll(cls, context) -> bool:
+    """An operator's poll: the active object is an armature (else a message saying so)."""
+    ob = context.active_object
+    if ob is None or ob.type != "ARMATURE":
+        cls.poll_message_set("Select an armature (a creature drawn in front view)")
+        return False
+    return True
+
+
+def armature_poll_with(items, message: str):
+    """A poll: an armature whose ``items(ob.posecontrol)`` is not empty, else ``message``."""
+    def poll(cls, context) -> bool:
+        if not armature_poll(cls, context):
+            return False
+        if not len(items(context.active_object.posecontrol)):
+            cls.poll_message_set(message)
+            return False
+        return True
+
+    return poll
 
 
 # -- building rigs ------------------------------------------------------------------------
@@ -373,43 +424,3 @@ def add_skin(ob, creature: Creature, collection) -> list:
         part.matrix_parent_inverse = Matrix.Translation((0.0, -bone.length, 0.0))
         made.append(part)
     return made
-
-
-def add_stage(ob, *, follow: bool = True):
-    """A ground plane at z = 0, a side camera that follows the root bone, and a sun."""
-    scene = bpy.context.scene
-    collection = scene.collection
-    if "posecontrol ground" not in bpy.data.objects:
-        bm = bmesh.new()
-        bmesh.ops.create_grid(bm, x_segments=1, y_segments=1, size=1.0)
-        mesh = bpy.data.meshes.new("posecontrol ground")
-        bm.to_mesh(mesh)
-        bm.free()
-        ground_mat = bpy.data.materials.new("posecontrol ground")
-        ground_mat.diffuse_color = (0.55, 0.6, 0.55, 1.0)
-        mesh.materials.append(ground_mat)
-        ground = bpy.data.objects.new("posecontrol ground", mesh)
-        ground.scale = (200.0, 3.0, 1.0)
-        collection.objects.link(ground)
-    bones = ob.data.bones
-    height = max(max(b.head_local.z, b.tail_local.z) for b in bones)
-    span = max(b.head_local.x for b in bones) - min(b.head_local.x for b in bones)
-    distance = 3.0 * max(height, span, 0.3) + 1.0
-    cam_data = bpy.data.cameras.new(f"{ob.name} camera")
-    cam = bpy.data.objects.new(f"{ob.name} camera", cam_data)
-    cam.location = (0.0, -distance, 0.55 * height)
-    cam.rotation_euler = (math.pi / 2, 0.0, 0.0)  # looking along +y at the x/z plane
-    collection.objects.link(cam)
-    if follow:
-        root = next(b for b in bones if b.parent is None)
-        con = cam.constraints.new("COPY_LOCATION")
-        con.name = "follow root"
-        con.target, con.subtarget = ob, root.name
-        con.use_y = con.use_z = False
-        con.use_offset = True  # camera x = its own x (0) + the root's x
-    scene.camera = cam
-    if not any(o.type == "LIGHT" for o in scene.objects):
-        sun = bpy.data.objects.new("posecontrol sun", bpy.data.lights.new("sun", "SUN"))
-        sun.rotation_euler = (0.6, 0.2, 0.3)
-        collection.objects.link(sun)
-    return cam

@@ -15,19 +15,66 @@ from dataclasses import dataclass
 
 import bpy
 import numpy as np
-from bpy.props import EnumProperty
+from bpy.props import (
+    BoolProperty,
+    CollectionProperty,
+    EnumProperty,
+    FloatProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
 
 from ..core.blend import BlendError, ControllerSpace
-from ..core.families import MEASURES
+from ..core.objectives import MEASURES
 from ..core.synthesis import Controller
 from ..core.trials import Trials
 from ..core.variations import Palette, Similarity, explore
-from . import bake, design, operators
+from . import bake, blend
 from .background import BackgroundOperator, Work, poll_idle
-from .rig import RigError, build_armature, read_rig
+from .rig import RigError, armature_poll_with, build_armature, read_rig
+from .synthesis import result_poll, stored_controller
 
 GRID_COLUMNS = 3
 CELL_MARGIN = 0.3  # of the creature's size, between neighbouring cells
+
+
+class POSECONTROL_PG_variation(bpy.types.PropertyGroup):
+    # ``name`` (inherited): "Variation i"
+    controller_json: StringProperty(name="Controller", options={"HIDDEN"},
+                                    description="The member's controller (JSON)")
+    value: FloatProperty(name="Speed", description="The similarity metric (m/s for speed)")
+    object: PointerProperty(name="Copy", type=bpy.types.Object,
+                            description="The small copy of the creature playing this member")
+    label: PointerProperty(name="Label", type=bpy.types.Object)
+    weight: FloatProperty(name="Blend", min=0.0, max=1.0, default=0.0, update=blend.on_weight,
+                          description="Blend the main creature's controller toward this "
+                          "variation; re-simulates and re-bakes at once")
+
+
+class PaletteSettings:
+    """The palette's side of ``ob.posecontrol.design`` (assembled in ``props``)."""
+
+    count: IntProperty(name="Variations", default=9, min=1, max=9)
+    seed: IntProperty(name="Seed", default=0, min=0, description="Seed of the random "
+                      "directions explored")
+    tolerance: FloatProperty(name="Similarity", default=0.30, min=0.01, max=1.0,
+                             subtype="FACTOR", description="Members keep their speed within "
+                             "this fraction of the centre's")
+    upright: BoolProperty(name="Must Not Fall", default=True)
+    directions_per_round: IntProperty(name="Directions", default=12, min=1, max=64,
+                                      description="Random directions explored per round")
+    rounds: IntProperty(name="Rounds", default=4, min=1, max=16)
+    copy_scale: FloatProperty(name="Copy Size", default=0.33, min=0.05, max=1.0)
+    variations: CollectionProperty(type=POSECONTROL_PG_variation)
+    collection: PointerProperty(name="Collection", type=bpy.types.Collection)
+    nominal_json: StringProperty(options={"HIDDEN"}, description="The palette's centre")
+    nominal_value: FloatProperty(name="Centre Speed")
+    band_low: FloatProperty()
+    band_high: FloatProperty()
+    metric: StringProperty(default="speed")
+    unit: StringProperty(default="m/s")
+    token: StringProperty(options={"HIDDEN"})  # changes with every palette (cache key)
 
 
 @dataclass(frozen=True)
@@ -83,7 +130,7 @@ def remove_palette(ob) -> None:
                 _remove_data(data)
         bpy.data.collections.remove(coll)
     d.collection = None
-    with design.suspended():
+    with blend.suspended():
         d.variations.clear()
 
 
@@ -125,7 +172,7 @@ def build_palette(context, ob, request: PaletteRequest, outcome: PaletteOutcome)
     depth = ob.location.y + 0.5 * cell_w
     base_z = ob.location.z
     metric = palette.similarity.metric
-    with design.suspended():
+    with blend.suspended():
         for i, variation in enumerate(palette.variations):
             row, col = divmod(i, GRID_COLUMNS)
             label = f"{i + 1}: {metric} {variation.value:.3f} {unit}"
@@ -156,8 +203,8 @@ def build_palette(context, ob, request: PaletteRequest, outcome: PaletteOutcome)
     d.metric, d.unit = metric, unit
     lo, hi = palette.similarity.band(palette.nominal_value)
     d.band_low, d.band_high = lo, hi
-    d.token = design.new_token()
-    design.rebake_blend(context, ob)  # the main creature plays the palette's centre
+    d.token = blend.new_token()
+    blend.rebake_blend(context, ob)  # the main creature plays the palette's centre
 
 
 class POSECONTROL_OT_variations_generate(BackgroundOperator, bpy.types.Operator):
@@ -175,7 +222,7 @@ class POSECONTROL_OT_variations_generate(BackgroundOperator, bpy.types.Operator)
 
     @classmethod
     def poll(cls, context):
-        return design.result_poll(cls, context) and poll_idle(
+        return result_poll(cls, context) and poll_idle(
             cls, context, "Variations", "Variations are already being generated for this "
             "creature")
 
@@ -185,9 +232,9 @@ class POSECONTROL_OT_variations_generate(BackgroundOperator, bpy.types.Operator)
         d = s.design
         try:
             if self.source == "BLEND":
-                nominal = design.current_controller(ob)
+                nominal = blend.current_controller(ob)
             else:
-                nominal = operators.stored_controller(s.results[s.active_result])
+                nominal = stored_controller(s.results[s.active_result])
             rig = read_rig(ob)
             if rig.creature.joint_names != nominal.creature.joint_names:
                 raise RigError("the rig's joints no longer match the controller's")
@@ -229,13 +276,8 @@ class POSECONTROL_OT_variations_clear(bpy.types.Operator):
     bl_label = "Delete Palette"
     bl_options = {"REGISTER", "UNDO"}
 
-    @classmethod
-    def poll(cls, context):
-        ob = context.active_object
-        if ob is None or ob.type != "ARMATURE" or not len(ob.posecontrol.design.variations):
-            cls.poll_message_set("No palette to delete")
-            return False
-        return True
+    poll = classmethod(armature_poll_with(lambda s: s.design.variations,
+                                          "No palette to delete"))
 
     def execute(self, context):
         remove_palette(context.active_object)

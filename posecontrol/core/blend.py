@@ -23,7 +23,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .graph import DURATION_BOUNDS, PoseGraph
-from .synthesis import Controller, Problem
+from .synthesis import Controller, Problem, Synthesis, summarize
 from .trials import Trials
 
 WEIGHT_TOLERANCE = 1e-9  # |sum of weights - 1| below this counts as summing to one
@@ -178,9 +178,15 @@ class ControllerSpace:
         sim = self.problem.simulator
         return sim.run_graphs([c.graph for c in controllers], horizon or self.template.horizon)
 
-    def simulate_vectors(self, vectors: np.ndarray, horizon: float | None = None) -> Trials:
-        vectors = np.atleast_2d(vectors)
-        return self.simulate([self.controller(x) for x in vectors], horizon)
+    @property
+    def ground_allowed(self) -> np.ndarray:
+        """(nlink,) bool: the links that may touch the ground without it counting as a fall."""
+        return self.problem.cm.ground_allowed
+
+    def frame_times(self, horizon: float | None = None) -> np.ndarray:
+        """Times (s) of the simulation frames over ``horizon``: the clock trials run on."""
+        sim = self.problem.simulator
+        return np.arange(sim.frame_count(horizon or self.template.horizon)) * sim.dt
 
     def close(self) -> None:
         if self._problem is not None:
@@ -241,6 +247,14 @@ class DesignSpace:
     def simulate(self, sliders: Sequence[float], horizon: float | None = None) -> Trials:
         """Blend and re-simulate: the live-slider loop (one rollout of one trial)."""
         return self.space.simulate([self.controller(sliders)], horizon)
+
+    def kept(self, controller: Controller) -> Synthesis:
+        """A blend kept as a result: simulated and summarized like a synthesis of one trial
+        (there was no search)."""
+        trials = self.space.simulate([controller])
+        summary = summarize(trials, controller.objective, self.space.ground_allowed)
+        summary.update(trials=1, seed=controller.seed)
+        return Synthesis(controller, trials, search=None, summary=summary)
 
     def close(self) -> None:
         self.space.close()

@@ -5,7 +5,7 @@ the Figure-12 comparison, read from ``examples/*.toml`` files with a ``[paramete
 [parameterized]
 kind = "family"          # or "figure12"
 recipe = "luxo_leap.toml"  # the synthesis recipe the controllers come from
-measure = "leap"         # families.MEASURES
+measure = "leap"         # objectives.MEASURES
 value = "mid"            # the request: a number, or "mid" (halfway between the two ends)
 [optimize]               # optional: the optimized end found from the recipe's controller
 objective = "speed"
@@ -24,19 +24,18 @@ standing controller under the objective) followed by modify-and-test.
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from . import recipes
 from .blend import ControllerSpace
-from .families import Family, FamilyRangeError, nominal_in_derived_graph  # noqa: F401
-from .kinematic import compare, interpolate
-from .objectives import Objective
-from .search import SearchSettings, synthesize
-from .synthesis import Controller, Problem, Synthesis, run_recipe
-from .variations import STEPS, Similarity, explore, sensitivity
+from .families import Family, nominal_in_derived_graph, optimize_from
+from .kinematic import compare, ground_measures, interpolate
+from .objectives import MEASURES, Objective
+from .synthesis import Synthesis, run_recipe
+from .variations import Similarity, explore
 
 KINDS = ("family", "figure12")
 
@@ -75,7 +74,8 @@ def load(path: str | Path) -> Experiment:
         raise recipes.RecipeError(path, "parameterized", "a parameterized recipe needs this table")
     kind = head.get("kind", "family")
     if kind not in KINDS:
-        raise recipes.RecipeError(path, "parameterized.kind", f"must be one of {KINDS}, got {kind!r}")
+        raise recipes.RecipeError(path, "parameterized.kind",
+                                  f"must be one of {KINDS}, got {kind!r}")
     if "recipe" not in head:
         raise recipes.RecipeError(path, "parameterized.recipe", "name the synthesis recipe")
     recipe = recipes.load(path.parent / head["recipe"])
@@ -88,39 +88,9 @@ def load(path: str | Path) -> Experiment:
                       head.get("description", ""))
 
 
-# -- the optimized end of a family ---------------------------------------------------------
-
-def optimize_from(nominal: Controller, objective: Objective, *, seed: int = 0,
-                  directions: int = 24, local_trials: int = 100, threads: int | None = 1,
-                  name: str | None = None) -> Controller:
-    """A better controller under ``objective`` near ``nominal``: the best standing one along
-    ``directions`` random normalized rays (one rollout), then modify-and-test from it."""
-    problem = Problem(nominal.creature, nominal.graph, objective, nominal.horizon,
-                      nominal.start, threads=threads)
-    try:
-        space, x0 = problem.space, problem.space.value.copy()
-        metric = "speed" if objective.kind in ("speed", "distance") else "distance"
-        sens, _ = sensitivity(problem, x0, Similarity(metric))
-        rng = np.random.default_rng(seed)
-        dirs = rng.standard_normal((directions, len(space)))
-        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-        rays = space.clip(x0 + STEPS[None, :, None] * (dirs * sens.scale)[:, None, :])
-        rays = np.vstack([x0[None], rays.reshape(-1, len(space))])
-        scores, fell = problem.evaluate(rays)
-        scores = np.where(fell, -np.inf, scores)
-        start = rays[int(np.argmax(scores))] if np.isfinite(scores).any() else x0
-        best = start
-        if local_trials:
-            settings = SearchSettings(random_trials=0, keep=1, local_trials=local_trials,
-                                      method="anneal", seed=seed)
-            result = synthesize(space, problem.evaluate, settings, start=start,
-                                reject_falls=objective.falls == "reject")
-            best = result.best.vector
-        graph = problem.graphs(best)[0]
-    finally:
-        problem.close()
-    return replace(nominal, graph=graph, objective=objective, seed=seed,
-                   recipe=name or f"{nominal.recipe}+{objective.kind}")
+def load_recipe(path: str | Path) -> recipes.Recipe:
+    """The synthesis recipe a file names: an experiment's, or the file itself."""
+    return load(path).recipe if is_experiment(path) else recipes.load(path)
 
 
 def _objective(table: dict) -> Objective:
@@ -202,8 +172,6 @@ def figure12(exp: Experiment, *, threads: int | None = 1, trials: int | None = N
         runs = cs.simulate([a, b, c, e])
         cm = cs.problem.cm
         d = interpolate(cm, runs.take(0), a.graph, runs.take(1), b.graph, k)
-        from .families import MEASURES
-
         spd = MEASURES["speed"][0](runs)
         ground = compare(cm, runs.take(2), d)
         out = {
@@ -221,7 +189,5 @@ def figure12(exp: Experiment, *, threads: int | None = 1, trials: int | None = N
 
 
 def _ground(cm, trials) -> dict:
-    from .kinematic import ground_measures
-
     return ground_measures(trials.endpoints[0], cm, float(trials.times[1] - trials.times[0]),
                            trials.com[0])

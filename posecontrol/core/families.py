@@ -12,45 +12,23 @@ A request outside the values the sampled controllers reach (standing ones only) 
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .blend import ControllerSpace
 from .graph import PoseGraph
-from .objectives import distance, speed, stop_distance
+from .objectives import MEASURES, Objective
 from .recipes import Recipe
-from .synthesis import Controller, Synthesis, rebase
+from .search import SearchSettings, synthesize
+from .synthesis import Controller, Problem, Synthesis, rebase
 from .trials import Trials
+from .variations import STEPS, Similarity, sensitivity
 
 GRID = 17  # t values sampled in the first batched rollout
 ROUND = 4  # t values simulated together in each refinement round
 ROUNDS = 6  # refinement rounds at most
 TOLERANCE = 0.02  # default tolerance, as a fraction of |value(1) - value(0)|
-
-
-def longest_flight(trials: Trials) -> np.ndarray:
-    """(nbatch,) m: the longest forward travel of the COM while no link touches the ground,
-    from the last frame on the ground before take-off to the first one after landing."""
-    airborne = ~trials.touching.any(axis=-1)  # (nbatch, nframe)
-    x = trials.com[..., 0]
-    out = np.zeros(len(trials))
-    for b in range(len(trials)):
-        edges = np.diff(np.concatenate([[0], airborne[b].astype(np.int8), [0]]))
-        takeoffs, landings = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-        for up, down in zip(takeoffs, landings):
-            before, after = max(up - 1, 0), min(down, x.shape[1] - 1)
-            out[b] = max(out[b], float(x[b, after] - x[b, before]))
-    return out
-
-
-MEASURES: dict[str, tuple[Callable[[Trials], np.ndarray], str]] = {
-    "speed": (speed, "m/s"),  # mean forward COM speed over the horizon
-    "distance": (distance, "m"),  # forward COM travel over the horizon
-    "stop_distance": (stop_distance, "m"),  # the paper's x_max + (x_max - x_end)
-    "leap": (longest_flight, "m"),  # the longest flight
-}
 
 
 class FamilyRangeError(ValueError):
@@ -292,3 +270,37 @@ def nominal_in_derived_graph(recipe: Recipe, synthesis: Synthesis) -> Controller
     return replace(opt, graph=graph, recipe=f"{recipe.base.name} (in {recipe.name}'s graph)",
                    seed=synthesis.base.controller.seed)
 
+
+# -- the optimized end of a family ---------------------------------------------------------
+
+def optimize_from(nominal: Controller, objective: Objective, *, seed: int = 0,
+                  directions: int = 24, local_trials: int = 100, threads: int | None = 1,
+                  name: str | None = None) -> Controller:
+    """A better controller under ``objective`` near ``nominal``: the best standing one along
+    ``directions`` random normalized rays (one rollout), then modify-and-test from it."""
+    problem = Problem(nominal.creature, nominal.graph, objective, nominal.horizon,
+                      nominal.start, threads=threads)
+    try:
+        space, x0 = problem.space, problem.space.value.copy()
+        metric = "speed" if objective.kind in ("speed", "distance") else "distance"
+        sens, _ = sensitivity(problem, x0, Similarity(metric))
+        rng = np.random.default_rng(seed)
+        dirs = rng.standard_normal((directions, len(space)))
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        rays = space.clip(x0 + STEPS[None, :, None] * (dirs * sens.scale)[:, None, :])
+        rays = np.vstack([x0[None], rays.reshape(-1, len(space))])
+        scores, fell = problem.evaluate(rays)
+        scores = np.where(fell, -np.inf, scores)
+        start = rays[int(np.argmax(scores))] if np.isfinite(scores).any() else x0
+        best = start
+        if local_trials:
+            settings = SearchSettings(random_trials=0, keep=1, local_trials=local_trials,
+                                      method="anneal", seed=seed)
+            result = synthesize(space, problem.evaluate, settings, start=start,
+                                reject_falls=objective.falls == "reject")
+            best = result.best.vector
+        graph = problem.graphs(best)[0]
+    finally:
+        problem.close()
+    return replace(nominal, graph=graph, objective=objective, seed=seed,
+                   recipe=name or f"{nominal.recipe}+{objective.kind}")

@@ -9,6 +9,7 @@ early trial falls.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -138,3 +139,28 @@ class Objective:
     def to_dict(self) -> dict:
         return {"kind": self.kind, "energy_weight": self.energy_weight, "falls": self.falls,
                 "fall_penalty": self.fall_penalty, "slide_weight": self.slide_weight}
+
+
+# -- measures: what families are solved for and variations compared by ----------------------
+
+def longest_flight(trials: Trials) -> np.ndarray:
+    """(nbatch,) m: the longest forward travel of the COM while no link touches the ground,
+    from the last frame on the ground before take-off to the first one after landing."""
+    airborne = ~trials.touching.any(axis=-1)  # (nbatch, nframe)
+    x = trials.com[..., 0]
+    out = np.zeros(len(trials))
+    for b in range(len(trials)):
+        edges = np.diff(np.concatenate([[0], airborne[b].astype(np.int8), [0]]))
+        takeoffs, landings = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+        for up, down in zip(takeoffs, landings):
+            before, after = max(up - 1, 0), min(down, x.shape[1] - 1)
+            out[b] = max(out[b], float(x[b, after] - x[b, before]))
+    return out
+
+
+MEASURES: dict[str, tuple[Callable[[Trials], np.ndarray], str]] = {
+    "speed": (speed, "m/s"),  # mean forward COM speed over the horizon
+    "distance": (distance, "m"),  # forward COM travel over the horizon
+    "stop_distance": (stop_distance, "m"),  # the paper's x_max + (x_max - x_end)
+    "leap": (longest_flight, "m"),  # the longest flight
+}

@@ -208,13 +208,15 @@ def _graph(table: dict, creature: Creature, base: Recipe | None, path) -> graphs
                                   "an unwound graph needs [recipe] base = the cyclic recipe")
             cycles = table.get("cycles")
             if not isinstance(cycles, int) or cycles < 1:
-                raise RecipeError(path, "graph.cycles", f"must be a positive integer, got {cycles!r}")
+                raise RecipeError(path, "graph.cycles",
+                                  f"must be a positive integer, got {cycles!r}")
             # The base graph is replaced by the base recipe's synthesized controller at run
             # time; unwinding it here checks the chain and the modifiable names up front.
             return graphs.unwind(base.graph, cycles, list(table.get("modifiable", [])),
                                  then=table.get("then", "cycle"))
         states = table.get("states")
-        if not isinstance(states, list) or not states or not all(isinstance(s, str) for s in states):
+        if not (isinstance(states, list) and states
+                and all(isinstance(s, str) for s in states)):
             raise RecipeError(path, "graph.states", "must be a non-empty list of state names")
         poses = _poses(table.get("poses", {}), creature, "graph.poses", path)
         unknown = sorted(set(poses) - set(states))

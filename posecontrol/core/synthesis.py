@@ -18,7 +18,7 @@ from .creature import Creature, build_model
 from .graph import ParameterSpace, PoseGraph, unwind
 from .objectives import Objective, distance
 from .recipes import Recipe, Start
-from .search import Candidate, Progress, SearchResult, SearchSettings, synthesize
+from .search import Progress, SearchResult, SearchSettings, synthesize
 from .trials import Simulator, Trials
 
 CONTROLLER_FORMAT = "posecontrol.controller/1"
@@ -80,7 +80,7 @@ class Problem:
     """A creature, a graph to vary, an objective and a horizon, as ``evaluate(vectors)``."""
 
     def __init__(self, creature: Creature, graph: PoseGraph, objective: Objective,
-                 horizon: float, start: Start = Start(), *, threads: int | None = None,
+                 horizon: float, start: Start = Start(), *, threads: int | None = None,  # noqa: B008
                  timestep: float | None = None):
         self.creature, self.graph, self.objective = creature, graph, objective
         self.horizon, self.start = horizon, start

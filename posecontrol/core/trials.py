@@ -39,7 +39,8 @@ class Trials:
     touching: np.ndarray  # (nbatch, nframe, nlinks) bool: link on the ground
     fell: np.ndarray  # (nbatch,) bool
     fall_frame: np.ndarray  # (nbatch,) first frame of the fall; nframe when it did not fall
-    diverged: np.ndarray  # (nbatch,) bool: NaN, reset by MuJoCo's instability guard, or absurd speed
+    # (nbatch,) bool: NaN, reset by MuJoCo's instability guard, or absurd speed
+    diverged: np.ndarray
     energy: np.ndarray  # (nbatch,) J: actuator work, sum of |torque * joint speed| dt
 
     def __len__(self) -> int:

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .families import MEASURES
+from .objectives import MEASURES
 from .synthesis import Controller, Problem
 
 PALETTE_SIZE = 9  # the paper's Figure 11: a 3 x 3 grid
@@ -39,7 +39,7 @@ class VariationError(ValueError):
 
 @dataclass(frozen=True)
 class Similarity:
-    metric: str = "speed"  # a key of families.MEASURES
+    metric: str = "speed"  # a key of objectives.MEASURES
     tolerance: float = SIMILARITY  # relative to the nominal's value
     upright: bool = True  # a variation must not fall either
 

@@ -23,8 +23,10 @@ class HideVenvMujoco(importlib.abc.MetaPathFinder):
 
 sys.meta_path.insert(0, HideVenvMujoco())
 
+# isort: off
 import bpy  # noqa: E402  (bpy before addon_utils)
 import addon_utils  # noqa: E402,F401
+# isort: on
 
 zip_path = sys.argv[1]
 bpy.ops.extensions.package_install_files(filepath=zip_path, repo="user_default",

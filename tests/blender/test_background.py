@@ -11,7 +11,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from posecontrol.blender import background, operators, panels  # noqa: E402
+from posecontrol.blender import background, panels, synthesis  # noqa: E402
 
 
 class Event:
@@ -204,7 +204,7 @@ def test_reloading_the_file_stops_a_running_worker(registered, clean_registry):
 
 # -- the real synthesize operator on the modal path -------------------------------------------
 
-class Synthesize(Reports, operators.Synthesize):
+class Synthesize(Reports, synthesis.Synthesize):
     def __init__(self, trials):
         self.trials = trials
 
@@ -247,7 +247,7 @@ def test_synthesize_on_the_modal_path_bakes_its_result(blank, clean_registry):
     assert len(results) == 1 and results[0].trials == 6
     assert results[0].action is not None and results[0].controller is not None
     assert context.window_manager.removed == context.window_manager.timers
-    assert not operators.JOBS
+    assert not synthesis.JOBS
 
 
 def test_panel_shows_a_running_synthesis_and_esc_changes_nothing(blank, clean_registry):
@@ -272,4 +272,4 @@ def test_panel_shows_a_running_synthesis_and_esc_changes_nothing(blank, clean_re
     assert op.modal(context, ESC) == {"CANCELLED"}
     assert op.reports == [({"INFO"}, "Synthesis cancelled; nothing was changed")]
     assert len(ob.posecontrol.results) == 0 and sorted(a.name for a in bpy.data.actions) == actions
-    assert not operators.JOBS and bpy.ops.posecontrol.synthesize.poll()
+    assert not synthesis.JOBS and bpy.ops.posecontrol.synthesize.poll()

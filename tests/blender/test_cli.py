@@ -2,18 +2,16 @@ import json
 from pathlib import Path
 
 import bpy
-import pytest
+from testkit import REPO
 
 from posecontrol.blender import cli as blender_cli
 from posecontrol.blender import render
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_run_blend_render_then_bake_through_the_cli_callback(blank, tmp_path, capsys):
     out = tmp_path / "luxo"
     code = blender_cli.command([
-        "run", str(ROOT / "examples" / "luxo_hop.toml"), "--out", str(out), "--trials", "12",
+        "run", str(REPO / "examples" / "luxo_hop.toml"), "--out", str(out), "--trials", "12",
         "--threads", "1", "--blend", "--render", "--resolution", "160", "90",
         "--render-step", "20"])
     assert code == 0
@@ -61,7 +59,7 @@ def test_register_unregister_twice_through_the_root_entry(registered):
     registered.unregister()
     try:
         spec = importlib.util.spec_from_file_location(
-            "posecontrol_entry", ROOT / "__init__.py", submodule_search_locations=[str(ROOT)])
+            "posecontrol_entry", REPO / "__init__.py", submodule_search_locations=[str(REPO)])
         entry = importlib.util.module_from_spec(spec)
         sys.modules["posecontrol_entry"] = entry
         spec.loader.exec_module(entry)

@@ -6,9 +6,9 @@ import json
 import bpy
 import numpy as np
 import pytest
+from blenderkit import keys, matches_motion
 
-from posecontrol.blender import bake, design, panels, poselib
-from posecontrol.blender.rig import read_rig
+from posecontrol.blender import bake, blend, families, panels, poselib
 from posecontrol.core.families import Family
 from posecontrol.core.objectives import speed
 from posecontrol.core.scheduled import keyed, schedule
@@ -33,25 +33,6 @@ def luxo(blank):
     return ob
 
 
-def _keys(action):
-    return {(fc.data_path, fc.array_index): np.array([tuple(k.co) for k in fc.keyframe_points])
-            for fc in poselib.fcurves(action) if fc.data_path.startswith("pose.")}
-
-
-def _same(a, b, atol=1e-6):
-    ka, kb = _keys(a), _keys(b)
-    return ka.keys() == kb.keys() and all(
-        ka[k].shape == kb[k].shape and np.allclose(ka[k], kb[k], atol=atol) for k in ka)
-
-
-def _matches_motion(action, ob, trials, horizon):
-    at = bake.frame_times(horizon, bake.scene_fps(bpy.context.scene))
-    want = bake.channel_curves(read_rig(ob), bake.sample(trials.times, trials.qpos[0], at))
-    got = _keys(action)
-    return got.keys() == want.keys() and all(
-        np.allclose(got[k][:, 1], want[k], atol=1e-5) for k in want)
-
-
 def _value_fcurve(action):
     return next(fc for fc in poselib.fcurves(action) if fc.data_path == PATH)
 
@@ -69,7 +50,7 @@ def _key_step(ob, slow, fast, frame):
     ob.keyframe_insert(PATH, frame=1)
     d.family_speed = fast
     ob.keyframe_insert(PATH, frame=frame)
-    fc = design.family_value_fcurve(ob, "GAIT")
+    fc = families.family_value_fcurve(ob, "GAIT")
     for key in fc.keyframe_points:
         key.interpolation = "CONSTANT"
     return fc
@@ -85,10 +66,10 @@ def test_keyframed_speed_bakes_a_gait_that_changes_controller_after_the_key(luxo
     lo, hi = d.family_low, d.family_high
     slow, fast = lo + 0.2 * (hi - lo), lo + 0.8 * (hi - lo)
     user = ob.posecontrol.results[0].action
-    user_keys = _keys(user)
+    user_keys = keys(user, "pose.")
 
     d.family_speed = slow
-    constant_slow = {k: v.copy() for k, v in _keys(d.action).items()}
+    constant_slow = {k: v.copy() for k, v in keys(d.action, "pose.").items()}
     change = 14  # frame; 13/24 s is off the 4-ms simulation grid: no state starts on it
     fc = _key_step(ob, slow, fast, change)
     actions = len(bpy.data.actions)
@@ -127,18 +108,18 @@ def test_keyframed_speed_bakes_a_gait_that_changes_controller_after_the_key(luxo
     assert [v.target for v in core.visits] == pytest.approx([v["target"] for v in visits],
                                                             abs=1e-6)
     horizon = ob.posecontrol.horizon
-    assert _matches_motion(action, ob, core.trials, horizon)
+    assert matches_motion(action, ob, core.trials, horizon, prefix="pose.")
     # ... which is neither the constant slow gait nor the constant fast one
-    assert not all(np.allclose(_keys(action)[k], constant_slow[k]) for k in constant_slow)
-    fast_alone = simulate_controller(design.family(ob).solve(visits[-1]["target"]).controller)
-    assert not _matches_motion(action, ob, fast_alone, horizon)
+    assert not all(np.allclose(keys(action, "pose.")[k], constant_slow[k]) for k in constant_slow)
+    fast_alone = simulate_controller(families.family(ob).solve(visits[-1]["target"]).controller)
+    assert not matches_motion(action, ob, fast_alone, horizon, prefix="pose.")
     assert float(speed(core.trials)[0]) != pytest.approx(float(speed(fast_alone)[0]), abs=1e-4)
 
     # the slider stays animated, and the user's own result is untouched
-    assert design.family_value_fcurve(ob, "GAIT") is not None
+    assert families.family_value_fcurve(ob, "GAIT") is not None
     assert _value_fcurve(action).keyframe_points[1].co[0] == change
-    assert _keys(user).keys() == user_keys.keys()
-    assert all(np.array_equal(_keys(user)[k], user_keys[k]) for k in user_keys)
+    assert keys(user, "pose.").keys() == user_keys.keys()
+    assert all(np.array_equal(keys(user, "pose.")[k], user_keys[k]) for k in user_keys)
 
     # the panel lists where the controller changed
     lines = []
@@ -158,15 +139,15 @@ def test_unanimated_value_is_a_plain_rebake(luxo):
     ob = luxo
     d = ob.posecontrol.design
     target = 0.5 * (d.family_low + d.family_high)
-    with design.suspended():
+    with blend.suspended():
         d.family_speed = target  # no re-bake yet
-    assert design.family_value_fcurve(ob, "GAIT") is None
+    assert families.family_value_fcurve(ob, "GAIT") is None
     assert bpy.ops.posecontrol.family_bake_animated() == {"FINISHED"}
     assert ob.animation_data.action == d.action
     assert d.family_schedule_json == "" and d.family_message.startswith("reached")
-    solved = design.family(ob).solve(d.family_speed, tolerance=d.family_accuracy or None)
+    solved = families.family(ob).solve(d.family_speed, tolerance=d.family_accuracy or None)
     assert d.family_reached == pytest.approx(solved.value, abs=1e-6)  # a float32 property
-    assert _matches_motion(d.action, ob, solved.trials, ob.posecontrol.horizon)
+    assert matches_motion(d.action, ob, solved.trials, ob.posecontrol.horizon, prefix="pose.")
 
 
 def test_keys_on_the_users_action_are_carried_into_the_design_action(luxo):
@@ -175,7 +156,7 @@ def test_keys_on_the_users_action_are_carried_into_the_design_action(luxo):
     user = ob.posecontrol.results[0].action
     assert ob.animation_data.action == user and d.action is None  # no slider moved yet
     lo, hi = d.family_low, d.family_high
-    with design.suspended():
+    with blend.suspended():
         d.family_speed = lo + 0.3 * (hi - lo)
         ob.keyframe_insert(PATH, frame=1)
         d.family_speed = lo + 0.7 * (hi - lo)

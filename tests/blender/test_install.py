@@ -5,15 +5,14 @@ import sys
 from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[2]
+from testkit import REPO
 
 
 def test_built_zip_installs_and_synthesizes_in_a_fresh_session(tmp_path):
     dist = tmp_path / "dist"
-    build = subprocess.run([sys.executable, str(ROOT / "tools" / "package.py"),
+    build = subprocess.run([sys.executable, str(REPO / "tools" / "package.py"),
                             "--only-current", "--dist", str(dist)],
-                           capture_output=True, text=True, cwd=ROOT)
+                           capture_output=True, text=True, cwd=REPO)
     if build.returncode and "pip" in build.stderr and "download" in build.stderr.lower():
         pytest.skip(f"could not download the MuJoCo wheel: {build.stderr[-300:]}")
     assert build.returncode == 0, build.stdout[-2000:] + build.stderr[-2000:]

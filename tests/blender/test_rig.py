@@ -2,7 +2,7 @@ import math
 
 import bpy
 import pytest
-from conftest import HOPPER, draw_rig
+from blenderkit import HOPPER, draw_rig
 
 from posecontrol.blender.rig import RigError, read_rig
 from posecontrol.core.creature import build_model

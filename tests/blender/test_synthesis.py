@@ -3,9 +3,9 @@ import json
 import bpy
 import numpy as np
 import pytest
-from conftest import HOPPER, draw_rig
+from blenderkit import HOPPER, draw_rig, keys
 
-from posecontrol.blender import bake, operators, poselib
+from posecontrol.blender import background, bake, poselib, synthesis
 from posecontrol.blender.rig import read_rig
 from posecontrol.core.synthesis import Controller, simulate_controller
 
@@ -16,11 +16,6 @@ def _walker(horizon=0.6):
     ob.posecontrol.horizon = horizon
     ob.posecontrol.threads = 1
     return ob
-
-
-def _keys(action):
-    return {(fc.data_path, fc.array_index): [tuple(k.co) for k in fc.keyframe_points]
-            for fc in poselib.fcurves(action)}
 
 
 def test_pose_assets_round_trip_euler_and_quaternion(blank):
@@ -56,7 +51,7 @@ def test_synthesize_in_background_end_to_end(blank):
     # the user's own pose asset for state A and the user's own action
     mine = poselib.write_pose(ob, rig, "my pose A", [0.1, 0.2, 0.0, -0.3, 0.4, 0.0])
     ob.posecontrol.states[0].pose = mine
-    before = _keys(mine)
+    before = keys(mine)
     user_action = bpy.data.actions.new("my walk")
     ob.animation_data_create().action = user_action
 
@@ -64,7 +59,10 @@ def test_synthesize_in_background_end_to_end(blank):
     s = ob.posecontrol
     assert len(s.results) == 1
     result = s.results[0]
-    assert _keys(mine) == before and s.states[0].pose is mine  # never overwritten
+    after = keys(mine)
+    assert after.keys() == before.keys() and all(
+        np.array_equal(after[k], before[k]) for k in before)
+    assert s.states[0].pose is mine  # never overwritten
     assert user_action.name in bpy.data.actions and user_action.use_fake_user
     assert ob.animation_data.action is result.action is not user_action
     synthesized = [a for a in bpy.data.actions if "(synthesized 1)" in a.name]
@@ -82,10 +80,10 @@ def test_synthesize_in_background_end_to_end(blank):
     assert bpy.ops.posecontrol.rebake() == {"FINISHED"}
     again = s.results[0].action
     assert again is not ob.posecontrol.results[0].controller
-    first = _keys(bpy.data.actions["walker posecontrol 1"])
-    assert _keys(again).keys() == first.keys()
+    first = keys(bpy.data.actions["walker posecontrol 1"])
+    assert keys(again).keys() == first.keys()
     for key in first:
-        np.testing.assert_allclose(_keys(again)[key], first[key], atol=1e-6)
+        np.testing.assert_allclose(keys(again)[key], first[key], atol=1e-6)
 
 
 @pytest.mark.parametrize("fps", [25, 24])
@@ -96,7 +94,7 @@ def test_bake_parity_with_the_core_trajectory(blank, fps):
     scene.frame_start = 10
     assert bpy.ops.posecontrol.synthesize(trials=8) == {"FINISHED"}
     result = ob.posecontrol.results[0]
-    controller = operators.stored_controller(result)
+    controller = synthesis.stored_controller(result)
     trials = simulate_controller(controller)
     rig = read_rig(ob)
     at = bake.frame_times(controller.horizon, fps)
@@ -134,7 +132,7 @@ def test_bake_of_a_quaternion_rig_matches_mujoco(blank):
         item = s.states.add()
         item.name, item.duration = name, 0.2
     assert bpy.ops.posecontrol.synthesize(trials=6) == {"FINISHED"}
-    controller = operators.stored_controller(s.results[0])
+    controller = synthesis.stored_controller(s.results[0])
     trials = simulate_controller(controller)
     rig = read_rig(ob)
     scene = bpy.context.scene
@@ -166,14 +164,14 @@ def test_cancel_leaves_the_scene_unchanged(blank):
     ob = _walker(horizon=2.0)
     before = (sorted(a.name for a in bpy.data.actions), sorted(t.name for t in bpy.data.texts),
               len(ob.posecontrol.results))
-    job = operators.Job(operators.read_request(ob, trials=4000))
-    operators.JOBS[ob.name] = job
+    job = synthesis.Job(synthesis.read_request(ob, trials=4000))
+    synthesis.JOBS[ob.name] = job
     job.start()
     job.cancel.set()
     job.thread.join(30)
     assert not job.running
-    status, level, _ = operators.finish(bpy.context, job)
-    operators.JOBS.pop(ob.name)
+    status, level, _ = background.finish(bpy.context, job, synthesis.apply_job)
+    synthesis.JOBS.pop(ob.name)
     assert status == "CANCELLED"
     after = (sorted(a.name for a in bpy.data.actions), sorted(t.name for t in bpy.data.texts),
              len(ob.posecontrol.results))
@@ -182,19 +180,19 @@ def test_cancel_leaves_the_scene_unchanged(blank):
 
 def test_reloading_the_file_cancels_a_running_search(blank):
     ob = _walker(horizon=2.0)
-    job = operators.Job(operators.read_request(ob, trials=100000))
-    operators.JOBS[ob.name] = job
+    job = synthesis.Job(synthesis.read_request(ob, trials=100000))
+    synthesis.JOBS[ob.name] = job
     job.start()
     bpy.ops.wm.read_homefile(app_template="")
-    assert job.cancel.is_set() and not job.running and not operators.JOBS
+    assert job.cancel.is_set() and not job.running and not synthesis.JOBS
 
 
 def test_worker_errors_reach_the_user(blank):
     ob = _walker()
-    job = operators.Job(operators.read_request(ob))
-    job.request = operators.Request(ob.name, job.request.rig,
+    job = synthesis.Job(synthesis.read_request(ob))
+    job.request = synthesis.Request(ob.name, job.request.rig,
                                     job.request.recipe.__class__(**{
                                         **job.request.recipe.__dict__, "horizon": -1.0}))
     job.run()
-    status, level, message = operators.finish(bpy.context, job)
+    status, level, message = background.finish(bpy.context, job, synthesis.apply_job)
     assert status == "CANCELLED" and level == "ERROR" and "failed" in message

@@ -2,20 +2,13 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from testkit import REPO
 
-REPO = Path(__file__).resolve().parents[2]
-EXAMPLES = REPO / "examples"
-
-# Until a root pytest.ini sets pythonpath, make `import posecontrol` work from a checkout.
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
-
-from posecontrol.core.creature import Creature, Link  # noqa: E402
+from posecontrol.core.creature import Creature, Link
 
 
 def make_small_creature(**arm) -> Creature:

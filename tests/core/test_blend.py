@@ -7,18 +7,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from posecontrol.core import recipes
 from posecontrol.core.blend import BlendError, ControllerSpace, DesignSpace, blend, combine
 from posecontrol.core.kinematic import compare, interpolate
-from posecontrol.core.synthesis import run_recipe, simulate_controller
+from posecontrol.core.synthesis import simulate_controller
 from posecontrol.core.variations import explore
-
-from conftest import EXAMPLES
-
-
-@pytest.fixture(scope="module")
-def hop():
-    return run_recipe(recipes.load(EXAMPLES / "luxo_hop.toml"), threads=1).controller
 
 
 @pytest.fixture(scope="module")

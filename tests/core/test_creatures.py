@@ -3,17 +3,13 @@ detector, and the recipe's keyframe sketch already walks (it is where search cli
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
+from testkit import EXAMPLES
 
 from posecontrol.core import recipes
 from posecontrol.core.creature import build_model
 from posecontrol.core.creatures import walker
 from posecontrol.core.trials import Simulator
-
-EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
-
 
 
 def _feet(cm):

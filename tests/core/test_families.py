@@ -4,28 +4,22 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from testkit import EXAMPLES
 
-from posecontrol.core import parameterized, recipes
+from posecontrol.core import experiments
 from posecontrol.core.blend import ControllerSpace
-from posecontrol.core.families import MEASURES, FamilyRangeError, spearman
-from posecontrol.core.synthesis import run_recipe
+from posecontrol.core.families import FamilyRangeError, spearman
+from posecontrol.core.objectives import MEASURES
 from posecontrol.core.variations import Similarity, explore
-
-from conftest import EXAMPLES
 
 
 @pytest.fixture(scope="module")
 def slow_down():
     """Figure 7C's family: the fast hop (t = 0) to the stop synthesized from it (t = 1)."""
-    fam, _ = parameterized.family(parameterized.load(EXAMPLES / "luxo_slow_down.toml"),
+    fam, _ = experiments.family(experiments.load(EXAMPLES / "luxo_slow_down.toml"),
                                   trials=120)
     yield fam
     fam.close()
-
-
-@pytest.fixture(scope="module")
-def hop():
-    return run_recipe(recipes.load(EXAMPLES / "luxo_hop.toml"), threads=1).controller
 
 
 def _remeasure(controller, measure):

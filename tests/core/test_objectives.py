@@ -5,8 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from posecontrol.core.objectives import (DIVERGED_SCORE, Objective, distance, speed,
-                                         stop_distance, uprightness)
+from posecontrol.core.objectives import (
+    DIVERGED_SCORE,
+    Objective,
+    distance,
+    speed,
+    stop_distance,
+    uprightness,
+)
 from posecontrol.core.trials import Trials
 
 DT = 0.01

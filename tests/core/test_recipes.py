@@ -9,13 +9,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from testkit import EXAMPLES
 
 from posecontrol.core import recipes
 from posecontrol.core.recipes import RecipeError
 from posecontrol.core.search import better
 from posecontrol.core.synthesis import run_recipe
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 EXAMPLE_FILES = sorted(EXAMPLES.glob("*.toml"))
 
 

@@ -8,15 +8,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from testkit import EXAMPLES
 
 from posecontrol.core import recipes
-from posecontrol.core.families import Family, FamilyRangeError
+from posecontrol.core.families import Family, FamilyRangeError, optimize_from
 from posecontrol.core.objectives import Objective
-from posecontrol.core.parameterized import optimize_from
 from posecontrol.core.scheduled import keyed, parse_keys, schedule
 from posecontrol.core.synthesis import run_recipe, simulate_controller
-
-from conftest import EXAMPLES
 
 
 @pytest.fixture(scope="module")

@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from testkit import EXAMPLES
 
 from posecontrol.core import recipes
 from posecontrol.core.creature import build_model
 from posecontrol.core.objectives import base_centre, uprightness
 from posecontrol.core.synthesis import run_recipe, simulate_controller
 
-RECIPE = Path(__file__).resolve().parents[2] / "examples" / "walker_recover.toml"
+RECIPE = EXAMPLES / "walker_recover.toml"
 
 
 def _standing(trials, cm):

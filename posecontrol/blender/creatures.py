@@ -1,0 +1,122 @@
+"""The paper's creatures in Blender: adding a bundled one (rig, skin, ground, following
+camera, a default graph) and exporting any rig as MJCF for MuJoCo."""
+
+from __future__ import annotations
+
+import math
+
+import bmesh
+import bpy
+from bpy.props import EnumProperty, StringProperty
+from bpy_extras.io_utils import ExportHelper
+
+from ..core.creature import to_mjcf
+from ..core.creatures import bundled
+from .rig import RigError, armature_poll, build_armature, read_rig
+
+# Default graphs for the bundled creatures: (topology, states, seconds per state).
+BUNDLED_GRAPHS = {
+    "walker": ("cyclic", ("A", "B", "C", "D"), 0.3, 5.0),
+    "luxo": ("cyclic", ("A", "B", "C"), 0.2, 4.0),
+    "cheetah": ("cyclic", ("A", "B", "C", "D"), 0.15, 4.0),
+}
+
+
+def add_stage(ob, *, follow: bool = True):
+    """A ground plane at z = 0, a side camera that follows the root bone, and a sun."""
+    scene = bpy.context.scene
+    collection = scene.collection
+    if "posecontrol ground" not in bpy.data.objects:
+        bm = bmesh.new()
+        bmesh.ops.create_grid(bm, x_segments=1, y_segments=1, size=1.0)
+        mesh = bpy.data.meshes.new("posecontrol ground")
+        bm.to_mesh(mesh)
+        bm.free()
+        ground_mat = bpy.data.materials.new("posecontrol ground")
+        ground_mat.diffuse_color = (0.55, 0.6, 0.55, 1.0)
+        mesh.materials.append(ground_mat)
+        ground = bpy.data.objects.new("posecontrol ground", mesh)
+        ground.scale = (200.0, 3.0, 1.0)
+        collection.objects.link(ground)
+    bones = ob.data.bones
+    height = max(max(b.head_local.z, b.tail_local.z) for b in bones)
+    span = max(b.head_local.x for b in bones) - min(b.head_local.x for b in bones)
+    distance = 3.0 * max(height, span, 0.3) + 1.0
+    cam_data = bpy.data.cameras.new(f"{ob.name} camera")
+    cam = bpy.data.objects.new(f"{ob.name} camera", cam_data)
+    cam.location = (0.0, -distance, 0.55 * height)
+    cam.rotation_euler = (math.pi / 2, 0.0, 0.0)  # looking along +y at the x/z plane
+    collection.objects.link(cam)
+    if follow:
+        root = next(b for b in bones if b.parent is None)
+        con = cam.constraints.new("COPY_LOCATION")
+        con.name = "follow root"
+        con.target, con.subtarget = ob, root.name
+        con.use_y = con.use_z = False
+        con.use_offset = True  # camera x = its own x (0) + the root's x
+    scene.camera = cam
+    if not any(o.type == "LIGHT" for o in scene.objects):
+        sun = bpy.data.objects.new("posecontrol sun", bpy.data.lights.new("sun", "SUN"))
+        sun.rotation_euler = (0.6, 0.2, 0.3)
+        collection.objects.link(sun)
+    return cam
+
+
+# -- operators -----------------------------------------------------------------------------
+
+class POSECONTROL_OT_add_creature(bpy.types.Operator):
+    """Add one of the paper's creatures with a skin, a ground plane and a following camera"""
+
+    bl_idname = "posecontrol.add_creature"
+    bl_label = "Add Pose-Control Creature"
+    bl_options = {"REGISTER", "UNDO"}
+
+    creature: EnumProperty(name="Creature", items=[
+        ("walker", "Walker", "Planar biped, 7 links"),
+        ("luxo", "Luxo", "Hopping lamp, 4 links"),
+        ("cheetah", "Cheetah", "Planar quadruped, 7 links")])
+
+    def execute(self, context):
+        if context.mode != "OBJECT":
+            bpy.ops.object.mode_set(mode="OBJECT")
+        creature = bundled(self.creature)
+        ob = build_armature(creature, collection=context.collection)
+        add_stage(ob)
+        topology, states, duration, horizon = BUNDLED_GRAPHS[self.creature]
+        s = ob.posecontrol
+        s.topology, s.horizon = topology, horizon
+        for name in states:
+            item = s.states.add()
+            item.name, item.duration = name, duration
+        for other in context.view_layer.objects:
+            other.select_set(False)
+        ob.select_set(True)
+        context.view_layer.objects.active = ob
+        return {"FINISHED"}
+
+
+class POSECONTROL_OT_export_mjcf(bpy.types.Operator, ExportHelper):
+    """Export the active creature as an MJCF model for MuJoCo"""
+
+    bl_idname = "posecontrol.export_mjcf"
+    bl_label = "Export Creature (MJCF)"
+
+    filename_ext = ".xml"
+    filter_glob: StringProperty(default="*.xml", options={"HIDDEN"})
+
+    poll = classmethod(armature_poll)
+
+    def execute(self, context):
+        try:
+            creature = read_rig(context.active_object).creature
+        except RigError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        with open(self.filepath, "w", encoding="utf-8") as f:
+            f.write(to_mjcf(creature))
+        self.report({"INFO"}, f"Wrote {self.filepath}")
+        return {"FINISHED"}
+
+
+classes = (POSECONTROL_OT_add_creature, POSECONTROL_OT_export_mjcf)
+register, unregister = bpy.utils.register_classes_factory(classes)

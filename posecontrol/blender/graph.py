@@ -1,0 +1,161 @@
+"""The pose-control graph (section 2) on an armature: its states (each a pose asset and the
+duration before the next), read into a core ``PoseGraph``, and the operators that edit it."""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, PointerProperty, StringProperty
+
+from ..core.graph import Arc, GraphError, PoseGraph, State, unwind
+from . import poselib
+from .rig import Rig, RigError, armature_poll, armature_poll_with, read_rig
+
+
+class POSECONTROL_PG_state(bpy.types.PropertyGroup):
+    # ``name`` (inherited) is the state's name in the graph
+    pose: PointerProperty(name="Pose", type=bpy.types.Action,
+                          description="Pose asset holding the state's desired pose; none: "
+                          "the rest pose")
+    duration: FloatProperty(name="Duration", description="Time in this state before the "
+                            "next one", min=0.01, default=0.3, unit="TIME_ABSOLUTE")
+    modifiable: BoolProperty(name="Search Pose", default=True,
+                             description="Let synthesis change this state's pose")
+    duration_modifiable: BoolProperty(name="Search Duration", default=True,
+                                      description="Let synthesis change this duration")
+
+
+def graph_from_settings(settings, rig: Rig) -> PoseGraph:
+    joints = rig.creature.joint_names
+    if not len(settings.states):
+        raise GraphError("the graph has no states; add one from the current pose")
+    states, names = [], [s.name for s in settings.states]
+    for item in settings.states:
+        pose = poselib.read_pose(item.pose, rig) if item.pose else (0.0,) * len(joints)
+        states.append(State(item.name, pose, modifiable=item.modifiable))
+    count = len(names) if settings.topology == "cyclic" else len(names) - 1
+    arcs = tuple(
+        Arc(names[i], names[(i + 1) % len(names)], settings.states[i].duration,
+            modifiable=settings.states[i].duration_modifiable)
+        for i in range(count)
+    )
+    graph = PoseGraph(joints, tuple(states), arcs, names[0], topology=settings.topology)
+    if settings.unwind_cycles > 0:
+        if settings.topology != "cyclic":
+            raise GraphError("only a cyclic graph can be unwound")
+        mod = [f"{s.name}@{k}" for k in range(1, settings.unwind_cycles + 1)
+               for s in settings.states if s.modifiable]
+        graph = unwind(graph, settings.unwind_cycles, mod, then=settings.unwind_then)
+    return graph
+
+
+def store_graph(settings, graph: PoseGraph) -> None:
+    """A core graph's states and durations as ``settings``' states (cyclic and linear ones;
+    poses stay the rest pose until the user keys them)."""
+    if graph.topology in ("cyclic", "linear"):
+        settings.topology = graph.topology
+        for state in graph.states:
+            item = settings.states.add()
+            item.name, item.modifiable = state.name, state.modifiable
+            arc = graph.arc_from(state.name)
+            if arc is not None:
+                item.duration, item.duration_modifiable = arc.duration, arc.modifiable
+
+
+# -- operators -----------------------------------------------------------------------------
+
+class POSECONTROL_OT_state_add(bpy.types.Operator):
+    """Add a graph state whose pose is a new pose asset of the current pose"""
+
+    bl_idname = "posecontrol.state_add"
+    bl_label = "Add State from Pose"
+    bl_options = {"REGISTER", "UNDO"}
+
+    name: StringProperty(name="Name", description="State name; empty: the next letter")
+
+    poll = classmethod(armature_poll)
+
+    def execute(self, context):
+        ob = context.active_object
+        try:
+            rig = read_rig(ob)
+        except RigError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        s = ob.posecontrol
+        taken = {item.name for item in s.states}
+        name = self.name or next(chr(c) for c in range(ord("A"), ord("Z") + 1)
+                                 if chr(c) not in taken)
+        if name in taken:
+            self.report({"ERROR"}, f"the graph already has a state {name!r}")
+            return {"CANCELLED"}
+        pose = poselib.write_pose(ob, rig, poselib.unique_action_name(f"{ob.name} {name}"),
+                                  poselib.current_pose(ob, rig))
+        item = s.states.add()
+        item.name, item.pose = name, pose
+        if len(s.states) > 1:
+            item.duration = s.states[len(s.states) - 2].duration
+        s.active_state = len(s.states) - 1
+        return {"FINISHED"}
+
+
+class POSECONTROL_OT_state_remove(bpy.types.Operator):
+    """Remove the active state from the graph (its pose asset stays in the file)"""
+
+    bl_idname = "posecontrol.state_remove"
+    bl_label = "Remove State"
+    bl_options = {"REGISTER", "UNDO"}
+
+    poll = classmethod(armature_poll_with(lambda s: s.states, "The graph has no states"))
+
+    def execute(self, context):
+        s = context.active_object.posecontrol
+        s.states.remove(s.active_state)
+        s.active_state = max(0, min(s.active_state, len(s.states) - 1))
+        return {"FINISHED"}
+
+
+class POSECONTROL_OT_state_move(bpy.types.Operator):
+    """Move the active state up or down the graph's order"""
+
+    bl_idname = "posecontrol.state_move"
+    bl_label = "Move State"
+    bl_options = {"REGISTER", "UNDO"}
+
+    direction: EnumProperty(items=[("UP", "Up", ""), ("DOWN", "Down", "")])
+
+    poll = classmethod(armature_poll)
+
+    def execute(self, context):
+        s = context.active_object.posecontrol
+        i = s.active_state
+        j = i - 1 if self.direction == "UP" else i + 1
+        if not 0 <= j < len(s.states):
+            return {"CANCELLED"}
+        s.states.move(i, j)
+        s.active_state = j
+        return {"FINISHED"}
+
+
+class POSECONTROL_OT_state_apply(bpy.types.Operator):
+    """Show the active state's pose on the armature"""
+
+    bl_idname = "posecontrol.state_apply"
+    bl_label = "Show Pose"
+    bl_options = {"REGISTER", "UNDO"}
+
+    poll = classmethod(armature_poll)
+
+    def execute(self, context):
+        ob = context.active_object
+        s = ob.posecontrol
+        if not len(s.states) or s.states[s.active_state].pose is None:
+            self.report({"WARNING"}, "the active state has no pose asset")
+            return {"CANCELLED"}
+        rig = read_rig(ob)
+        poselib.apply_pose(ob, rig, poselib.read_pose(s.states[s.active_state].pose, rig))
+        return {"FINISHED"}
+
+
+classes = (POSECONTROL_OT_state_add, POSECONTROL_OT_state_remove, POSECONTROL_OT_state_move,
+           POSECONTROL_OT_state_apply)
+register, unregister = bpy.utils.register_classes_factory(classes)

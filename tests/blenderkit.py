@@ -1,0 +1,64 @@
+"""Helpers the Blender tests share: hand-drawn rigs and reading an action's keys."""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+from posecontrol.blender import bake, poselib
+from posecontrol.blender.rig import read_rig
+
+
+def draw_rig(bones, name="drawn"):
+    """A hand-drawn armature: ``bones`` is [(name, parent, head xyz, tail xyz)], default roll
+    (so hinge channels are quaternions unless the bone happens to align)."""
+    arm = bpy.data.armatures.new(name)
+    ob = bpy.data.objects.new(name, arm)
+    bpy.context.scene.collection.objects.link(ob)
+    bpy.context.view_layer.objects.active = ob
+    bpy.ops.object.mode_set(mode="EDIT")
+    made = {}
+    for bone, parent, head, tail in bones:
+        eb = arm.edit_bones.new(bone)
+        eb.head, eb.tail = head, tail
+        if parent:
+            eb.parent = made[parent]
+        made[bone] = eb
+    bpy.ops.object.mode_set(mode="OBJECT")
+    return ob
+
+
+HOPPER = [  # a little two-legged hopper drawn in front view; names are not identifiers
+    ("body", None, (0, 0, 0.5), (0.4, 0, 0.55)),
+    ("leg.L", "body", (0.0, 0, 0.5), (-0.05, 0, 0.25)),
+    ("shin.L", "leg.L", (-0.05, 0, 0.25), (0.05, 0, 0.02)),
+    ("leg.R", "body", (0.35, 0, 0.5), (0.38, 0, 0.25)),
+    ("shin.R", "leg.R", (0.38, 0, 0.25), (0.45, 0, 0.02)),
+]
+
+
+def keys(action, prefix: str = "") -> dict:
+    """{(data path, index): (nkey, 2) array of (frame, value)} of ``action``'s F-curves whose
+    data path starts with ``prefix``."""
+    return {(fc.data_path, fc.array_index): np.array([tuple(k.co) for k in fc.keyframe_points])
+            for fc in poselib.fcurves(action) if fc.data_path.startswith(prefix)}
+
+
+def same_keys(ka: dict, kb: dict, atol: float = 1e-6) -> bool:
+    return ka.keys() == kb.keys() and all(
+        ka[k].shape == kb[k].shape and np.allclose(ka[k], kb[k], atol=atol) for k in ka)
+
+
+def same(a, b, atol: float = 1e-6, prefix: str = "") -> bool:
+    """Whether two actions hold the same keys (within ``atol``)."""
+    return same_keys(keys(a, prefix), keys(b, prefix), atol)
+
+
+def matches_motion(action, ob, trials, horizon: float | None = None, prefix: str = "") -> bool:
+    """Whether ``action``'s keys are ``trials``' motion on ``ob`` at the scene's frames."""
+    horizon = float(trials.times[-1]) if horizon is None else horizon
+    at = bake.frame_times(horizon, bake.scene_fps(bpy.context.scene))
+    want = bake.channel_curves(read_rig(ob), bake.sample(trials.times, trials.qpos[0], at))
+    got = keys(action, prefix)
+    return got.keys() == want.keys() and all(
+        np.allclose(got[k][:, 1], want[k], atol=1e-5) for k in want)
