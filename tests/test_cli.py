@@ -7,8 +7,11 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
-from testkit import REPO
+from testkit import EXAMPLES, REPO
+
+from posecontrol.cli import main
 
 SUMMARY_KEYS = {"recipe", "creature", "score", "trials", "wall_s", "sim_s", "distance_m",
                 "speed_mps", "fell", "seed"}
@@ -95,3 +98,33 @@ def test_mjcf_subcommand_writes_a_loadable_model(tmp_path):
     assert last_json(proc.stdout)["creature"] == "walker"
     model = mujoco.MjModel.from_xml_path(str(path))
     assert model.nu == 6
+
+
+def test_cli_family_schedule_prints_the_visits_and_writes_the_trajectory(tmp_path, capsys):
+    hop = (EXAMPLES / "luxo_hop.toml").read_text().replace("horizon = 4.0", "horizon = 1.2")
+    (tmp_path / "hop.toml").write_text(hop)
+    (tmp_path / "fam.toml").write_text(
+        '[parameterized]\nkind = "family"\nrecipe = "hop.toml"\nmeasure = "speed"\n'
+        '[optimize]\nobjective = "speed"\ndirections = 6\nlocal_trials = 6\n')
+    out = tmp_path / "out"
+    code = main(["family", str(tmp_path / "fam.toml"), "--trials", "40", "--out", str(out),
+                 "--schedule", "0:0.0,0.5:9.0", "--closest"])
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert code == 0
+    lo, hi = summary["reachable"]
+    visits = summary["schedule"]
+    assert [v["requested"] for v in visits] == [0.0 if v["time"] < 0.5 else 9.0 for v in visits]
+    assert all(v["clipped"] for v in visits)  # both keys lie outside the family
+    assert {round(v["target"], 4) for v in visits} == {lo, hi}
+    assert summary["changes_at"] == [next(v["time"] for v in visits if v["time"] >= 0.5)]
+    saved = np.load(out / "trajectory.npz")
+    assert saved["times"][-1] == pytest.approx(1.2) and saved["ctrl"].shape[1] == 3
+    assert json.loads((out / "summary.json").read_text())["visits"] == len(visits)
+
+    # as for --value, the command refuses an out-of-range request unless --closest
+    assert main(["family", str(tmp_path / "fam.toml"), "--trials", "40",
+                 "--schedule", "0:9.0"]) == 3
+    refused = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert "outside what it reaches" in refused["error"] and refused["target"] == 9.0
+    assert main(["family", str(tmp_path / "fam.toml"), "--trials", "40",
+                 "--schedule", "0:x"]) == 2

@@ -20,3 +20,15 @@ def blank(registered):
     bpy.ops.wm.read_homefile(app_template="")
     yield bpy.context
     bpy.ops.wm.read_homefile(app_template="")
+
+
+@pytest.fixture
+def luxo(blank):
+    """A Luxo with one synthesized (short) hop: the user's result 1."""
+    bpy.ops.posecontrol.add_creature(creature="luxo")
+    ob = bpy.context.active_object
+    s = ob.posecontrol
+    s.horizon, s.threads = 1.2, 1
+    assert bpy.ops.posecontrol.synthesize(trials=40) == {"FINISHED"}
+    s.design.rounds = 2  # 24 directions are plenty for 9 members at this size
+    return ob

@@ -6,7 +6,7 @@ import json
 import bpy
 import numpy as np
 import pytest
-from blenderkit import keys, matches_motion
+from blenderkit import keys, matches_motion, same
 
 from posecontrol.blender import bake, blend, families, panels, poselib
 from posecontrol.core.families import Family
@@ -18,14 +18,10 @@ PATH = "posecontrol.design.family_speed"
 
 
 @pytest.fixture
-def luxo(blank):
-    """A Luxo with a short synthesized hop and a speed family built from it."""
-    bpy.ops.posecontrol.add_creature(creature="luxo")
-    ob = bpy.context.active_object
-    s = ob.posecontrol
-    s.horizon, s.threads = 1.2, 1
-    assert bpy.ops.posecontrol.synthesize(trials=40) == {"FINISHED"}
-    d = s.design
+def luxo_family(luxo):
+    """The Luxo with a speed family built from its hop."""
+    ob = luxo
+    d = ob.posecontrol.design
     d.family_kind, d.family_end = "GAIT", "SEARCH"
     d.family_directions, d.family_local_trials = 6, 6
     assert bpy.ops.posecontrol.family_build() == {"FINISHED"}
@@ -56,8 +52,8 @@ def _key_step(ob, slow, fast, frame):
     return fc
 
 
-def test_keyframed_speed_bakes_a_gait_that_changes_controller_after_the_key(luxo):
-    ob = luxo
+def test_keyframed_speed_bakes_a_gait_that_changes_controller_after_the_key(luxo_family):
+    ob = luxo_family
     d = ob.posecontrol.design
     scene = bpy.context.scene
     fps = bake.scene_fps(scene)
@@ -135,8 +131,8 @@ def test_keyframed_speed_bakes_a_gait_that_changes_controller_after_the_key(luxo
     assert len(lines) == 2 and lines[1].startswith(f"{visits[first_fast]['time']:.2f} s")
 
 
-def test_unanimated_value_is_a_plain_rebake(luxo):
-    ob = luxo
+def test_unanimated_value_is_a_plain_rebake(luxo_family):
+    ob = luxo_family
     d = ob.posecontrol.design
     target = 0.5 * (d.family_low + d.family_high)
     with blend.suspended():
@@ -150,8 +146,8 @@ def test_unanimated_value_is_a_plain_rebake(luxo):
     assert matches_motion(d.action, ob, solved.trials, ob.posecontrol.horizon, prefix="pose.")
 
 
-def test_keys_on_the_users_action_are_carried_into_the_design_action(luxo):
-    ob = luxo
+def test_keys_on_the_users_action_are_carried_into_the_design_action(luxo_family):
+    ob = luxo_family
     d = ob.posecontrol.design
     user = ob.posecontrol.results[0].action
     assert ob.animation_data.action == user and d.action is None  # no slider moved yet
@@ -174,3 +170,38 @@ def test_keys_on_the_users_action_are_carried_into_the_design_action(luxo):
     assert len({v["target"] for v in report["schedule"]}) > 1  # a Bezier ramp: it speeds up
     reached = [v["target"] for v in report["schedule"]]
     assert reached[-1] > reached[0]
+
+
+def test_family_speed_slider_reaches_values_or_says_out_of_range(luxo):
+    ob = luxo
+    d = ob.posecontrol.design
+    d.family_kind, d.family_end = "GAIT", "SEARCH"
+    d.family_directions, d.family_local_trials = 6, 6
+    assert bpy.ops.posecontrol.family_build() == {"FINISHED"}
+    lo, hi = d.family_low, d.family_high
+    assert hi > lo + 0.01
+    d.family_accuracy = 0.05 * (hi - lo)
+    target = 0.5 * (lo + hi)
+    d.family_speed = target  # the slider: solves and re-bakes
+    assert d.family_reached == pytest.approx(target, abs=d.family_accuracy)
+    assert "reached" in d.family_message
+    action = ob.animation_data.action
+    assert action == d.action and not same(action, ob.posecontrol.results[0].action)
+    # the keys are the motion of a controller that reaches that speed
+    reached = simulate_controller(families.family(ob).controller_at(d.family_t))
+    assert float(speed(reached)[0]) == pytest.approx(d.family_reached, abs=1e-6)
+    assert matches_motion(action, ob, reached)
+
+    before = keys(action)
+    with pytest.raises(RuntimeError, match="outside what it reaches"):
+        bpy.ops.posecontrol.family_set(value=hi + 1.0)
+    assert "outside what it reaches" in d.family_message
+    after = keys(action)
+    assert all(np.array_equal(after[k], before[k]) for k in before)  # motion unchanged
+
+    assert bpy.ops.posecontrol.family_set(value=lo + 0.25 * (hi - lo)) == {"FINISHED"}
+    assert d.family_reached == pytest.approx(lo + 0.25 * (hi - lo), abs=d.family_accuracy)
+
+    d.family_kind = "LEAP"  # a speed family does not answer leap sizes
+    with pytest.raises(RuntimeError, match="Build Family again"):
+        bpy.ops.posecontrol.family_set(value=0.1)
