@@ -7,12 +7,30 @@ import math
 
 import bmesh
 import bpy
-from bpy.props import EnumProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 
 from ..core.creature import to_mjcf
 from ..core.creatures import bundled
 from .rig import RigError, armature_poll, build_armature, read_rig
+
+
+class CreatureSettings:
+    """The creature's side of ``ob.posecontrol`` (assembled in ``props``)."""
+
+    creature_name: StringProperty(name="Creature", description="Name stored with results; "
+                                  "empty: the object's name")
+    description: StringProperty(name="Description")
+    timestep: FloatProperty(name="Timestep", default=0.004, min=1e-4, max=0.02,
+                            precision=4, unit="TIME_ABSOLUTE")
+    friction: FloatProperty(name="Friction", default=1.0, min=0.0)
+    use_fall_pitch: BoolProperty(name="Fall Pitch", description="The root tilting further "
+                                 "than this is a fall")
+    fall_pitch: FloatProperty(name="Fall Pitch", default=1.2, min=0.0, unit="ROTATION")
+    use_fall_height: BoolProperty(name="Fall Height", description="The root's head lower "
+                                  "than this is a fall")
+    fall_height: FloatProperty(name="Fall Height", default=0.5, min=0.0, unit="LENGTH")
+
 
 # Default graphs for the bundled creatures: (topology, states, seconds per state).
 BUNDLED_GRAPHS = {

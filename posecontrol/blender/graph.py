@@ -4,7 +4,15 @@ duration before the next), read into a core ``PoseGraph``, and the operators tha
 from __future__ import annotations
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, PointerProperty, StringProperty
+from bpy.props import (
+    BoolProperty,
+    CollectionProperty,
+    EnumProperty,
+    FloatProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
 
 from ..core.graph import Arc, GraphError, PoseGraph, State, unwind
 from . import poselib
@@ -22,6 +30,25 @@ class POSECONTROL_PG_state(bpy.types.PropertyGroup):
                              description="Let synthesis change this state's pose")
     duration_modifiable: BoolProperty(name="Search Duration", default=True,
                                       description="Let synthesis change this duration")
+
+
+class GraphSettings:
+    """The graph's side of ``ob.posecontrol`` (assembled in ``props``)."""
+
+    topology: EnumProperty(name="Topology", items=[
+        ("cyclic", "Cyclic", "The last state leads back to the first (gaits)"),
+        ("linear", "Linear", "A chain; the last pose is held (one-off motions)")],
+        default="cyclic")
+    states: CollectionProperty(type=POSECONTROL_PG_state)
+    active_state: IntProperty(name="Active State")
+    unwind_cycles: IntProperty(name="Unwind Cycles", min=0, max=8, default=0,
+                               description="Unroll this many turns of the cycle into a chain "
+                               "(0: no unwinding)")
+    unwind_then: EnumProperty(name="Then", items=[
+        ("cycle", "Cycle", "Go back into the original cycle"),
+        ("hold", "Hold", "Hold the chain's last pose")], default="cycle")
+    start_pitch: FloatProperty(name="Start Pitch", unit="ROTATION",
+                               description="Root pitch at t = 0 (lying down for get-up)")
 
 
 def graph_from_settings(settings, rig: Rig) -> PoseGraph:

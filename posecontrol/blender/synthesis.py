@@ -14,7 +14,14 @@ import json
 from dataclasses import dataclass
 
 import bpy
-from bpy.props import BoolProperty, FloatProperty, IntProperty, PointerProperty
+from bpy.props import (
+    BoolProperty,
+    CollectionProperty,
+    EnumProperty,
+    FloatProperty,
+    IntProperty,
+    PointerProperty,
+)
 
 from ..core.graph import GraphError
 from ..core.objectives import Objective
@@ -37,6 +44,47 @@ class POSECONTROL_PG_result(bpy.types.PropertyGroup):
     fell: BoolProperty(name="Fell")
     trials: IntProperty(name="Trials")
     seed: IntProperty(name="Seed")
+
+
+OBJECTIVES = [("distance", "Distance", "Travel as far forward as possible"),
+              ("speed", "Speed", "Highest mean forward speed"),
+              ("stop", "Stop", "Stop as soon as possible"),
+              ("uprightness", "Uprightness", "End upright (getting up)")]
+FALLS = [("penalize", "Penalize", "A fall scores its progress minus a penalty"),
+         ("reject", "Reject", "Local search never accepts a fall"),
+         ("ignore", "Ignore", "Falls do not matter")]
+METHODS = [("anneal", "Annealing", "Simulated annealing (the paper's choice)"),
+           ("greedy", "Greedy", "Accept only improvements"),
+           ("cma", "CMA-ES", "Covariance matrix adaptation")]
+
+
+class SynthesisSettings:
+    """Objective, search and results: the synthesis side of ``ob.posecontrol`` (assembled in
+    ``props``)."""
+
+    # objective
+    objective: EnumProperty(name="Objective", items=OBJECTIVES, default="distance")
+    falls: EnumProperty(name="Falls", items=FALLS, default="penalize")
+    fall_penalty: FloatProperty(name="Fall Penalty", default=1.0, min=0.0)
+    energy_weight: FloatProperty(name="Energy Weight", default=0.0, min=0.0,
+                                 description="Score units per kJ of actuator work")
+    horizon: FloatProperty(name="Horizon", default=5.0, min=0.1, soft_max=30.0,
+                           unit="TIME_ABSOLUTE", description="Simulated seconds per trial")
+    # search
+    random_trials: IntProperty(name="Random Trials", default=100, min=0,
+                               description="Generate-and-test: random controllers tried")
+    keep: IntProperty(name="Keep", default=10, min=1,
+                      description="Best random controllers refined by local search")
+    local_trials: IntProperty(name="Local Trials", default=400, min=0,
+                              description="Modify-and-test trials")
+    method: EnumProperty(name="Method", items=METHODS, default="anneal")
+    batch: IntProperty(name="Batch", default=4, min=1, max=64)
+    seed: IntProperty(name="Seed", default=0, min=0)
+    threads: IntProperty(name="Threads", default=0, min=0, max=64,
+                         description="Simulation threads (0: one per core)")
+    # results
+    results: CollectionProperty(type=POSECONTROL_PG_result)
+    active_result: IntProperty(name="Active Result")
 
 
 result_poll = armature_poll_with(
