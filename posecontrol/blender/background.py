@@ -64,7 +64,7 @@ def running(object_name: str, label: str) -> Work | None:
 
 
 class Running(MutableMapping):
-    """``WORK``'s entries of one label, by object name (``operators.JOBS["Walker"]``)."""
+    """``WORK``'s entries of one label, by object name (``synthesis.JOBS["Walker"]``)."""
 
     def __init__(self, label: str):
         self.label = label
