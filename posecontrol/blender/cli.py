@@ -67,8 +67,8 @@ def build_scene(synthesis, recipe=None, *, fps: int = 25, register=None):
 
     from . import synthesis as synthesis_ui
     from .bake import frame_times
-    from .creatures import add_stage
-    from .rig import build_armature, read_rig
+    from .creatures import add_stage, build_armature
+    from .rig import read_rig
 
     bpy.ops.wm.read_homefile(app_template="", use_empty=True)
     _ensure_registered(register)

@@ -1,4 +1,4 @@
-"""Armatures as creatures: read a side-view rig into a ``Creature``, and build rigs from one.
+"""Armatures as creatures: read a side-view rig into a ``Creature`` (``creatures`` builds rigs).
 
 A creature is drawn in the armature's x/z plane (Blender's front view): every bone is a
 capsule link from its head to its tail, hinged at its head about the plane's normal (+y);
@@ -15,7 +15,6 @@ import math
 import re
 from dataclasses import dataclass
 
-import bmesh
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty
 from mathutils import Matrix, Vector
@@ -323,104 +322,3 @@ def armature_poll_with(items, message: str):
         return True
 
     return poll
-
-
-# -- building rigs ------------------------------------------------------------------------
-
-def build_armature(creature: Creature, *, name: str | None = None, collection=None,
-                   skin: bool = True):
-    """A new armature object for ``creature``, with its sizes and gains on the bones."""
-    context = bpy.context
-    collection = collection or context.scene.collection
-    arm = bpy.data.armatures.new(name or creature.name)
-    ob = bpy.data.objects.new(name or creature.name, arm)
-    collection.objects.link(ob)
-    arm.display_type = "STICK"
-    ob.show_in_front = True
-    previous = context.view_layer.objects.active
-    context.view_layer.objects.active = ob
-    mode = ob.mode
-    bpy.ops.object.mode_set(mode="EDIT")
-    edit = {}
-    for link in creature.links:
-        eb = arm.edit_bones.new(link.name)
-        eb.head = (link.head[0], 0.0, link.head[1])
-        eb.tail = (link.tail[0], 0.0, link.tail[1])
-        eb.align_roll(NORMAL)  # local Z = +y: the hinge is the Z Euler channel, same sign
-        edit[link.name] = eb
-    for link in creature.links:
-        if link.parent is not None:
-            edit[link.name].parent = edit[link.parent]
-            edit[link.name].use_connect = False
-    bpy.ops.object.mode_set(mode=mode if mode != "EDIT" else "OBJECT")
-
-    for link in creature.links:
-        bone, pbone = arm.bones[link.name], ob.pose.bones[link.name]
-        s = bone.posecontrol
-        s.radius, s.mass = link.radius, link.mass
-        s.ground_contact = "YES" if link.ground_contact_allowed else "NO"
-        pbone.rotation_mode = "XYZ"
-        pbone.lock_rotation = (True, True, False)
-        if link.parent is None:
-            pbone.lock_location = (False, True, False)
-        else:
-            pbone.lock_location = (True, True, True)
-            s.use_gains = True
-            s.kp, s.kd, s.torque_limit = link.kp, link.kd, link.torque_limit
-            s.rotor_inertia = link.armature
-            pbone.use_ik_limit_z = True
-            pbone.ik_min_z, pbone.ik_max_z = link.joint_range
-    settings = ob.posecontrol
-    settings.creature_name = creature.name
-    settings.description = creature.description
-    settings.timestep = creature.timestep
-    settings.friction = creature.friction
-    settings.use_fall_pitch = creature.fall_pitch is not None
-    settings.fall_pitch = creature.fall_pitch or settings.fall_pitch
-    settings.use_fall_height = creature.fall_height is not None
-    settings.fall_height = creature.fall_height or settings.fall_height
-    if skin:
-        add_skin(ob, creature, collection)
-    context.view_layer.objects.active = previous if previous is not None else ob
-    return ob
-
-
-def _capsule_mesh(name: str, length: float, radius: float):
-    """A capsule along +y from 0 to ``length`` (bone space), as one mesh."""
-    bm = bmesh.new()
-    bmesh.ops.create_cone(bm, cap_ends=False, segments=16, radius1=radius, radius2=radius,
-                          depth=length, matrix=Matrix.Translation((0, length / 2, 0))
-                          @ Matrix.Rotation(math.pi / 2, 4, "X"))
-    for y in (0.0, length):
-        bmesh.ops.create_uvsphere(bm, u_segments=16, v_segments=8, radius=radius,
-                                  matrix=Matrix.Translation((0, y, 0)))
-    mesh = bpy.data.meshes.new(name)
-    bm.to_mesh(mesh)
-    bm.free()
-    for poly in mesh.polygons:
-        poly.use_smooth = True
-    return mesh
-
-
-def add_skin(ob, creature: Creature, collection) -> list:
-    """One capsule per link, parented to its bone, so renders show the creature."""
-    material = bpy.data.materials.get("posecontrol skin") or bpy.data.materials.new(
-        "posecontrol skin")
-    material.diffuse_color = (0.8, 0.6, 0.4, 1.0)
-    foot = bpy.data.materials.get("posecontrol foot") or bpy.data.materials.new(
-        "posecontrol foot")
-    foot.diffuse_color = (0.35, 0.45, 0.6, 1.0)
-    made = []
-    for link in creature.links:
-        bone = ob.data.bones[link.name]
-        mesh = _capsule_mesh(f"{ob.name}.{link.name}", bone.length, link.radius)
-        mesh.materials.append(foot if link.ground_contact_allowed else material)
-        part = bpy.data.objects.new(f"{ob.name}.{link.name}", mesh)
-        collection.objects.link(part)
-        part.parent = ob
-        part.parent_type = "BONE"
-        part.parent_bone = link.name
-        # A bone child sits at the bone's tail; put the capsule back on the bone.
-        part.matrix_parent_inverse = Matrix.Translation((0.0, -bone.length, 0.0))
-        made.append(part)
-    return made

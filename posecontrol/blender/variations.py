@@ -32,7 +32,8 @@ from ..core.trials import Trials
 from ..core.variations import Palette, Similarity, explore
 from . import bake, blend
 from .background import BackgroundOperator, Work, poll_idle
-from .rig import RigError, armature_poll_with, build_armature, read_rig
+from .creatures import build_armature
+from .rig import RigError, armature_poll_with, read_rig
 from .synthesis import result_poll, stored_controller
 
 GRID_COLUMNS = 3
