@@ -22,29 +22,13 @@ def blank(registered):
     bpy.ops.wm.read_homefile(app_template="")
 
 
-def draw_rig(bones, name="drawn"):
-    """A hand-drawn armature: ``bones`` is [(name, parent, head xyz, tail xyz)], default roll
-    (so hinge channels are quaternions unless the bone happens to align)."""
-    arm = bpy.data.armatures.new(name)
-    ob = bpy.data.objects.new(name, arm)
-    bpy.context.scene.collection.objects.link(ob)
-    bpy.context.view_layer.objects.active = ob
-    bpy.ops.object.mode_set(mode="EDIT")
-    made = {}
-    for bone, parent, head, tail in bones:
-        eb = arm.edit_bones.new(bone)
-        eb.head, eb.tail = head, tail
-        if parent:
-            eb.parent = made[parent]
-        made[bone] = eb
-    bpy.ops.object.mode_set(mode="OBJECT")
+@pytest.fixture
+def luxo(blank):
+    """A Luxo with one synthesized (short) hop: the user's result 1."""
+    bpy.ops.posecontrol.add_creature(creature="luxo")
+    ob = bpy.context.active_object
+    s = ob.posecontrol
+    s.horizon, s.threads = 1.2, 1
+    assert bpy.ops.posecontrol.synthesize(trials=40) == {"FINISHED"}
+    s.design.rounds = 2  # 24 directions are plenty for 9 members at this size
     return ob
-
-
-HOPPER = [  # a little two-legged hopper drawn in front view; names are not identifiers
-    ("body", None, (0, 0, 0.5), (0.4, 0, 0.55)),
-    ("leg.L", "body", (0.0, 0, 0.5), (-0.05, 0, 0.25)),
-    ("shin.L", "leg.L", (-0.05, 0, 0.25), (0.05, 0, 0.02)),
-    ("leg.R", "body", (0.35, 0, 0.5), (0.38, 0, 0.25)),
-    ("shin.R", "leg.R", (0.38, 0, 0.25), (0.45, 0, 0.02)),
-]

@@ -1,12 +1,5 @@
-"""Design through selection (Figure 11): sliders that blend the main creature's controller
-toward palette members, Keep, and the Speed / Leap-size family sliders.
-
-A slider's update callback blends (``DesignSpace``), re-simulates one trial and rewrites the
-keys of one action, ``<creature> design``, in place: dragging a slider replaces its keys
-instead of piling up actions, and every change is one ordinary undo step. That is ~10 ms for
-a 5-s clip, so it runs synchronously on the main thread. The design space (which owns a
-simulator) is cached per creature and palette, and rebuilt from the stored controllers after
-the file is reloaded.
+"""Motion families (section 4): the Speed (gait) and Leap Size sliders, built from two results
+of one graph, solved for a value and baked into the design action.
 
 The Speed / Leap Size slider can be keyframed (it is an ordinary animatable property).
 "Bake Along Animated Value" samples its F-curve at every simulation frame on the main thread,
@@ -19,42 +12,30 @@ it lived in another one, so the slider keeps following its keys after the bake.
 from __future__ import annotations
 
 import json
-import time
-import uuid
-from contextlib import contextmanager
-from dataclasses import dataclass
 
 import bpy
-import numpy as np
 from bpy.app.handlers import persistent
-from bpy.props import FloatProperty
-from bpy_extras import anim_utils
+from bpy.props import EnumProperty, FloatProperty, IntProperty, StringProperty
 
-from ..core.blend import BlendError, DesignSpace
-from ..core.families import Family, FamilyRangeError
+from ..core.blend import BlendError
+from ..core.families import Family, FamilyRangeError, optimize_from
 from ..core.objectives import Objective
-from ..core.synthesis import Controller, Synthesis, summarize
-from . import bake, operators
+from ..core.scheduled import schedule
 from .background import BackgroundOperator, Work, poll_idle
-from .poselib import new_fcurve
-from .rig import Rig, RigError, read_rig
+from .bake import ValueKeys, fcurve_in, rewrite, sample_value
+from .blend import controller_from_json, is_suspended, new_token, suspended
+from .rig import RigError, armature_poll_with, checked_rig
+from .synthesis import result_poll, stored_controller
 
 FAMILY_MEASURES = {"GAIT": "speed", "LEAP": "leap"}
 FAMILY_SEARCH_OBJECTIVES = {"GAIT": "speed", "LEAP": "distance"}
 
-# -- caches (plain data + a simulator; rebuilt on demand) ----------------------------------
-
-_SPACES: dict[str, tuple[str, DesignSpace, Rig]] = {}  # object name -> (token, space, rig)
 _FAMILIES: dict[str, tuple[str, Family]] = {}  # object name -> (token, family)
-_suspended = 0
 
 
 def clear_caches() -> None:
-    for _, space, _ in _SPACES.values():
-        space.close()
     for _, family in _FAMILIES.values():
         family.close()
-    _SPACES.clear()
     _FAMILIES.clear()
     _SCHEDULE_CACHES.clear()
 
@@ -64,169 +45,52 @@ def _clear_on_load(*_args):
     clear_caches()
 
 
-@contextmanager
-def suspended():
-    """Set slider values without each one re-baking (palette reset, Keep)."""
-    global _suspended
-    _suspended += 1
-    try:
-        yield
-    finally:
-        _suspended -= 1
-
-
-def new_token() -> str:
-    return uuid.uuid4().hex
-
-
-def controller_from_json(text: str) -> Controller:
-    return Controller.from_dict(json.loads(text))
-
-
-def _checked_rig(ob, controller: Controller) -> Rig:
-    rig = read_rig(ob)
-    if rig.creature.joint_names != controller.creature.joint_names:
-        raise RigError(f"the rig's joints {list(rig.creature.joint_names)} no longer match "
-                       f"the controller's {list(controller.creature.joint_names)}")
-    return rig
-
-
-def design_space(ob) -> tuple[DesignSpace, Rig]:
-    d = ob.posecontrol.design
-    if not d.nominal_json or not len(d.variations):
-        raise ValueError("generate a palette of variations first")
-    cached = _SPACES.get(ob.name)
-    if cached is not None and cached[0] == d.token:
-        return cached[1], cached[2]
-    if cached is not None:
-        cached[1].close()
-    nominal = controller_from_json(d.nominal_json)
-    axes = [controller_from_json(v.controller_json) for v in d.variations]
-    space = DesignSpace(nominal, axes, threads=1)
-    rig = _checked_rig(ob, nominal)
-    _SPACES[ob.name] = (d.token, space, rig)
-    return space, rig
-
-
-def weights(ob) -> list[float]:
-    return [float(v.weight) for v in ob.posecontrol.design.variations]
-
-
-def current_controller(ob) -> Controller:
-    """The blend the sliders show now (the palette's centre with every slider at 0)."""
-    space, _ = design_space(ob)
-    w = weights(ob)
-    combination = space.combination(w)
-    if not any(w):
-        return combination.controller
-    label = ", ".join(f"{x:.3g} v{i + 1}" for i, x in enumerate(w) if x)
-    return _renamed(combination.controller, f"{space.nominal.recipe} + blend({label})")
-
-
-def _renamed(controller: Controller, recipe: str) -> Controller:
-    from dataclasses import replace
-
-    return replace(controller, recipe=recipe)
-
-
-# -- writing a motion into the one design action -------------------------------------------
-
-def write_motion(ob, rig: Rig, times, qpos, *, scene, horizon: float):
-    """Bake ``qpos`` into ``ob``'s design action, replacing its keys in place (created the
-    first time, or again if it was deleted); the action is assigned to ``ob``."""
-    d = ob.posecontrol.design
-    action = d.action
-    if action is None:
-        action = bake.bake(ob, rig, times, qpos, scene=scene, name=f"{ob.name} design",
-                           horizon=horizon)
-        action.use_fake_user = True  # survives Keep assigning another action
-        d.action = action
-        return action
-    fps = bake.scene_fps(scene)
-    at = bake.frame_times(horizon, fps)
-    sampled = bake.sample(times, qpos, at)
-    frames = scene.frame_start + np.arange(len(at), dtype=float)
-    slot = action.slots[0] if len(action.slots) else action.slots.new("OBJECT", ob.name)
-    bag = anim_utils.action_get_channelbag_for_slot(action, slot)
-    if bag is None:
-        layer = action.layers[0] if len(action.layers) else action.layers.new("Layer")
-        strip = layer.strips[0] if len(layer.strips) else layer.strips.new(type="KEYFRAME")
-        bag = strip.channelbag(slot, ensure=True)
-    co = np.empty(2 * len(frames))
-    co[0::2] = frames
-    for (path, index), values in bake.channel_curves(rig, sampled).items():
-        fc = bag.fcurves.find(path, index=index) or new_fcurve(bag, path, index,
-                                                               path.split('"')[1])
-        points = fc.keyframe_points
-        if len(points) != len(frames):
-            points.clear()
-            points.add(len(frames))
-            points.foreach_set("interpolation", [1] * len(frames))  # 1: LINEAR
-        co[1::2] = values
-        points.foreach_set("co", co)
-        fc.update()
-    ad = ob.animation_data or ob.animation_data_create()
-    if ad.action is not action:
-        if ad.action is not None:
-            ad.action.use_fake_user = True  # the user's action stays in the file
-        ad.action = action
-        ad.action_slot = slot
-    if scene.frame_end < int(frames[-1]):
-        scene.frame_end = int(frames[-1])
-    ob.update_tag()
-    return action
-
-
-def rebake_blend(context, ob) -> float:
-    """Blend by the sliders, re-simulate, rewrite the design action; returns the ms taken."""
-    started = time.perf_counter()
-    space, rig = design_space(ob)
-    controller = space.controller(weights(ob))
-    trials = space.space.simulate([controller])
-    write_motion(ob, rig, trials.times, trials.qpos[0], scene=context.scene,
-                 horizon=controller.horizon)
-    ms = 1e3 * (time.perf_counter() - started)
-    d = ob.posecontrol.design
-    d.last_rebake_ms = ms
-    d.blend_speed = float(np.asarray(_speed(trials))[0])
-    return ms
-
-
-def _speed(trials):
-    from ..core.objectives import speed
-
-    return speed(trials)
-
-
-def on_weight(item, context) -> None:
-    """Update callback of a variation's slider."""
-    if _suspended:
+def on_family_value(settings, context) -> None:
+    """Update callback of the Speed and Leap Size sliders."""
+    if is_suspended():
         return
-    ob = item.id_data
-    try:
-        rebake_blend(context, ob)
-    except (RigError, BlendError, ValueError) as exc:
-        ob.posecontrol.design.message = f"Re-bake failed: {exc}"
-        print(f"posecontrol: {ob.name}: re-bake failed: {exc}")
-    else:
-        ob.posecontrol.design.message = ""
+    ob = settings.id_data
+    value = settings.family_speed if settings.family_kind == "GAIT" else settings.family_leap
+    apply_family(context, ob, value)
 
 
-# -- Keep ----------------------------------------------------------------------------------
+class FamilySettings:
+    """The families' side of ``ob.posecontrol.design`` (assembled in ``props``)."""
 
-def keep(context, ob):
-    """Store the blend as a new result (text block, pose assets, bake), like a synthesis."""
-    controller = current_controller(ob)
-    space, rig = design_space(ob)
-    trials = space.space.simulate([controller])
-    cm = space.space.problem.cm
-    summary = summarize(trials, controller.objective, cm.ground_allowed)
-    summary.update(trials=1, seed=controller.seed)
-    synthesis = Synthesis(controller, trials, search=None, summary=summary)
-    return operators.apply_result(context, ob, rig, synthesis), summary
+    family_kind: EnumProperty(name="Family", items=[
+        ("GAIT", "Speed", "A gait family: speed in m/s"),
+        ("LEAP", "Leap Size", "A leap family: the longest flight in m")], default="GAIT")
+    family_end: EnumProperty(name="Other End", items=[
+        ("SEARCH", "Search", "Search from the active result (faster gait / further travel)"),
+        ("RESULT", "Result", "Another result of the same graph")], default="SEARCH")
+    family_result: IntProperty(name="Result", default=1, min=1,
+                               description="The family's other end (result number)")
+    family_directions: IntProperty(name="Directions", default=24, min=1)
+    family_local_trials: IntProperty(name="Local Trials", default=100, min=0)
+    family_token: StringProperty(options={"HIDDEN"})
+    family_built_kind: StringProperty(options={"HIDDEN"})  # family_kind when it was built
+    family_nominal_json: StringProperty(options={"HIDDEN"})
+    family_optimized_json: StringProperty(options={"HIDDEN"})
+    family_low: FloatProperty()
+    family_high: FloatProperty()
+    family_monotone: FloatProperty()
+    family_speed: FloatProperty(name="Speed", unit="VELOCITY", soft_min=0.0, soft_max=3.0,
+                                update=on_family_value,
+                                description="Re-bake with the family's gait at this speed")
+    family_leap: FloatProperty(name="Leap Size", unit="LENGTH", soft_min=0.0, soft_max=3.0,
+                               update=on_family_value,
+                               description="Re-bake with the family's leap of this length")
+    family_accuracy: FloatProperty(name="Tolerance", default=0.0, min=0.0, precision=4,
+                                   description="How close to the value the solver must get "
+                                   "(m/s or m); 0: 2 % of the family's range")
+    family_reached: FloatProperty(name="Reached")
+    family_t: FloatProperty(name="Blend t")
+    family_tolerance: FloatProperty()
+    family_message: StringProperty()
+    family_schedule_json: StringProperty(options={"HIDDEN"},
+                                         description="The last bake along the animated "
+                                         "value: per state visit, the value asked and reached")
 
-
-# -- families ------------------------------------------------------------------------------
 
 def family(ob) -> Family:
     d = ob.posecontrol.design
@@ -255,7 +119,7 @@ def apply_family(context, ob, value: float) -> tuple[bool, str]:
     try:
         fam = family(ob)
         solution = fam.solve(value, tolerance=d.family_accuracy or None)
-        rig = _checked_rig(ob, solution.controller)
+        rig = checked_rig(ob, solution.controller)
     except FamilyRangeError as exc:
         d.family_message = str(exc)
         return False, str(exc)
@@ -263,7 +127,7 @@ def apply_family(context, ob, value: float) -> tuple[bool, str]:
         d.family_message = f"Family failed: {exc}"
         return False, d.family_message
     trials = solution.trials
-    write_motion(ob, rig, trials.times, trials.qpos[0], scene=context.scene,
+    rewrite(ob, rig, trials.times, trials.qpos[0], scene=context.scene,
                  horizon=solution.controller.horizon)
     d.family_schedule_json = ""  # one controller now, no schedule
     d.family_reached = solution.value
@@ -277,15 +141,6 @@ def apply_family(context, ob, value: float) -> tuple[bool, str]:
     return solution.within_tolerance and not solution.fell, d.family_message
 
 
-def on_family_value(settings, context) -> None:
-    """Update callback of the Speed and Leap Size sliders."""
-    if _suspended:
-        return
-    ob = settings.id_data
-    value = settings.family_speed if settings.family_kind == "GAIT" else settings.family_leap
-    apply_family(context, ob, value)
-
-
 # -- a keyframed family value: the bake follows it state by state --------------------------
 
 FAMILY_VALUE_PROPS = {"GAIT": "family_speed", "LEAP": "family_leap"}
@@ -297,17 +152,6 @@ def family_value_path(kind: str) -> str:
     return f"posecontrol.design.{FAMILY_VALUE_PROPS[kind]}"
 
 
-def _bag_fcurve(action, path: str, slot=None):
-    if action is None:
-        return None
-    if slot is None:
-        slot = next((s for s in action.slots if s.target_id_type == "OBJECT"), None)
-    if slot is None:
-        return None
-    bag = anim_utils.action_get_channelbag_for_slot(action, slot)
-    return None if bag is None else bag.fcurves.find(path)
-
-
 def family_value_fcurve(ob, kind: str):
     """The F-curve animating the family slider: in the object's current action (where a key
     typed over the slider goes), else in the design action; None when it is not animated."""
@@ -315,66 +159,10 @@ def family_value_fcurve(ob, kind: str):
     ad = ob.animation_data
     fc = None
     if ad is not None and ad.action is not None:
-        fc = _bag_fcurve(ad.action, path, ad.action_slot)
+        fc = fcurve_in(ad.action, path, ad.action_slot)
     if fc is None:
-        fc = _bag_fcurve(ob.posecontrol.design.action, path)
+        fc = fcurve_in(ob.posecontrol.design.action, path)
     return fc if fc is not None and len(fc.keyframe_points) else None
-
-
-KEY_FIELDS = (("co", 2), ("handle_left", 2), ("handle_right", 2), ("interpolation", 0),
-              ("handle_left_type", 0), ("handle_right_type", 0), ("easing", 0))
-
-
-@dataclass(frozen=True)
-class ValueKeys:
-    """An F-curve's keys as plain data, to carry it into the design action the bake assigns
-    (the slider keeps following its keys after the bake; the original stays where it was)."""
-
-    path: str
-    extrapolation: str
-    fields: dict  # key field -> flat list, as foreach_get gives it
-
-    @classmethod
-    def read(cls, fc) -> ValueKeys:
-        n = len(fc.keyframe_points)
-        fields = {}
-        for name, width in KEY_FIELDS:
-            if width:
-                buf = [0.0] * (width * n)
-            else:  # enums read back as their indices
-                buf = [0] * n
-            fc.keyframe_points.foreach_get(name, buf)
-            fields[name] = buf
-        return cls(fc.data_path, fc.extrapolation, fields)
-
-    def write(self, action, ob):
-        slot = action.slots[0] if len(action.slots) else action.slots.new("OBJECT", ob.name)
-        bag = anim_utils.action_get_channelbag_for_slot(action, slot)
-        if bag is None:
-            layer = action.layers[0] if len(action.layers) else action.layers.new("Layer")
-            strip = layer.strips[0] if len(layer.strips) else layer.strips.new(type="KEYFRAME")
-            bag = strip.channelbag(slot, ensure=True)
-        fc = bag.fcurves.find(self.path) or bag.fcurves.new(self.path)
-        points = fc.keyframe_points
-        points.clear()
-        points.add(len(self.fields["co"]) // 2)
-        for name, _ in KEY_FIELDS:
-            points.foreach_set(name, self.fields[name])
-        fc.extrapolation = self.extrapolation
-        fc.update()
-        return fc
-
-
-def sample_value(fc, scene, times: np.ndarray) -> np.ndarray:
-    """The F-curve at the scene frames of ``times`` (s from the bake's first frame)."""
-    frames = scene.frame_start + np.asarray(times, dtype=float) * bake.scene_fps(scene)
-    return np.array([fc.evaluate(float(f)) for f in frames])
-
-
-def simulation_clock(controller: Controller) -> np.ndarray:
-    """Times (s) of the simulation frames of ``controller``'s horizon (Simulator.controls)."""
-    dt = controller.timestep
-    return np.arange(int(round(controller.horizon / dt)) + 1) * dt
 
 
 def schedule_cache(ob) -> dict:
@@ -408,11 +196,11 @@ def apply_schedule(context, ob, scheduled, keys: ValueKeys | None) -> str:
     """Bake a scheduled motion into the design action (main thread); the message shown."""
     d = ob.posecontrol.design
     fam = family(ob)
-    rig = _checked_rig(ob, fam.nominal)
+    rig = checked_rig(ob, fam.nominal)
     trials = scheduled.trials
-    action = write_motion(ob, rig, trials.times, trials.qpos[0], scene=context.scene,
+    action = rewrite(ob, rig, trials.times, trials.qpos[0], scene=context.scene,
                           horizon=fam.nominal.horizon)
-    if keys is not None and _bag_fcurve(action, keys.path) is None:
+    if keys is not None and fcurve_in(action, keys.path) is None:
         keys.write(action, ob)
     summary = scheduled.summary()
     d.family_schedule_json = json.dumps(summary)
@@ -423,61 +211,7 @@ def apply_schedule(context, ob, scheduled, keys: ValueKeys | None) -> str:
 
 # -- operators -----------------------------------------------------------------------------
 
-result_poll = operators.armature_poll_with(
-    lambda s: s.results, "Synthesize a motion first: variations start from its controller")
-_palette_poll = operators.armature_poll_with(
-    lambda s: s.design.variations, "Generate a palette of variations first")
-
-
-def _family_poll(cls, context) -> bool:
-    ob = context.active_object
-    if ob is None or ob.type != "ARMATURE" or not ob.posecontrol.design.family_token:
-        cls.poll_message_set("Build a family first")
-        return False
-    return True
-
-
-class POSECONTROL_OT_design_keep(bpy.types.Operator):
-    """Store the blended controller as a new result, with its pose-library entries"""
-
-    bl_idname = "posecontrol.design_keep"
-    bl_label = "Keep Blend"
-    bl_options = {"REGISTER", "UNDO"}
-
-    poll = classmethod(_palette_poll)
-
-    def execute(self, context):
-        ob = context.active_object
-        try:
-            result, s = keep(context, ob)
-        except (RigError, BlendError, ValueError) as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
-        self.report({"INFO"}, f"Kept as {result.name}: {s['distance_m']:.2f} m in "
-                              f"{s['sim_s']:.1f} s{' (fell)' if s['fell'] else ''}")
-        return {"FINISHED"}
-
-
-class POSECONTROL_OT_design_reset(bpy.types.Operator):
-    """Set every variation slider back to 0 (the palette's centre) and re-bake"""
-
-    bl_idname = "posecontrol.design_reset"
-    bl_label = "Reset Sliders"
-    bl_options = {"REGISTER", "UNDO"}
-
-    poll = classmethod(_palette_poll)
-
-    def execute(self, context):
-        ob = context.active_object
-        with suspended():
-            for item in ob.posecontrol.design.variations:
-                item.weight = 0.0
-        try:
-            rebake_blend(context, ob)
-        except (RigError, BlendError, ValueError) as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
-        return {"FINISHED"}
+_family_poll = armature_poll_with(lambda s: s.design.family_token, "Build a family first")
 
 
 class POSECONTROL_OT_family_build(BackgroundOperator, bpy.types.Operator):
@@ -495,13 +229,13 @@ class POSECONTROL_OT_family_build(BackgroundOperator, bpy.types.Operator):
         s = ob.posecontrol
         d = s.design
         try:
-            nominal = operators.stored_controller(s.results[s.active_result])
+            nominal = stored_controller(s.results[s.active_result])
             if d.family_end == "RESULT":
                 index = d.family_result - 1
                 if not 0 <= index < len(s.results) or index == s.active_result:
                     raise ValueError(f"pick another result (1..{len(s.results)}) as the "
                                      "family's other end")
-                other = operators.stored_controller(s.results[index])
+                other = stored_controller(s.results[index])
             else:
                 other = None
         except ValueError as exc:
@@ -513,8 +247,6 @@ class POSECONTROL_OT_family_build(BackgroundOperator, bpy.types.Operator):
         threads = s.threads or None
 
         def fn(cancel, progress):
-            from ..core.parameterized import optimize_from
-
             optimized = other
             if optimized is None:
                 progress(0.1, f"searching a {objective.kind} end")
@@ -609,7 +341,7 @@ class POSECONTROL_OT_family_bake_animated(BackgroundOperator, bpy.types.Operator
         d = ob.posecontrol.design
         try:
             fam = family(ob)
-            _checked_rig(ob, fam.nominal)
+            checked_rig(ob, fam.nominal)
         except (RigError, BlendError, ValueError) as exc:
             self.report({"ERROR"}, str(exc))
             return None
@@ -621,7 +353,7 @@ class POSECONTROL_OT_family_bake_animated(BackgroundOperator, bpy.types.Operator
                         payload=("CONSTANT", value))
         # Plain data for the worker: the F-curve sampled at every simulation frame (the core
         # reads it where states begin), a clone of the family (own simulator), the cache.
-        times = simulation_clock(fam.nominal)
+        times = fam.space.frame_times(fam.nominal.horizon)
         values = sample_value(fc, context.scene, times)
         keys = ValueKeys.read(fc)
         worker = fam.clone()
@@ -629,8 +361,6 @@ class POSECONTROL_OT_family_bake_animated(BackgroundOperator, bpy.types.Operator
         tolerance = d.family_accuracy or None
 
         def fn(cancel, progress):
-            from ..core.scheduled import schedule
-
             progress(0.1, "solving the family along the animated value")
             try:
                 return schedule(worker, (times, values), tolerance=tolerance, cache=cache)
@@ -663,8 +393,7 @@ class POSECONTROL_OT_family_bake_animated(BackgroundOperator, bpy.types.Operator
         return "FINISHED", level, f"{message} ({1e3 * work.result.wall_s:.0f} ms)"
 
 
-classes = (POSECONTROL_OT_design_keep, POSECONTROL_OT_design_reset,
-           POSECONTROL_OT_family_build, POSECONTROL_OT_family_set,
+classes = (POSECONTROL_OT_family_build, POSECONTROL_OT_family_set,
            POSECONTROL_OT_family_bake_animated)
 _register, _unregister = bpy.utils.register_classes_factory(classes)
 

@@ -6,9 +6,9 @@ import json
 import bpy
 import numpy as np
 import pytest
+from blenderkit import keys, matches_motion, same
 
-from posecontrol.blender import bake, design, panels, poselib
-from posecontrol.blender.rig import read_rig
+from posecontrol.blender import bake, blend, families, panels, poselib
 from posecontrol.core.families import Family
 from posecontrol.core.objectives import speed
 from posecontrol.core.scheduled import keyed, schedule
@@ -18,38 +18,15 @@ PATH = "posecontrol.design.family_speed"
 
 
 @pytest.fixture
-def luxo(blank):
-    """A Luxo with a short synthesized hop and a speed family built from it."""
-    bpy.ops.posecontrol.add_creature(creature="luxo")
-    ob = bpy.context.active_object
-    s = ob.posecontrol
-    s.horizon, s.threads = 1.2, 1
-    assert bpy.ops.posecontrol.synthesize(trials=40) == {"FINISHED"}
-    d = s.design
+def luxo_family(luxo):
+    """The Luxo with a speed family built from its hop."""
+    ob = luxo
+    d = ob.posecontrol.design
     d.family_kind, d.family_end = "GAIT", "SEARCH"
     d.family_directions, d.family_local_trials = 6, 6
     assert bpy.ops.posecontrol.family_build() == {"FINISHED"}
     assert d.family_high > d.family_low + 0.05
     return ob
-
-
-def _keys(action):
-    return {(fc.data_path, fc.array_index): np.array([tuple(k.co) for k in fc.keyframe_points])
-            for fc in poselib.fcurves(action) if fc.data_path.startswith("pose.")}
-
-
-def _same(a, b, atol=1e-6):
-    ka, kb = _keys(a), _keys(b)
-    return ka.keys() == kb.keys() and all(
-        ka[k].shape == kb[k].shape and np.allclose(ka[k], kb[k], atol=atol) for k in ka)
-
-
-def _matches_motion(action, ob, trials, horizon):
-    at = bake.frame_times(horizon, bake.scene_fps(bpy.context.scene))
-    want = bake.channel_curves(read_rig(ob), bake.sample(trials.times, trials.qpos[0], at))
-    got = _keys(action)
-    return got.keys() == want.keys() and all(
-        np.allclose(got[k][:, 1], want[k], atol=1e-5) for k in want)
 
 
 def _value_fcurve(action):
@@ -69,14 +46,14 @@ def _key_step(ob, slow, fast, frame):
     ob.keyframe_insert(PATH, frame=1)
     d.family_speed = fast
     ob.keyframe_insert(PATH, frame=frame)
-    fc = design.family_value_fcurve(ob, "GAIT")
+    fc = families.family_value_fcurve(ob, "GAIT")
     for key in fc.keyframe_points:
         key.interpolation = "CONSTANT"
     return fc
 
 
-def test_keyframed_speed_bakes_a_gait_that_changes_controller_after_the_key(luxo):
-    ob = luxo
+def test_keyframed_speed_bakes_a_gait_that_changes_controller_after_the_key(luxo_family):
+    ob = luxo_family
     d = ob.posecontrol.design
     scene = bpy.context.scene
     fps = bake.scene_fps(scene)
@@ -85,10 +62,10 @@ def test_keyframed_speed_bakes_a_gait_that_changes_controller_after_the_key(luxo
     lo, hi = d.family_low, d.family_high
     slow, fast = lo + 0.2 * (hi - lo), lo + 0.8 * (hi - lo)
     user = ob.posecontrol.results[0].action
-    user_keys = _keys(user)
+    user_keys = keys(user, "pose.")
 
     d.family_speed = slow
-    constant_slow = {k: v.copy() for k, v in _keys(d.action).items()}
+    constant_slow = {k: v.copy() for k, v in keys(d.action, "pose.").items()}
     change = 14  # frame; 13/24 s is off the 4-ms simulation grid: no state starts on it
     fc = _key_step(ob, slow, fast, change)
     actions = len(bpy.data.actions)
@@ -127,18 +104,18 @@ def test_keyframed_speed_bakes_a_gait_that_changes_controller_after_the_key(luxo
     assert [v.target for v in core.visits] == pytest.approx([v["target"] for v in visits],
                                                             abs=1e-6)
     horizon = ob.posecontrol.horizon
-    assert _matches_motion(action, ob, core.trials, horizon)
+    assert matches_motion(action, ob, core.trials, horizon, prefix="pose.")
     # ... which is neither the constant slow gait nor the constant fast one
-    assert not all(np.allclose(_keys(action)[k], constant_slow[k]) for k in constant_slow)
-    fast_alone = simulate_controller(design.family(ob).solve(visits[-1]["target"]).controller)
-    assert not _matches_motion(action, ob, fast_alone, horizon)
+    assert not all(np.allclose(keys(action, "pose.")[k], constant_slow[k]) for k in constant_slow)
+    fast_alone = simulate_controller(families.family(ob).solve(visits[-1]["target"]).controller)
+    assert not matches_motion(action, ob, fast_alone, horizon, prefix="pose.")
     assert float(speed(core.trials)[0]) != pytest.approx(float(speed(fast_alone)[0]), abs=1e-4)
 
     # the slider stays animated, and the user's own result is untouched
-    assert design.family_value_fcurve(ob, "GAIT") is not None
+    assert families.family_value_fcurve(ob, "GAIT") is not None
     assert _value_fcurve(action).keyframe_points[1].co[0] == change
-    assert _keys(user).keys() == user_keys.keys()
-    assert all(np.array_equal(_keys(user)[k], user_keys[k]) for k in user_keys)
+    assert keys(user, "pose.").keys() == user_keys.keys()
+    assert all(np.array_equal(keys(user, "pose.")[k], user_keys[k]) for k in user_keys)
 
     # the panel lists where the controller changed
     lines = []
@@ -154,28 +131,28 @@ def test_keyframed_speed_bakes_a_gait_that_changes_controller_after_the_key(luxo
     assert len(lines) == 2 and lines[1].startswith(f"{visits[first_fast]['time']:.2f} s")
 
 
-def test_unanimated_value_is_a_plain_rebake(luxo):
-    ob = luxo
+def test_unanimated_value_is_a_plain_rebake(luxo_family):
+    ob = luxo_family
     d = ob.posecontrol.design
     target = 0.5 * (d.family_low + d.family_high)
-    with design.suspended():
+    with blend.suspended():
         d.family_speed = target  # no re-bake yet
-    assert design.family_value_fcurve(ob, "GAIT") is None
+    assert families.family_value_fcurve(ob, "GAIT") is None
     assert bpy.ops.posecontrol.family_bake_animated() == {"FINISHED"}
     assert ob.animation_data.action == d.action
     assert d.family_schedule_json == "" and d.family_message.startswith("reached")
-    solved = design.family(ob).solve(d.family_speed, tolerance=d.family_accuracy or None)
+    solved = families.family(ob).solve(d.family_speed, tolerance=d.family_accuracy or None)
     assert d.family_reached == pytest.approx(solved.value, abs=1e-6)  # a float32 property
-    assert _matches_motion(d.action, ob, solved.trials, ob.posecontrol.horizon)
+    assert matches_motion(d.action, ob, solved.trials, ob.posecontrol.horizon, prefix="pose.")
 
 
-def test_keys_on_the_users_action_are_carried_into_the_design_action(luxo):
-    ob = luxo
+def test_keys_on_the_users_action_are_carried_into_the_design_action(luxo_family):
+    ob = luxo_family
     d = ob.posecontrol.design
     user = ob.posecontrol.results[0].action
     assert ob.animation_data.action == user and d.action is None  # no slider moved yet
     lo, hi = d.family_low, d.family_high
-    with design.suspended():
+    with blend.suspended():
         d.family_speed = lo + 0.3 * (hi - lo)
         ob.keyframe_insert(PATH, frame=1)
         d.family_speed = lo + 0.7 * (hi - lo)
@@ -193,3 +170,38 @@ def test_keys_on_the_users_action_are_carried_into_the_design_action(luxo):
     assert len({v["target"] for v in report["schedule"]}) > 1  # a Bezier ramp: it speeds up
     reached = [v["target"] for v in report["schedule"]]
     assert reached[-1] > reached[0]
+
+
+def test_family_speed_slider_reaches_values_or_says_out_of_range(luxo):
+    ob = luxo
+    d = ob.posecontrol.design
+    d.family_kind, d.family_end = "GAIT", "SEARCH"
+    d.family_directions, d.family_local_trials = 6, 6
+    assert bpy.ops.posecontrol.family_build() == {"FINISHED"}
+    lo, hi = d.family_low, d.family_high
+    assert hi > lo + 0.01
+    d.family_accuracy = 0.05 * (hi - lo)
+    target = 0.5 * (lo + hi)
+    d.family_speed = target  # the slider: solves and re-bakes
+    assert d.family_reached == pytest.approx(target, abs=d.family_accuracy)
+    assert "reached" in d.family_message
+    action = ob.animation_data.action
+    assert action == d.action and not same(action, ob.posecontrol.results[0].action)
+    # the keys are the motion of a controller that reaches that speed
+    reached = simulate_controller(families.family(ob).controller_at(d.family_t))
+    assert float(speed(reached)[0]) == pytest.approx(d.family_reached, abs=1e-6)
+    assert matches_motion(action, ob, reached)
+
+    before = keys(action)
+    with pytest.raises(RuntimeError, match="outside what it reaches"):
+        bpy.ops.posecontrol.family_set(value=hi + 1.0)
+    assert "outside what it reaches" in d.family_message
+    after = keys(action)
+    assert all(np.array_equal(after[k], before[k]) for k in before)  # motion unchanged
+
+    assert bpy.ops.posecontrol.family_set(value=lo + 0.25 * (hi - lo)) == {"FINISHED"}
+    assert d.family_reached == pytest.approx(lo + 0.25 * (hi - lo), abs=d.family_accuracy)
+
+    d.family_kind = "LEAP"  # a speed family does not answer leap sizes
+    with pytest.raises(RuntimeError, match="Build Family again"):
+        bpy.ops.posecontrol.family_set(value=0.1)
