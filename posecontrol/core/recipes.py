@@ -222,7 +222,8 @@ def _graph(table: dict, creature: Creature, base: Recipe | None, path) -> graphs
     _check_keys(table, _GRAPH_KEYS, "graph", path)
     fixed_timing = table.get("fixed_timing", False)
     if not isinstance(fixed_timing, bool):
-        raise RecipeError(path, "graph.fixed_timing", f"must be true or false, got {fixed_timing!r}")
+        raise RecipeError(path, "graph.fixed_timing",
+                          f"must be true or false, got {fixed_timing!r}")
     g = _graph_of_topology(table, creature, base, path)
     if fixed_timing:
         # The timing is a priori information (the paper's section 3): search only the poses.
