@@ -24,6 +24,22 @@ import numpy as np
 ROOT_JOINTS = ("root_x", "root_z", "root_pitch")
 GROUND = "ground"
 
+# Ground contact. MuJoCo's default (solref 0.02 s, solimp 0.9..0.95) let Luxo's base sink
+# 2.6 cm and the cheetah's feet 3.5 cm on landing, and the soft ground worked as a springboard
+# that search learnt to hop on. The time constant is the shortest MuJoCo keeps stable, two
+# 4-ms steps (its refsafe clamp enforces that at any timestep; shorter with refsafe off
+# bounced the walker 14 cm off the ground), critically damped; the impedance near 1 makes the
+# contact follow that reference almost exactly, so a resting link sinks under 0.2 mm. What is
+# left is the step: a foot arriving at v m/s travels up to v * 4 ms before the contact exists.
+# An elliptic cone with impratio 10 cut the cheetah's slip by a third but doubled the walker's
+# flights and penetration, so the pyramidal cone stays (measurements: notes of the contact work).
+CONTACT_SOLREF = (0.008, 1.0)  # s time constant (>= 2 timesteps), damping ratio
+CONTACT_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
+CONTACT_CONE = "pyramidal"
+CONTACT_IMPRATIO = 1.0  # friction-to-normal impedance ratio (elliptic cones only)
+CONTACT_NOSLIP_ITERATIONS = 0
+CONTACT_MARGIN = 0.0
+
 
 class CreatureError(ValueError):
     """A creature spec that cannot be built; the message names the link and the problem."""
@@ -179,6 +195,9 @@ def to_mjcf(creature: Creature) -> str:
         "option",
         timestep=_exact(creature.timestep),
         integrator="implicitfast",
+        cone=CONTACT_CONE,
+        impratio=_exact(CONTACT_IMPRATIO),
+        noslip_iterations=str(CONTACT_NOSLIP_ITERATIONS),
     )
     ET.SubElement(root, "size", memory="2M")
     visual = ET.SubElement(root, "visual")
@@ -193,6 +212,9 @@ def to_mjcf(creature: Creature) -> str:
         conaffinity="0",
         condim="3",
         friction=f"{_exact(creature.friction)} 0.005 0.0001",
+        solref=_exact(*CONTACT_SOLREF),
+        solimp=_exact(*CONTACT_SOLIMP),
+        margin=_exact(CONTACT_MARGIN),
         rgba="0.8 0.6 0.4 1",
     )
     ET.SubElement(default, "joint", type="hinge", axis="0 1 0", damping="0.01")
@@ -222,6 +244,8 @@ def to_mjcf(creature: Creature) -> str:
         contype="0",
         conaffinity="2",
         material="grid",
+        solref=_exact(*CONTACT_SOLREF),
+        solimp=_exact(*CONTACT_SOLIMP),
     )
     ET.SubElement(
         world,

@@ -21,7 +21,10 @@ from mujoco import rollout
 from .creature import CreatureModel
 from .graph import PoseGraph
 
-CONTACT_TOLERANCE = 0.005  # m: a capsule this close to the ground is touching it
+# m: a capsule this close to the ground is touching it. The stiff contact (creature.py) holds
+# a resting link within 0.2 mm of z = 0, so 2 mm is touching, while a foot swinging 4 mm
+# above the ground is not planted.
+CONTACT_TOLERANCE = 0.002
 DIVERGED_SPEED = 200.0  # m/s or rad/s: no creature moves this fast unless the solver blew up
 
 

@@ -155,12 +155,12 @@ def test_cli_family_schedule_prints_the_visits_and_writes_the_trajectory(tmp_pat
         '[optimize]\nobjective = "speed"\ndirections = 6\nlocal_trials = 6\n')
     out = tmp_path / "out"
     code = main(["family", str(tmp_path / "fam.toml"), "--trials", "40", "--out", str(out),
-                 "--schedule", "0:0.0,0.5:9.0", "--closest"])
+                 "--schedule", "0:-9.0,0.5:9.0", "--closest"])
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert code == 0
     lo, hi = summary["reachable"]
     visits = summary["schedule"]
-    assert [v["requested"] for v in visits] == [0.0 if v["time"] < 0.5 else 9.0 for v in visits]
+    assert [v["requested"] for v in visits] == [-9.0 if v["time"] < 0.5 else 9.0 for v in visits]
     assert all(v["clipped"] for v in visits)  # both keys lie outside the family
     assert {round(v["target"], 4) for v in visits} == {lo, hi}
     assert summary["changes_at"] == [next(v["time"] for v in visits if v["time"] >= 0.5)]
