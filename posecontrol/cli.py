@@ -99,7 +99,8 @@ def cmd_simulate(args) -> int:
     trials = simulate_controller(controller, horizon=args.horizon, timestep=args.timestep)
     allowed = controller.creature.ground_allowed
     summary = {"recipe": controller.recipe, "creature": controller.creature.name,
-               **summarize(trials, controller.objective, allowed), "seed": controller.seed}
+               **summarize(trials, controller.objective, allowed, creature=controller.creature,
+                           graph=controller.graph), "seed": controller.seed}
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)

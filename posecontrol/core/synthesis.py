@@ -16,7 +16,15 @@ import numpy as np
 
 from .creature import Creature, build_model
 from .graph import ParameterSpace, PoseGraph, unwind
-from .objectives import Objective, distance
+from .objectives import (
+    Objective,
+    body_length,
+    contact_slip,
+    cycle_advance,
+    distance,
+    flights,
+    penetration,
+)
 from .recipes import Recipe, Start
 from .search import Candidate, Progress, SearchResult, SearchSettings, synthesize
 from .trials import Simulator, Trials
@@ -156,9 +164,22 @@ def simulate_controller(controller: Controller, *, horizon: float | None = None,
         problem.close()
 
 
-def summarize(trials: Trials, objective: Objective, allowed: np.ndarray) -> dict:
+def summarize(trials: Trials, objective: Objective, allowed: np.ndarray, *,
+              creature: Creature | None = None, graph: PoseGraph | None = None) -> dict:
+    """The first trial's outcome; with the creature and graph, also how it met the ground
+    (see ``penetration``, ``contact_slip``, ``body_length``, ``cycle_advance``, ``flights``)."""
     d = float(distance(trials)[0])
     horizon = float(trials.times[-1])
+    contact = {}
+    if creature is not None and graph is not None:
+        radii = np.array([link.radius for link in creature.links])
+        contact = {
+            "penetration_max_m": round(float(penetration(trials, radii)[0]), 4),
+            "slip_m": round(float(contact_slip(trials, radii)[0]), 4),
+            "body_length_m": round(body_length(creature), 4),
+            "cycle_advance_m": [round(v, 4) for v in cycle_advance(trials, graph)[0]],
+            "flights": flights(trials)[0],
+        }
     return {
         "score": float(objective.score(trials, allowed)[0]),
         "distance_m": round(d, 4),
@@ -167,6 +188,7 @@ def summarize(trials: Trials, objective: Objective, allowed: np.ndarray) -> dict
         "diverged": bool(trials.diverged[0]),
         "energy_j": round(float(trials.energy[0]), 2),
         "sim_s": horizon,
+        **contact,
     }
 
 
@@ -212,8 +234,10 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         chosen = result.best
         checks = problem.robustness(chosen.vector) if recipe.validate_gait else None
         final = problem.simulate(chosen.vector)
-        summary = summarize(final, recipe.objective, problem.cm.ground_allowed)
-        controller = Controller(recipe.creature, problem.graphs(chosen.vector)[0],
+        chosen_graph = problem.graphs(chosen.vector)[0]
+        summary = summarize(final, recipe.objective, problem.cm.ground_allowed,
+                            creature=recipe.creature, graph=chosen_graph)
+        controller = Controller(recipe.creature, chosen_graph,
                                 recipe.horizon, recipe.start, recipe.objective, recipe.name,
                                 settings.seed)
         summary = {
