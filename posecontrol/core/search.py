@@ -266,6 +266,10 @@ def _cma(space, evaluate, settings, rng, origin, kept, book, reject_falls, check
         {"bounds": [0.0, 1.0], "popsize": popsize, "seed": int(settings.seed) + 1,
          "verbose": -9, "maxfevals": settings.local_trials},
     )
+    if check is not None and not origin.fell and check(origin.vector):
+        # As in annealing: a start that passes is kept, so the search never returns a
+        # passing controller worse than the one it started from.
+        book.validated(origin)
     done = 0
     while done < settings.local_trials and not book.cancelled():
         count = min(popsize, settings.local_trials - done)

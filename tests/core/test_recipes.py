@@ -81,6 +81,10 @@ def test_search_improves_on_the_random_start(path):
     # A derived recipe starts at its base's optimum, where every single step is worse:
     # annealing needs a few more steps to climb out of it than a random start does.
     budget = DERIVED_TRIALS if recipe.base is not None else TRIALS
+    if recipe.search.method == "cma":
+        # CMA-ES moves as a population (16 for the cheetah): a handful of generations does
+        # not get past a sketch that is already a good gait; 25 generations do.
+        budget = max(budget, 25 * 2 * recipe.search.batch)
     result = run_recipe(recipe, trials=budget, threads=2)
     s = result.search
     # --trials is the whole budget, both phases, the starting controller included.

@@ -261,3 +261,19 @@ def test_a_check_gates_what_the_search_returns(method):
     assert len(checked) > 1  # the check ran during the search, not only on the result
     unchecked = synthesize(space, evaluate, settings, start=space.value)
     assert unchecked.validated is None and unchecked.best.vector[0] > 0.4
+
+
+@pytest.mark.parametrize("method", ["anneal", "cma"])
+def test_a_passing_start_is_never_traded_for_a_worse_passing_controller(method):
+    # The start sits at the bowl's optimum and passes the check; nearly everything near it
+    # fails, and the few that pass score lower: the search must come back with the start.
+    space, evaluate, _ = bowl_problem()
+    start = np.array([0.5, 1.5, -0.5, 0.25, 0.3, 0.2])
+
+    def check(x):
+        return bool(np.array_equal(x, start) or x[0] < 0.45)
+
+    settings = SearchSettings(random_trials=1, keep=1, local_trials=160, method=method, seed=2)
+    result = synthesize(space, evaluate, settings, start=start, check=check)
+    assert result.validated is True
+    np.testing.assert_array_equal(result.best.vector, start)
