@@ -97,15 +97,16 @@ def cheetah() -> Creature:
 
     # A bound of two body lengths at 1.4 Hz is about 3.5 m/s: each leg pair must swing through
     # a radian within a tenth of a second and push the 40 kg body off at twice its weight.
-    # With a quarter of these gains (kp 400 N m / rad at the hip) a leg lagged its pose by
-    # half a swing and the best gait found was a 1.4 m/s shuffle. kd grows with the square
-    # root of kp, twice over, which keeps each joint near half of critical damping: with less,
-    # the stiff legs rang after every landing and the gait never settled into a cycle.
+    # With a quarter of these gains (kp 400 N m / rad at the hip) the best gait found was a
+    # 1.4 m/s shuffle whose slowest bound was 0.2 torso lengths. kd rose fourfold with kp,
+    # which doubles each joint's damping ratio (about 0.65 at the hip): with half this kd the
+    # stiff legs rang after each landing, the slowest bound was half as long and the feet
+    # slipped 29 % of the distance against 17 % (measured on the earlier, softer ground).
     strong = {"kp": 1600.0, "kd": 48.0, "torque_limit": 480.0}
     medium = {"kp": 1200.0, "kd": 36.0, "torque_limit": 360.0}
     weak = {"kp": 600.0, "kd": 20.0, "torque_limit": 180.0}
-    # The hips reach 63 degrees forward (a reaching front leg, a gathered back leg) as well
-    # as back: with 30 degrees the back leg could not come under the body for the next stance.
+    # The hips reach 63 degrees forward as well as back (the back hip reached 30 before), room
+    # for a reaching front leg and a back leg drawn under the body; not measured on its own.
     return Creature(
         "cheetah",
         (
