@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from . import validation as v
+
 ROOT_JOINTS = ("root_x", "root_z", "root_pitch")
 GROUND = "ground"
 
@@ -99,15 +101,56 @@ class Creature:
 
     @classmethod
     def from_dict(cls, data: dict) -> Creature:
+        """The creature stored by ``to_dict``; raises ``FieldError`` naming the key (a field
+        that is unknown, missing or of the wrong type) or ``CreatureError``."""
+        data = v.table(data, "file")
+        v.known_keys(data, {f.name for f in dataclasses.fields(cls)}, "creature")
+        link_fields = {f.name: f for f in dataclasses.fields(Link)}
         links = []
-        for raw in data["links"]:
-            raw = dict(raw)
-            for key in ("head", "tail", "joint_range"):
-                if key in raw:
-                    raw[key] = tuple(float(v) for v in raw[key])
+        for i, raw in enumerate(_list(v.required(data, "links"), "links")):
+            raw = v.table(raw, f"links[{i}]")
+            name = raw.get("name")
+            where = f"links.{name}" if isinstance(name, str) else f"links[{i}]"
+            v.known_keys(raw, link_fields, where)
+            for key in ("name", "parent", "head", "tail", "radius", "mass"):
+                if key not in raw:
+                    raise v.FieldError(f"{where}.{key}", "missing")
+            for key, value in raw.items():
+                raw[key] = _link_value(key, value, f"{where}.{key}", link_fields[key].default)
             links.append(Link(**raw))
-        fields = {k: v for k, v in data.items() if k != "links"}
+        fields = {k: value for k, value in data.items() if k != "links"}
+        for key in ("timestep", "friction"):
+            if key in fields:
+                fields[key] = v.positive(fields[key], key)
+        for key in ("fall_pitch", "fall_height"):
+            if key in fields:
+                fields[key] = v.optional_number(fields[key], key)
+        for key in ("name", "description"):
+            if key in fields:
+                fields[key] = v.string(fields[key], key)
         return cls(links=tuple(links), **fields)
+
+
+def _list(value, key: str) -> list:
+    if not isinstance(value, (list, tuple)):
+        raise v.FieldError(key, f"must be a list, got {type(value).__name__}")
+    return list(value)
+
+
+def _link_value(key: str, value, where: str, default):
+    """One stored link field in its plain type: names are strings, points pairs of numbers,
+    flags booleans and every other number finite."""
+    if key == "name":
+        return v.string(value, where)
+    if key == "parent":
+        return None if value is None else v.string(value, where)
+    if key in ("head", "tail", "joint_range"):
+        return v.number_list(value, where, length=2)
+    if isinstance(default, bool):
+        return v.boolean(value, where)
+    if isinstance(default, (int, float)) or key in ("radius", "mass"):
+        return v.number(value, where)
+    return value  # a field this reader does not know the type of: the dataclass checks it
 
 
 def validate(creature: Creature) -> None:
@@ -130,6 +173,12 @@ def validate(creature: Creature) -> None:
             f"found {len(roots)}: {roots}"
         )
     for link in creature.links:
+        for key in ("radius", "mass", "kp", "kd", "torque_limit", "armature"):
+            if not math.isfinite(getattr(link, key)):
+                raise CreatureError(f"link {link.name!r}: {key} must be finite, "
+                                    f"got {getattr(link, key)}")
+        if not all(math.isfinite(c) for c in (*link.head, *link.tail, *link.joint_range)):
+            raise CreatureError(f"link {link.name!r}: head, tail and joint range must be finite")
         if link.parent is not None and link.parent not in seen:
             raise CreatureError(f"link {link.name!r}: parent {link.parent!r} does not exist")
         if link.length < 1e-6:

@@ -17,9 +17,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from . import validation as v
+
 POSE_STEP = 0.05  # of the joint range: the paper's modify-and-test delta for angles
 DURATION_STEP = 0.05  # of the original duration: the paper's delta for transition times
 DURATION_BOUNDS = (0.25, 2.5)  # of the original duration, for search and blends
+MAX_SEGMENTS = 100_000  # transitions scheduled within one horizon; more is a typo, not a gait
 
 
 class GraphError(ValueError):
@@ -118,6 +121,9 @@ class PoseGraph:
         """Start times and states visited from t = 0 until ``horizon``."""
         starts, visited, t, name = [], [], 0.0, self.start
         while t < horizon:
+            if len(starts) >= MAX_SEGMENTS:
+                raise GraphError(f"more than {MAX_SEGMENTS} transitions within {horizon:g} s: "
+                                 "the durations are too short for the horizon")
             starts.append(t)
             visited.append(name)
             arc = self.arc_from(name)
@@ -210,20 +216,46 @@ class PoseGraph:
 
     @classmethod
     def from_dict(cls, data: Mapping) -> PoseGraph:
+        """The graph stored by ``to_dict``; raises ``FieldError`` naming the key (a stored
+        value that is the wrong type, not finite, or unknown) or ``GraphError``."""
+        data = v.table(data, "file")
+        v.known_keys(data, {"topology", "joints", "start", "states", "arcs"}, "graph")
+        joints = v.string_list(v.required(data, "joints"), "joints", unique=True)
+        states = []
+        for i, s in enumerate(_records(v.required(data, "states"), "states")):
+            v.known_keys(s, {"name", "pose", "modifiable"}, f"states[{i}]")
+            name = v.string(v.required(s, "name", f"states[{i}]"), f"states[{i}].name")
+            where = f"states.{name}"
+            pose = v.number_list(v.required(s, "pose", where), f"{where}.pose",
+                                 length=len(joints), unit="rad")
+            states.append(State(name, pose, v.boolean(s.get("modifiable", True),
+                                                      f"{where}.modifiable")))
+        arcs = []
+        for i, a in enumerate(_records(v.required(data, "arcs"), "arcs")):
+            v.known_keys(a, {"source", "target", "duration", "modifiable", "nominal"},
+                         f"arcs[{i}]")
+            source = v.string(v.required(a, "source", f"arcs[{i}]"), f"arcs[{i}].source")
+            target = v.string(v.required(a, "target", f"arcs[{i}]"), f"arcs[{i}].target")
+            where = f"arcs.{source}->{target}"
+            arcs.append(Arc(source, target,
+                            v.positive(v.required(a, "duration", where), f"{where}.duration",
+                                       unit="s"),
+                            v.boolean(a.get("modifiable", True), f"{where}.modifiable"),
+                            v.optional_number(a.get("nominal"), f"{where}.nominal", low=0.0,
+                                              low_open=True, unit="s")))
         return cls(
-            joints=tuple(data["joints"]),
-            states=tuple(
-                State(s["name"], tuple(s["pose"]), bool(s.get("modifiable", True)))
-                for s in data["states"]
-            ),
-            arcs=tuple(
-                Arc(a["source"], a["target"], float(a["duration"]),
-                    bool(a.get("modifiable", True)), a.get("nominal"))
-                for a in data["arcs"]
-            ),
-            start=data["start"],
-            topology=data.get("topology", "digraph"),
+            joints=tuple(joints),
+            states=tuple(states),
+            arcs=tuple(arcs),
+            start=v.string(v.required(data, "start"), "start"),
+            topology=v.string(data.get("topology", "digraph"), "topology"),
         )
+
+
+def _records(value, key: str) -> list[dict]:
+    if not isinstance(value, (list, tuple)):
+        raise v.FieldError(key, f"must be a list, got {type(value).__name__}")
+    return [v.table(item, f"{key}[{i}]") for i, item in enumerate(value)]
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import validation as v
 from .trials import Trials
 
 KINDS = ("distance", "speed", "stop", "uprightness")
@@ -90,13 +91,14 @@ class Objective:
     fall_penalty: float = 1.0  # score units for falling at once; less the longer it stood
 
     def __post_init__(self):
-        if self.kind not in KINDS:
-            raise ValueError(f"objective kind must be one of {KINDS}, got {self.kind!r}")
-        if self.falls not in FALL_RULES:
-            raise ValueError(f"objective falls must be one of {FALL_RULES}, got {self.falls!r}")
-        if self.fall_penalty < 0 or self.energy_weight < 0 or self.slide_weight < 0:
-            raise ValueError(
-                "objective fall_penalty, energy_weight and slide_weight must not be negative")
+        v.string(self.kind, "objective.kind", choices=KINDS)
+        v.string(self.falls, "objective.falls", choices=FALL_RULES)
+        for name in ("energy_weight", "slide_weight", "fall_penalty"):
+            # A weight of inf or nan makes every score non-finite: every trial would tie at
+            # DIVERGED_SCORE and the search would learn nothing.
+            value = v.number(getattr(self, name), f"objective.{name}", low=0.0,
+                             high=v.MAX_WEIGHT, unit="score units")
+            object.__setattr__(self, name, value)
 
     @property
     def counts_falls(self) -> bool:

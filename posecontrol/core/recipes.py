@@ -8,6 +8,7 @@ unwinds it, and searches only the parameters it marks modifiable.
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -15,20 +16,19 @@ from pathlib import Path
 import numpy as np
 
 from . import graph as graphs
-from .creature import Creature
+from . import validation as v
+from .creature import Creature, CreatureError
 from .creatures import BUNDLED, bundled
 from .objectives import Objective
 from .search import SearchSettings
+from .validation import FieldError, InputError
 
 TOPOLOGIES = ("cyclic", "linear", "unwound")
+MAX_RECIPE_BYTES = 1_000_000  # a recipe is a short text file; anything larger is not one
 
 
-class RecipeError(ValueError):
+class RecipeError(InputError):
     """A recipe that cannot be run: the message names the file, the key and the problem."""
-
-    def __init__(self, path, key: str, problem: str):
-        self.path, self.key, self.problem = path, key, problem
-        super().__init__(f"{path}: [{key}] {problem}")
 
 
 @dataclass(frozen=True)
@@ -38,8 +38,20 @@ class Start:
     pitch: float = 0.0  # rad, root pitch
     joints: dict = field(default_factory=dict)  # rad per actuated joint; others at 0
 
+    def __post_init__(self):
+        object.__setattr__(self, "pitch", v.number(self.pitch, "start.pitch", low=-v.MAX_PITCH,
+                                                   high=v.MAX_PITCH, unit="rad"))
+        joints = v.table(self.joints, "start.joints")
+        object.__setattr__(self, "joints", {
+            name: v.number(angle, f"start.joints.{name}", unit="rad")
+            for name, angle in joints.items()})
+
     def joint_vector(self, creature: Creature) -> np.ndarray:
         return np.array([float(self.joints.get(n, 0.0)) for n in creature.joint_names])
+
+    def check(self, creature: Creature) -> None:
+        """Every joint named is the creature's and within its range (refused, not clipped)."""
+        _poses({"start": self.joints}, creature, "start", "start.joints")
 
 
 @dataclass(frozen=True)
@@ -57,131 +69,118 @@ class Recipe:
     validate_gait: bool = False  # check 2x horizon and half timestep before accepting a result
 
 
-_GRAPH_KEYS = {"topology", "states", "period", "durations", "poses", "fixed", "cycles",
-               "modifiable", "then"}
+_RECIPE_KEYS = {"name", "creature", "horizon", "base", "description", "validate_gait"}
+_GRAPH_KEYS = {  # per topology: a key that does not apply is an error, not ignored
+    "cyclic": {"topology", "states", "period", "durations", "poses"},
+    "linear": {"topology", "states", "durations", "poses", "fixed"},
+    "unwound": {"topology", "cycles", "modifiable", "then"},
+}
 
 
-def _table(data: dict, key: str, path) -> dict:
-    value = data.get(key, {})
-    if not isinstance(value, dict):
-        raise RecipeError(path, key, f"must be a table, got {type(value).__name__}")
+def _section(data: dict, key: str, allowed) -> dict:
+    value = v.table(data.get(key, {}), key)
+    v.known_keys(value, allowed, key)
     return value
 
 
-def _check_keys(table: dict, allowed, section: str, path) -> None:
-    unknown = sorted(set(table) - set(allowed))
-    if unknown:
-        raise RecipeError(path, section, f"unknown keys {unknown}; allowed: {sorted(allowed)}")
-
-
-def _check_type(value, default, key, path) -> None:
-    """``value`` must be of the kind of ``default`` (a number where a number is expected)."""
-    if isinstance(default, bool):
-        ok, kind = isinstance(value, bool), "true or false"
-    elif isinstance(default, int):
-        ok, kind = isinstance(value, int) and not isinstance(value, bool), "an integer"
-    elif isinstance(default, float) or default is None:
-        ok, kind = isinstance(value, (int, float)) and not isinstance(value, bool), "a number"
-    else:
-        ok, kind = isinstance(value, type(default)), f"a {type(default).__name__}"
-    if not ok:
-        raise RecipeError(path, key, f"must be {kind}, got {value!r}")
-
-
-def _positive(value, key, path) -> float:
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not value > 0:
-        raise RecipeError(path, key, f"must be a positive number, got {value!r}")
-    return float(value)
-
-
-def _poses(raw: dict, creature: Creature, key: str, path) -> dict:
+def _poses(raw, creature: Creature, key: str, state_key: str | None = None) -> dict:
     """{state: {joint: rad}} with missing joints at 0, checked against the joint ranges."""
     out = {}
     ranges = dict(zip(creature.joint_names, creature.joint_ranges))
-    for state, joints in raw.items():
+    for state, joints in v.table(raw, key).items():
+        where = state_key or f"{key}.{state}"
         if not isinstance(joints, dict):
-            raise RecipeError(path, f"{key}.{state}", "must be a table of joint = angle (rad)")
+            raise FieldError(where, "must be a table of joint = angle (rad), "
+                                    f"got {type(joints).__name__} {joints!r}")
         unknown = sorted(set(joints) - set(ranges))
         if unknown:
-            raise RecipeError(path, f"{key}.{state}",
-                              f"unknown joints {unknown}; {creature.name} has "
-                              f"{list(creature.joint_names)}")
+            raise FieldError(where, f"unknown joints {unknown}; {creature.name} has "
+                                    f"{list(creature.joint_names)}")
         pose = []
         for name in creature.joint_names:
-            angle = float(joints.get(name, 0.0))
+            angle = v.number(joints.get(name, 0.0), f"{where}.{name}", unit="rad")
             lo, hi = ranges[name]
             if not lo <= angle <= hi:
-                raise RecipeError(path, f"{key}.{state}.{name}",
-                                  f"{angle} rad is outside the joint range {lo}..{hi}")
+                raise FieldError(f"{where}.{name}",
+                                 f"{angle} rad is outside the joint range {lo}..{hi} of "
+                                 f"{creature.name}'s {name}")
             pose.append(angle)
         out[state] = pose
     return out
 
 
+def _read(path: Path) -> dict:
+    if path.is_dir():
+        raise RecipeError(path, "file", "is a folder; name a recipe file (.toml) in it")
+    try:
+        size = path.stat().st_size
+        if size > MAX_RECIPE_BYTES:
+            raise RecipeError(path, "file", f"is {size / 1e6:.1f} MB; a recipe is a short TOML "
+                                            f"text file (at most {MAX_RECIPE_BYTES // 1000} kB)")
+        with path.open("rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise RecipeError(path, "file", "no such recipe file") from None
+    except UnicodeDecodeError:
+        raise RecipeError(path, "file", "not a text file (not UTF-8 TOML)") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise RecipeError(path, "file", f"not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise RecipeError(path, "file", f"cannot be read: {exc.strerror or exc}") from None
+
+
 def load(path: str | Path, *, _chain: tuple = ()) -> Recipe:
+    """The recipe at ``path``, every field checked; raises ``RecipeError`` naming the key."""
     path = Path(path)
     if path.resolve() in _chain:
         raise RecipeError(path, "recipe.base", "recipes derive from each other in a loop")
+    data = _read(path)
     try:
-        with path.open("rb") as f:
-            data = tomllib.load(f)
-    except FileNotFoundError:
-        raise RecipeError(path, "file", "no such recipe file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise RecipeError(path, "file", f"not valid TOML: {exc}") from None
-    _check_keys(data, {"recipe", "graph", "objective", "search", "start"}, "top level", path)
-    head = _table(data, "recipe", path)
-    _check_keys(head, {"name", "creature", "horizon", "base", "description", "validate_gait"},
-                "recipe", path)
+        return _build(data, path, _chain)
+    except FieldError as exc:
+        raise RecipeError(path, exc.key, exc.problem) from None
+    except (graphs.GraphError, CreatureError) as exc:
+        raise RecipeError(path, "graph", str(exc)) from None
+
+
+def _build(data: dict, path: Path, chain: tuple) -> Recipe:
+    v.known_keys(data, {"recipe", "graph", "objective", "search", "start"}, "top level")
+    head = _section(data, "recipe", _RECIPE_KEYS)
 
     base = None
     if "base" in head:
-        if not isinstance(head["base"], str) or not (path.parent / head["base"]).is_file():
-            raise RecipeError(path, "recipe.base",
-                              f"no base recipe file {head['base']!r} in {path.parent}")
-        base = load(path.parent / head["base"], _chain=_chain + (path.resolve(),))
+        name = v.string(head["base"], "recipe.base")
+        if not (path.parent / name).is_file():
+            raise FieldError("recipe.base", f"no base recipe file {name!r} in {path.parent}")
+        base = load(path.parent / name, _chain=chain + (path.resolve(),))
         creature = base.creature
     else:
-        name = head.get("creature")
-        if name not in BUNDLED:
-            raise RecipeError(path, "recipe.creature",
-                              f"must be one of {sorted(BUNDLED)}, got {name!r}")
+        name = v.string(head.get("creature"), "recipe.creature", choices=sorted(BUNDLED))
         creature = bundled(name)
 
-    horizon = _positive(head.get("horizon", base.horizon if base else 5.0), "recipe.horizon",
-                        path)
-    g = _graph(_table(data, "graph", path), creature, base, path)
+    horizon = v.positive(head.get("horizon", base.horizon if base else 5.0), "recipe.horizon",
+                         high=v.MAX_HORIZON, unit="s")
+    g = _graph(_section(data, "graph", set().union(*_GRAPH_KEYS.values())), creature, base,
+               horizon)
 
-    obj_table = _table(data, "objective", path)
+    obj_table = _section(data, "objective", {f.name for f in fields(Objective)})
     inherited = base.objective.to_dict() if base else {}
-    try:
-        objective = Objective(**{**inherited, **obj_table})
-    except TypeError as exc:
-        raise RecipeError(path, "objective", str(exc)) from None
-    except ValueError as exc:
-        raise RecipeError(path, "objective", str(exc)) from None
+    objective = Objective(**{**inherited, **obj_table})
 
-    search_table = _table(data, "search", path)
-    allowed = {f.name for f in fields(SearchSettings)}
-    _check_keys(search_table, allowed, "search", path)
-    for f in fields(SearchSettings):
-        if f.name in search_table:
-            _check_type(search_table[f.name], f.default, f"search.{f.name}", path)
-    try:
-        search = SearchSettings(**search_table)
-    except ValueError as exc:
-        raise RecipeError(path, "search", str(exc)) from None
+    search_table = _section(data, "search", {f.name for f in fields(SearchSettings)})
+    search = SearchSettings(**search_table)
 
-    start_table = _table(data, "start", path)
-    _check_keys(start_table, {"pitch", "joints"}, "start", path)
-    start_joints = _poses({"start": start_table.get("joints", {})}, creature, "start", path)
-    start = Start(float(start_table.get("pitch", 0.0)),
-                  dict(zip(creature.joint_names, start_joints["start"])))
+    start_table = _section(data, "start", {"pitch", "joints"})
     if base is not None and not start_table:
         start = base.start
+    else:
+        start = Start(start_table.get("pitch", 0.0), v.table(start_table.get("joints", {}),
+                                                              "start.joints"))
+        start.check(creature)
 
+    validate_gait = head.get("validate_gait", g.topology == "cyclic")
     return Recipe(
-        name=head.get("name", path.stem),
+        name=v.string(head.get("name", path.stem), "recipe.name"),
         path=path,
         creature=creature,
         graph=g,
@@ -190,48 +189,62 @@ def load(path: str | Path, *, _chain: tuple = ()) -> Recipe:
         horizon=horizon,
         start=start,
         base=base,
-        description=head.get("description", ""),
-        validate_gait=bool(head.get("validate_gait", g.topology == "cyclic")),
+        description=v.string(head.get("description", ""), "recipe.description"),
+        validate_gait=v.boolean(validate_gait, "recipe.validate_gait"),
     )
 
 
-def _graph(table: dict, creature: Creature, base: Recipe | None, path) -> graphs.PoseGraph:
-    _check_keys(table, _GRAPH_KEYS, "graph", path)
-    topology = table.get("topology")
-    if topology not in TOPOLOGIES:
-        raise RecipeError(path, "graph.topology", f"must be one of {TOPOLOGIES}, got {topology!r}")
+def _durations(table: dict, states: list, creature: Creature, horizon: float, cyclic: bool):
+    """Arc durations (s), each at least one timestep, and few enough transitions within the
+    horizon to schedule (search may shorten each to DURATION_BOUNDS[0] of its length)."""
+    dt = creature.timestep
+    if cyclic and "durations" in table and "period" in table:
+        raise FieldError("graph", "give either period or durations, not both")
+    if cyclic and "durations" not in table:
+        period = v.positive(table.get("period"), "graph.period", unit="s")
+        key, durations = "graph.period", [period / len(states)] * len(states)
+    else:
+        key = "graph.durations"
+        count = len(states) if cyclic else len(states) - 1
+        durations = list(v.number_list(table.get("durations", []), key, length=count,
+                                       low=0.0, low_open=True, unit="s"))
+    shortest = min(durations, default=math.inf)
+    if shortest < dt:
+        raise FieldError(key, f"a state held {shortest:g} s is shorter than one simulation "
+                              f"step ({dt:g} s) of {creature.name}")
+    transitions = horizon / (graphs.DURATION_BOUNDS[0] * shortest)
+    if durations and transitions > graphs.MAX_SEGMENTS:
+        raise FieldError(key, f"{shortest:g} s per state means up to {transitions:.3g} "
+                              f"transitions in the {horizon:g} s horizon (at most "
+                              f"{graphs.MAX_SEGMENTS}); lengthen it or shorten the horizon")
+    return durations
+
+
+def _graph(table: dict, creature: Creature, base: Recipe | None,
+           horizon: float) -> graphs.PoseGraph:
+    topology = v.string(table.get("topology"), "graph.topology", choices=TOPOLOGIES)
+    if topology == "unwound" and base is None:
+        raise FieldError("graph.topology",
+                         "an unwound graph needs [recipe] base = the cyclic recipe")
+    v.known_keys(table, _GRAPH_KEYS[topology], "graph")
     joints = creature.joint_names
-    try:
-        if topology == "unwound":
-            if base is None:
-                raise RecipeError(path, "graph.topology",
-                                  "an unwound graph needs [recipe] base = the cyclic recipe")
-            cycles = table.get("cycles")
-            if not isinstance(cycles, int) or cycles < 1:
-                raise RecipeError(path, "graph.cycles", f"must be a positive integer, got {cycles!r}")
-            # The base graph is replaced by the base recipe's synthesized controller at run
-            # time; unwinding it here checks the chain and the modifiable names up front.
-            return graphs.unwind(base.graph, cycles, list(table.get("modifiable", [])),
-                                 then=table.get("then", "cycle"))
-        states = table.get("states")
-        if not isinstance(states, list) or not states or not all(isinstance(s, str) for s in states):
-            raise RecipeError(path, "graph.states", "must be a non-empty list of state names")
-        poses = _poses(table.get("poses", {}), creature, "graph.poses", path)
-        unknown = sorted(set(poses) - set(states))
-        if unknown:
-            raise RecipeError(path, "graph.poses", f"poses for states not in the graph: {unknown}")
-        if topology == "cyclic":
-            if "durations" in table:
-                durations = [_positive(d, "graph.durations", path) for d in table["durations"]]
-            else:
-                durations = _positive(table.get("period"), "graph.period", path)
-            return graphs.cyclic(joints, states, durations, poses)
-        durations = [_positive(d, "graph.durations", path) for d in table.get("durations", [])]
-        fixed = table.get("fixed", [])
-        missing = sorted(set(fixed) - set(poses))
-        if missing:
-            raise RecipeError(path, "graph.fixed",
-                              f"fixed states {missing} need a pose in [graph.poses]")
-        return graphs.linear(joints, states, durations, poses, fixed=fixed)
-    except graphs.GraphError as exc:
-        raise RecipeError(path, "graph", str(exc)) from None
+    if topology == "unwound":
+        cycles = v.integer(table.get("cycles"), "graph.cycles", low=1, high=v.MAX_CYCLES)
+        modifiable = v.string_list(table.get("modifiable", []), "graph.modifiable")
+        then = v.string(table.get("then", "cycle"), "graph.then", choices=("cycle", "hold"))
+        # The base graph is replaced by the base recipe's synthesized controller at run
+        # time; unwinding it here checks the chain and the modifiable names up front.
+        return graphs.unwind(base.graph, cycles, modifiable, then=then)
+    states = v.string_list(table.get("states"), "graph.states", nonempty=True, unique=True)
+    poses = _poses(table.get("poses", {}), creature, "graph.poses")
+    unknown = sorted(set(poses) - set(states))
+    if unknown:
+        raise FieldError("graph.poses", f"poses for states not in the graph: {unknown}")
+    durations = _durations(table, states, creature, horizon, topology == "cyclic")
+    if topology == "cyclic":
+        return graphs.cyclic(joints, states, durations, poses)
+    fixed = v.string_list(table.get("fixed", []), "graph.fixed")
+    missing = sorted(set(fixed) - set(poses))
+    if missing:
+        raise FieldError("graph.fixed", f"fixed states {missing} need a pose in [graph.poses]")
+    return graphs.linear(joints, states, durations, poses, fixed=fixed)

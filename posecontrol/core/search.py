@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import validation as v
 from .graph import ParameterSpace
 
 METHODS = ("anneal", "greedy", "cma")
@@ -35,15 +36,28 @@ class SearchSettings:
     random_spread: float = 1.0  # random poses span this fraction of each joint range about rest
 
     def __post_init__(self):
-        if self.method not in METHODS:
-            raise ValueError(f"search method must be one of {METHODS}, got {self.method!r}")
-        for name in ("random_trials", "local_trials"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"search {name} must not be negative")
-        if not 0.0 < self.random_spread <= 1.0:
-            raise ValueError("search random_spread must be in (0, 1]")
-        if self.keep < 1 or self.batch < 1:
-            raise ValueError("search keep and batch must be at least 1")
+        # Keys as a recipe spells them, so the recipe reader can name the file and the key.
+        checked = {
+            "random_trials": v.integer(self.random_trials, "search.random_trials",
+                                       high=v.MAX_TRIALS),
+            "local_trials": v.integer(self.local_trials, "search.local_trials",
+                                      high=v.MAX_TRIALS),
+            "keep": v.integer(self.keep, "search.keep", low=1, high=v.MAX_KEEP),
+            "method": v.string(self.method, "search.method", choices=METHODS),
+            "batch": v.integer(self.batch, "search.batch", low=1, high=v.MAX_BATCH),
+            "paper_exact": v.boolean(self.paper_exact, "search.paper_exact"),
+            # Annealing divides by the temperature, and cooling is raised to fractional
+            # powers: zero or negative values crash or go complex mid-search.
+            "temperature": None if self.temperature is None else v.positive(
+                self.temperature, "search.temperature", high=1.0e9, unit="score units"),
+            "cooling": v.number(self.cooling, "search.cooling", low=0.0, low_open=True,
+                                high=1.0),
+            "seed": v.integer(self.seed, "search.seed", high=v.MAX_SEED),
+            "random_spread": v.number(self.random_spread, "search.random_spread", low=0.0,
+                                      low_open=True, high=1.0),
+        }
+        for name, value in checked.items():
+            object.__setattr__(self, name, value)
 
     @property
     def proposals_per_step(self) -> int:

@@ -9,20 +9,23 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
 
-from .creature import Creature, build_model
-from .graph import ParameterSpace, PoseGraph, unwind
+from . import validation as v
+from .creature import Creature, CreatureError, build_model
+from .graph import GraphError, ParameterSpace, PoseGraph, unwind
 from .objectives import Objective, distance
 from .recipes import Recipe, Start
 from .search import Candidate, Progress, SearchResult, SearchSettings, synthesize
 from .trials import Simulator, Trials
+from .validation import ControllerError, FieldError
 
 CONTROLLER_FORMAT = "posecontrol.controller/1"
 HALF_STEP_TOLERANCE = 0.10  # relative distance change allowed when the timestep is halved
+MAX_CONTROLLER_BYTES = 10_000_000  # a controller is a few kB of JSON
 
 
 @dataclass(frozen=True)
@@ -53,27 +56,99 @@ class Controller:
         }
 
     @classmethod
-    def from_dict(cls, data: dict) -> Controller:
+    def from_dict(cls, data: dict, *, source="controller") -> Controller:
+        """The controller stored by ``to_dict``; raises ``ControllerError`` naming ``source``
+        (the file) and the key, for any value that is missing, unknown, of the wrong type,
+        not finite or outside its range (a pose outside its joint range is refused, not
+        clipped)."""
+        try:
+            return cls._from_dict(data)
+        except FieldError as exc:
+            raise ControllerError(source, exc.key, exc.problem) from None
+        except CreatureError as exc:
+            raise ControllerError(source, "creature", str(exc)) from None
+        except GraphError as exc:
+            raise ControllerError(source, "graph", str(exc)) from None
+
+    @classmethod
+    def _from_dict(cls, data) -> Controller:
+        data = v.table(data, "file")
         if data.get("format") != CONTROLLER_FORMAT:
-            raise ValueError(f"not a posecontrol controller (format {data.get('format')!r}, "
-                             f"expected {CONTROLLER_FORMAT!r})")
-        start = data.get("start", {})
+            raise FieldError("format", f"not a posecontrol controller (format "
+                                       f"{data.get('format')!r}, expected {CONTROLLER_FORMAT!r})")
+        v.known_keys(data, {"format", "recipe", "seed", "horizon", "timestep", "start",
+                            "objective", "creature", "graph"}, "file")
+        try:
+            creature = Creature.from_dict(v.required(data, "creature"))
+        except FieldError as exc:
+            raise exc.within("creature") from None
+        try:
+            graph = PoseGraph.from_dict(v.required(data, "graph"))
+        except FieldError as exc:
+            raise exc.within("graph") from None
+        if graph.joints != creature.joint_names:
+            raise FieldError("graph.joints", f"{list(graph.joints)} are not the joints "
+                                             f"{list(creature.joint_names)} of the creature")
+        for state in graph.states:
+            for joint, angle, (lo, hi) in zip(graph.joints, state.pose, creature.joint_ranges):
+                if not lo <= angle <= hi:
+                    raise FieldError(f"graph.states.{state.name}.pose.{joint}",
+                                     f"{angle} rad is outside the joint range {lo}..{hi}")
+        if "timestep" in data and v.positive(data["timestep"], "timestep") != creature.timestep:
+            raise FieldError("timestep", f"{data['timestep']} differs from the creature's "
+                                         f"timestep {creature.timestep}")
+        start = v.table(data.get("start", {}), "start")
+        v.known_keys(start, {"pitch", "joints"}, "start")
+        start = Start(start.get("pitch", 0.0), v.table(start.get("joints", {}), "start.joints"))
+        start.check(creature)
+        objective = v.table(data.get("objective", {}), "objective")
+        v.known_keys(objective, {f.name for f in fields(Objective)}, "objective")
         return cls(
-            creature=Creature.from_dict(data["creature"]),
-            graph=PoseGraph.from_dict(data["graph"]),
-            horizon=float(data["horizon"]),
-            start=Start(float(start.get("pitch", 0.0)), dict(start.get("joints", {}))),
-            objective=Objective(**data.get("objective", {})),
-            recipe=data.get("recipe", ""),
-            seed=int(data.get("seed", 0)),
+            creature=creature,
+            graph=graph,
+            horizon=v.positive(v.required(data, "horizon"), "horizon", high=v.MAX_HORIZON,
+                               unit="s"),
+            start=start,
+            objective=Objective(**objective),
+            recipe=v.string(data.get("recipe", ""), "recipe"),
+            seed=v.integer(data.get("seed", 0), "seed", high=v.MAX_SEED),
         )
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=1))
+        """Strict JSON (no NaN or Infinity, which strict readers reject)."""
+        try:
+            text = json.dumps(self.to_dict(), indent=1, allow_nan=False)
+        except ValueError:
+            raise ControllerError(path, "file", "the controller holds a non-finite number; "
+                                                "nothing was written") from None
+        Path(path).write_text(text)
 
     @classmethod
     def load(cls, path: str | Path) -> Controller:
-        return cls.from_dict(json.loads(Path(path).read_text()))
+        """Read a controller.json; raises ``ControllerError`` naming the file and the key."""
+        path = Path(path)
+        if path.is_dir():
+            raise ControllerError(path, "file", "is a folder; name its controller.json")
+        try:
+            size = path.stat().st_size
+            if size > MAX_CONTROLLER_BYTES:
+                raise ControllerError(path, "file", f"is {size / 1e6:.1f} MB; a controller is "
+                                                    "a small JSON file")
+            text = path.read_text(encoding="utf-8")
+            data = json.loads(text, parse_constant=_no_constant)
+        except FileNotFoundError:
+            raise ControllerError(path, "file", "no such controller file") from None
+        except UnicodeDecodeError:
+            raise ControllerError(path, "file", "not a text file (not UTF-8 JSON)") from None
+        except json.JSONDecodeError as exc:
+            raise ControllerError(path, "file", f"not valid JSON: {exc}") from None
+        except OSError as exc:
+            raise ControllerError(path, "file", f"cannot be read: {exc.strerror or exc}") from None
+        return cls.from_dict(data, source=path)
+
+
+def _no_constant(name: str):
+    raise json.JSONDecodeError(f"{name} is not a JSON number", name, 0)
 
 
 class Problem:
