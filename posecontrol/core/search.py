@@ -10,6 +10,7 @@ seed, so the same inputs give a bit-identical result.
 from __future__ import annotations
 
 import math
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -98,7 +99,7 @@ Check = Callable[[np.ndarray], bool]
 class _Bookkeeper:
     def __init__(self, total, progress, cancel, archive_size):
         self.total, self.progress, self.cancel = total, progress, cancel
-        self.scores: list[float] = []
+        self.scores = array("d")  # 8 bytes a trial, however long the search
         self.best: Candidate | None = None
         self.archive: list[Candidate] = []
         self.archive_size = archive_size
@@ -129,7 +130,7 @@ class _Bookkeeper:
         del self.archive[self.archive_size:]
 
     def history(self) -> np.ndarray:
-        scores = np.array(self.scores, dtype=float)
+        scores = np.frombuffer(self.scores, dtype=float).copy()
         return np.stack([scores, np.maximum.accumulate(scores)], axis=1) if scores.size else (
             np.zeros((0, 2)))
 
@@ -162,23 +163,25 @@ def synthesize(space: ParameterSpace, evaluate: Evaluate, settings: SearchSettin
     total = random_count + settings.local_trials + (start is not None)
     book = _Bookkeeper(total, progress, cancel, archive_size)
 
-    # Phase 1: generate-and-test.
-    pool: list[Candidate] = []
-    draws = space.sample(rng, random_count, spread=settings.random_spread)
-    if start is not None:
-        draws = np.vstack([space.clip(np.asarray(start, dtype=float))[None, :], draws])
-    for lo in range(0, len(draws), EVAL_CHUNK):
+    # Phase 1: generate-and-test, drawn and evaluated one chunk at a time so that a large
+    # budget never sits in memory at once (the draws are the same as drawn all together),
+    # keeping only the best ``keep`` (a stable sort, so ties keep the order they came in).
+    kept: list[Candidate] = []
+    first = [space.clip(np.asarray(start, dtype=float))[None, :]] if start is not None else []
+    remaining = random_count
+    while first or remaining:
         if book.cancelled():
             break
-        chunk = draws[lo : lo + EVAL_CHUNK]
+        count = min(EVAL_CHUNK - len(first), remaining)
+        chunk = np.vstack([*first, space.sample(rng, count, spread=settings.random_spread)])
+        first, remaining = [], remaining - count
         scores, fell = evaluate(chunk)
         book.record("generate", chunk, scores, fell)
-        pool += [Candidate(x.copy(), float(s), bool(f)) for x, s, f in zip(chunk, scores, fell)]
+        kept += [Candidate(x.copy(), float(s), bool(f)) for x, s, f in zip(chunk, scores, fell)]
+        kept = sorted(kept, key=rank_key)[: settings.keep]
     phase_trials = {"generate": len(book.scores)}
     if book.best is None:
         raise ValueError("search was cancelled before any controller was evaluated")
-    pool.sort(key=rank_key)
-    kept = pool[: settings.keep]
     origin = kept[0]
 
     # Phase 2: modify-and-test.

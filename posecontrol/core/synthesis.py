@@ -14,12 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
+from . import cost
 from . import validation as v
 from .creature import Creature, CreatureError, build_model
 from .graph import GraphError, ParameterSpace, PoseGraph, unwind
 from .objectives import Objective, distance
 from .recipes import Recipe, Start
-from .search import Candidate, Progress, SearchResult, SearchSettings, synthesize
+from .search import EVAL_CHUNK, Candidate, Progress, SearchResult, SearchSettings, synthesize
 from .trials import Simulator, Trials
 from .validation import ControllerError, FieldError
 
@@ -175,7 +176,8 @@ class Problem:
         return [self.graph.with_vector(self.space, x) for x in np.atleast_2d(vectors)]
 
     def simulate(self, vectors: np.ndarray, horizon: float | None = None) -> Trials:
-        return self.simulator.run_graphs(self.graphs(vectors), horizon or self.horizon)
+        return self.simulator.run_graphs(self.graphs(vectors),
+                                         self.horizon if horizon is None else horizon)
 
     def scores(self, trials: Trials) -> np.ndarray:
         return self.objective.score(trials, self.cm.ground_allowed)
@@ -222,9 +224,14 @@ class Problem:
 
 def simulate_controller(controller: Controller, *, horizon: float | None = None,
                         timestep: float | None = None, threads: int = 1) -> Trials:
+    # Checked, not ``horizon or ...``: a horizon of 0 is an error, not the default.
+    horizon = controller.horizon if horizon is None else v.positive(
+        horizon, "horizon", high=v.MAX_HORIZON, unit="s")
+    if timestep is not None:
+        timestep = v.number(timestep, "timestep", low=v.MIN_TIMESTEP, high=v.MAX_TIMESTEP,
+                            unit="s")
     problem = Problem(controller.creature, controller.graph, controller.objective,
-                      horizon or controller.horizon, controller.start, threads=threads,
-                      timestep=timestep)
+                      horizon, controller.start, threads=threads, timestep=timestep)
     try:
         return problem.simulate(problem.space.value, horizon)
     finally:
@@ -270,6 +277,8 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
     problem = Problem(recipe.creature, graph, recipe.objective, recipe.horizon, recipe.start,
                       threads=threads)
     try:
+        cost.check_synthesis(problem.cm, settings, recipe.horizon, problem.simulator.dt,
+                             chunk=EVAL_CHUNK, checked=recipe.validate_gait, name=recipe.name)
         # The graph as given (the base's controller, or the recipe's poses, by default the
         # rest pose) competes with the random controllers: a creature that can stand has
         # a safe place for modify-and-test to climb from when every random start falls.

@@ -11,6 +11,8 @@ k steps, and ctrl[k] the desired pose during the step that starts there.
 from __future__ import annotations
 
 import os
+import threading
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -18,11 +20,44 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from . import cost
 from .creature import CreatureModel
 from .graph import PoseGraph
 
 CONTACT_TOLERANCE = 0.005  # m: a capsule this close to the ground is touching it
 DIVERGED_SPEED = 200.0  # m/s or rad/s: no creature moves this fast unless the solver blew up
+MAX_WARNINGS = 20  # MuJoCo warnings a simulator keeps (the first ones; all are counted)
+
+
+class MujocoWarnings:
+    """MuJoCo's warnings ("Nan, Inf or huge value in QACC ... Time = 1.2340."), collected.
+
+    MuJoCo's default handler prints them and appends them to MUJOCO_LOG.TXT in the working
+    directory; this one, installed for the whole process, keeps them in memory so that each
+    ``Simulator`` can hand the ones its rollouts raised to the summary. Rollout threads call
+    it without the GIL held by us, hence the lock. Two simulators running at the same time
+    in one process may see each other's warnings.
+    """
+
+    def __init__(self, keep: int = 1_000):
+        self._lock = threading.Lock()
+        self._recent: deque[str] = deque(maxlen=keep)
+        self.count = 0
+
+    def __call__(self, message: str) -> None:
+        with self._lock:
+            self._recent.append(str(message).strip())
+            self.count += 1
+
+    def since(self, mark: int) -> list[str]:
+        """The warnings raised after ``count`` was ``mark`` (those still kept)."""
+        with self._lock:
+            new = min(self.count - mark, len(self._recent))
+            return list(self._recent)[len(self._recent) - new:] if new > 0 else []
+
+
+WARNINGS = MujocoWarnings()
+mujoco.set_mju_user_warning(WARNINGS)
 
 
 @dataclass
@@ -74,6 +109,9 @@ class Simulator:
                  initial_state: np.ndarray | None = None):
         self.cm = creature_model
         self.model = creature_model.model
+        if threads is not None and (isinstance(threads, bool) or threads < 1
+                                    or not isinstance(threads, (int, np.integer))):
+            raise ValueError(f"threads must be a positive integer or None, got {threads!r}")
         self.threads = threads or default_threads()
         self.initial_state = (
             creature_model.initial_state() if initial_state is None else np.asarray(initial_state)
@@ -83,6 +121,8 @@ class Simulator:
         self._buffers: dict = {}
         self.trials_run = 0
         self.steps_run = 0
+        self.warnings: list[str] = []  # MuJoCo's, the first MAX_WARNINGS of this simulator's
+        self.warning_count = 0
 
     def close(self) -> None:
         self._pool.close()
@@ -106,6 +146,7 @@ class Simulator:
         """(nbatch, nframe, nu) desired angles for each step, from each graph's schedule."""
         dt = dt or self.dt
         nstep = int(round(horizon / dt)) + 1
+        cost.check_rollout(self.cm, len(graphs), nstep, dt)
         times = np.arange(nstep) * dt
         ranges = self.cm.creature.joint_ranges
         out = np.empty((len(graphs), nstep, self.model.nu))
@@ -134,11 +175,14 @@ class Simulator:
             raise ValueError(f"ctrl must be (nbatch, nstep, {self.model.nu}), got {ctrl.shape}")
         nbatch, nstep, _ = ctrl.shape
         init = self.initial_state if initial_state is None else np.asarray(initial_state)
+        cost.check_rollout(self.cm, nbatch, nstep, self.dt)
         buffers = self._scratch(nbatch, nstep) if scratch else {}
+        mark = WARNINGS.count
         state, sensordata = self._pool.rollout(
             [self.model], self._datas, init[None, :], ctrl,
             state=buffers.get("state"), sensordata=buffers.get("sensordata"),
         )
+        self._warned(mark)
         self.trials_run += nbatch
         self.steps_run += nbatch * nstep
         return self._collect(init, ctrl, state, sensordata, self.dt, buffers.get("frames"))
@@ -162,7 +206,10 @@ class Simulator:
         """
         ctrl = np.ascontiguousarray(ctrl, dtype=np.float64)
         init = self.initial_state
+        cost.check_rollout(self.cm, ctrl.shape[0], ctrl.shape[1], self.dt)
+        mark = WARNINGS.count
         state, sensordata = self._pool.rollout(list(models), self._datas, init[None, :], ctrl)
+        self._warned(mark)
         self.trials_run += len(models)
         self.steps_run += ctrl.shape[0] * ctrl.shape[1]
         return [
@@ -170,6 +217,11 @@ class Simulator:
                           float(model.opt.timestep))
             for i, model in enumerate(models)
         ]
+
+    def _warned(self, mark: int) -> None:
+        new = WARNINGS.since(mark)
+        self.warning_count += WARNINGS.count - mark
+        self.warnings += new[: MAX_WARNINGS - len(self.warnings)]
 
     def _collect(self, init, ctrl, state, sensordata, dt, frames=None) -> Trials:
         cm = self.cm
