@@ -127,7 +127,7 @@ def synthesis_cost(cm, settings, nstep: int, *, chunk: int, checked: bool) -> Co
 
 def check_synthesis(cm, settings, horizon: float, dt: float, *, chunk: int,
                     checked: bool, name: str = "") -> Cost:
-    nstep = int(round(horizon / dt)) + 1
+    nstep = round(horizon / dt) + 1
     trials = settings.random_trials + settings.local_trials
     what = (f"synthesizing {name or 'this recipe'} ({trials:,} trials of {horizon:g} s"
             f"{', gait checked' if checked else ''})")

@@ -79,12 +79,13 @@ class Controller:
                                        f"{data.get('format')!r}, expected {CONTROLLER_FORMAT!r})")
         v.known_keys(data, {"format", "recipe", "seed", "horizon", "timestep", "start",
                             "objective", "creature", "graph"}, "file")
+        stored_creature, stored_graph = v.required(data, "creature"), v.required(data, "graph")
         try:
-            creature = Creature.from_dict(v.required(data, "creature"))
+            creature = Creature.from_dict(stored_creature)
         except FieldError as exc:
             raise exc.within("creature") from None
         try:
-            graph = PoseGraph.from_dict(v.required(data, "graph"))
+            graph = PoseGraph.from_dict(stored_graph)
         except FieldError as exc:
             raise exc.within("graph") from None
         if graph.joints != creature.joint_names:
@@ -136,7 +137,8 @@ class Controller:
                 raise ControllerError(path, "file", f"is {size / 1e6:.1f} MB; a controller is "
                                                     "a small JSON file")
             text = path.read_text(encoding="utf-8")
-            data = json.loads(text, parse_constant=_no_constant)
+            # NaN and Infinity parse here and are refused below, where the key is known.
+            data = json.loads(text)
         except FileNotFoundError:
             raise ControllerError(path, "file", "no such controller file") from None
         except UnicodeDecodeError:
@@ -146,10 +148,6 @@ class Controller:
         except OSError as exc:
             raise ControllerError(path, "file", f"cannot be read: {exc.strerror or exc}") from None
         return cls.from_dict(data, source=path)
-
-
-def _no_constant(name: str):
-    raise json.JSONDecodeError(f"{name} is not a JSON number", name, 0)
 
 
 class Problem:
