@@ -79,7 +79,8 @@ class Controller:
                                        f"{data.get('format')!r}, expected {CONTROLLER_FORMAT!r})")
         v.known_keys(data, {"format", "recipe", "seed", "horizon", "timestep", "start",
                             "objective", "creature", "graph"}, "file")
-        stored_creature, stored_graph = v.required(data, "creature"), v.required(data, "graph")
+        stored_creature = v.table(v.required(data, "creature"), "creature")
+        stored_graph = v.table(v.required(data, "graph"), "graph")
         try:
             creature = Creature.from_dict(stored_creature)
         except FieldError as exc:

@@ -57,7 +57,14 @@ class MujocoWarnings:
 
 
 WARNINGS = MujocoWarnings()
-mujoco.set_mju_user_warning(WARNINGS)
+
+
+def _collect_warnings() -> int:
+    """Make ``WARNINGS`` MuJoCo's handler and return its count. Installed before every
+    rollout, not once: another copy of this module (Blender's installed extension beside a
+    checkout) installs its own."""
+    mujoco.set_mju_user_warning(WARNINGS)
+    return WARNINGS.count
 
 
 @dataclass
@@ -177,7 +184,7 @@ class Simulator:
         init = self.initial_state if initial_state is None else np.asarray(initial_state)
         cost.check_rollout(self.cm, nbatch, nstep, self.dt)
         buffers = self._scratch(nbatch, nstep) if scratch else {}
-        mark = WARNINGS.count
+        mark = _collect_warnings()
         state, sensordata = self._pool.rollout(
             [self.model], self._datas, init[None, :], ctrl,
             state=buffers.get("state"), sensordata=buffers.get("sensordata"),
@@ -207,7 +214,7 @@ class Simulator:
         ctrl = np.ascontiguousarray(ctrl, dtype=np.float64)
         init = self.initial_state
         cost.check_rollout(self.cm, ctrl.shape[0], ctrl.shape[1], self.dt)
-        mark = WARNINGS.count
+        mark = _collect_warnings()
         state, sensordata = self._pool.rollout(list(models), self._datas, init[None, :], ctrl)
         self._warned(mark)
         self.trials_run += len(models)

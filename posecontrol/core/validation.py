@@ -138,8 +138,8 @@ def number_list(value, key: str, *, length: int | None = None, **bounds) -> tupl
 
 def table(value, key: str) -> dict:
     if not isinstance(value, Mapping):
-        kind = "a JSON object" if key in ("file", "") else "a table"
-        raise FieldError(key or "file", f"must be {kind}, got {type(value).__name__}")
+        kind = "a JSON object" if key == "file" else "a table of keys and values"
+        raise FieldError(key, f"must be {kind}, got {type(value).__name__}")
     return dict(value)
 
 

@@ -11,6 +11,7 @@ import threading
 import tomllib
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -251,6 +252,8 @@ CONTROLLER_CASES = {
                         "creature.links.head.head"),
     "contact-a-string": (_edit(lambda d: _link(d, "base").update(ground_contact_allowed="yes")),
                          "creature.links.base.ground_contact_allowed"),
+    "creature-a-list": (_edit(lambda d: d.update(creature=[])), "creature"),
+    "graph-a-string": (_edit(lambda d: d.update(graph="A->B")), "graph"),
     "links-an-object": (_edit(lambda d: d["creature"].update(links={})), "creature.links"),
     "timestep-zero": (_edit(lambda d: d["creature"].update(timestep=0)), "creature.timestep"),
     "pose-100-rad": (_edit(lambda d: d["graph"]["states"][0]["pose"].__setitem__(0, 100.0)),
@@ -412,6 +415,8 @@ def test_generate_and_test_draws_one_chunk_at_a_time(monkeypatch):
 def test_mujoco_warnings_are_kept_not_logged_in_the_working_directory(tmp_path, monkeypatch,
                                                                       stored):
     monkeypatch.chdir(tmp_path)
+    # Another copy of the package (Blender's installed extension) installs its own handler.
+    mujoco.set_mju_user_warning(lambda message: None)
     creature = Controller.from_dict(stored).creature
     unstable = dataclasses.replace(creature, links=tuple(
         dataclasses.replace(link, kp=link.kp * 1e9, kd=0.0, torque_limit=1e12)
