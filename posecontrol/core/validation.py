@@ -73,14 +73,14 @@ def number(value, key: str, *, low: float | None = None, high: float | None = No
         raise FieldError(key, f"must be a number{_unit(unit)}, got {value!r}")
     if isinstance(value, int) and abs(value) > 2**53:
         raise FieldError(key, f"{value} is too large")
-    value = float(value)
+    given, value = value, float(value)  # the message quotes the value as the user gave it
     if not math.isfinite(value):
-        raise FieldError(key, f"must be a finite number{_unit(unit)}, got {value!r}")
+        raise FieldError(key, f"must be a finite number{_unit(unit)}, got {given!r}")
     below = low is not None and (value <= low if low_open else value < low)
     above = high is not None and (value >= high if high_open else value > high)
     if below or above:
         raise FieldError(key, f"must be {_interval(low, high, low_open, high_open)}"
-                              f"{_unit(unit)}, got {value!r}")
+                              f"{_unit(unit)}, got {given!r}")
     return value
 
 
