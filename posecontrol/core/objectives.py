@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import validation as v
 from .trials import Trials
 
 KINDS = ("distance", "speed", "stop", "uprightness", "cycle_speed")
@@ -114,16 +115,18 @@ class Objective:
     cycle_s: float = 0.0  # s, the gait's period: the cycle that cycle_speed judges
 
     def __post_init__(self):
-        if self.kind not in KINDS:
-            raise ValueError(f"objective kind must be one of {KINDS}, got {self.kind!r}")
-        if self.falls not in FALL_RULES:
-            raise ValueError(f"objective falls must be one of {FALL_RULES}, got {self.falls!r}")
-        if self.fall_penalty < 0 or self.energy_weight < 0 or self.slide_weight < 0:
-            raise ValueError(
-                "objective fall_penalty, energy_weight and slide_weight must not be negative")
-        if self.kind == "cycle_speed" and not self.cycle_s > 0:
-            raise ValueError("objective kind 'cycle_speed' needs the cycle's length cycle_s > 0 "
-                             "(a recipe takes it from the graph's fixed period)")
+        v.string(self.kind, "objective.kind", choices=KINDS)
+        v.string(self.falls, "objective.falls", choices=FALL_RULES)
+        for name in ("energy_weight", "slide_weight", "fall_penalty"):
+            # A weight of inf or nan makes every score non-finite: every trial would tie at
+            # DIVERGED_SCORE and the search would learn nothing.
+            value = v.number(getattr(self, name), f"objective.{name}", low=0.0,
+                             high=v.MAX_WEIGHT, unit="score units")
+            object.__setattr__(self, name, value)
+        if self.kind == "cycle_speed":
+            # The slowest cycle needs its length; a recipe takes it from the fixed period.
+            value = v.positive(self.cycle_s, "objective.cycle_s", high=v.MAX_HORIZON, unit="s")
+            object.__setattr__(self, "cycle_s", value)
 
     @property
     def counts_falls(self) -> bool:
