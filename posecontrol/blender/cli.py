@@ -10,9 +10,11 @@ from __future__ import annotations
 import json
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from ..cli import add_budget_options, main
+from ..core.synthesis import scale_budget
 
 CLI_ID = "posecontrol"
 _handle = None
@@ -62,7 +64,11 @@ def _ensure_registered(register) -> None:
 
 
 def build_scene(synthesis, recipe=None, *, fps: int = 25, register=None):
-    """A fresh scene with the creature's rig, stage, graph settings and the baked result."""
+    """A fresh scene with the creature's rig, stage, the recipe (its graph's poses as pose
+    assets linked to the states, objective, search) and the baked result. ``recipe`` is the
+    one that was run (seed and budget as searched), so that Synthesize Motion in the scene
+    reproduces ``synthesis``; a derived recipe's unwound graph cannot be stored as states,
+    and the scene then holds no graph (returned as a warning)."""
     import bpy
 
     from . import synthesis as synthesis_ui
@@ -78,12 +84,16 @@ def build_scene(synthesis, recipe=None, *, fps: int = 25, register=None):
     controller = synthesis.controller
     ob = build_armature(controller.creature)
     add_stage(ob)
-    if recipe is not None:
+    warning = None
+    if recipe is not None and recipe.graph.topology in ("cyclic", "linear"):
         synthesis_ui.store_recipe(ob, recipe)
+    elif recipe is not None:
+        warning = (f"scene.blend holds the result but not the {recipe.graph.topology} graph "
+                   "of a derived recipe: re-synthesize it with 'posecontrol run'")
     rig = read_rig(ob)
     result = synthesis_ui.apply_result(bpy.context, ob, rig, synthesis)
     scene.frame_end = scene.frame_start + len(frame_times(controller.horizon, fps)) - 1
-    return scene, ob, result
+    return scene, ob, result, warning
 
 
 def render_outputs(scene, ob, out: Path, args) -> dict:
@@ -106,11 +116,17 @@ def after_run(args, recipe, synthesis, out: Path) -> dict:
     import bpy
 
     started = time.perf_counter()
-    scene, ob, result = build_scene(synthesis, recipe, fps=args.fps, register=args.register)
+    search = replace(recipe.search, seed=synthesis.controller.seed)
+    if args.trials:
+        search = scale_budget(search, args.trials)
+    scene, ob, result, warning = build_scene(synthesis, replace(recipe, search=search),
+                                             fps=args.fps, register=args.register)
     blend = out.resolve() / "scene.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(blend))
     summary = {"blend": str(blend), "armature": ob.name, "action": result.action.name,
                "bake_s": round(time.perf_counter() - started, 2)}
+    if warning:
+        summary["warnings"] = [*synthesis.summary.get("warnings", []), warning]
     if args.render:
         summary.update(render_outputs(scene, ob, out.resolve(), args))
     return summary

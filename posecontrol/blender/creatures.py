@@ -1,10 +1,11 @@
 """Creatures in Blender: a core creature built as an armature (bones, gains, skin), a bundled
-one added with a stage (ground, following camera) and a default graph, and any rig exported
+one added with a stage (ground, following camera) and its recipe's graph, and any rig exported
 as MJCF for MuJoCo. (Reading an armature back into a creature is ``rig``.)"""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import bmesh
 import bpy
@@ -12,9 +13,12 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 from mathutils import Matrix
 
+from ..core import recipes
 from ..core.creature import Creature, to_mjcf
 from ..core.creatures import bundled
+from ..core.recipes import Recipe
 from .rig import NORMAL, RigError, armature_poll, read_rig
+from .synthesis import store_recipe
 
 
 class CreatureSettings:
@@ -34,12 +38,16 @@ class CreatureSettings:
     fall_height: FloatProperty(name="Fall Height", default=0.5, min=0.0, unit="LENGTH")
 
 
-# Default graphs for the bundled creatures: (topology, states, seconds per state).
-BUNDLED_GRAPHS = {
-    "walker": ("cyclic", ("A", "B", "C", "D"), 0.3, 5.0),
-    "luxo": ("cyclic", ("A", "B", "C"), 0.2, 4.0),
-    "cheetah": ("cyclic", ("A", "B", "C", "D"), 0.15, 4.0),
-}
+# The recipe each bundled creature comes with from the Add menu: its graph (poses as pose
+# assets, timing), objective and search, so Synthesize Motion at once does what `run` does.
+# ``examples`` ships in the extension beside the package.
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+BUNDLED_RECIPES = {"walker": "walker_walk.toml", "luxo": "luxo_hop.toml",
+                   "cheetah": "cheetah_bound.toml"}
+
+
+def bundled_recipe(creature: str) -> Recipe:
+    return recipes.load(EXAMPLES / BUNDLED_RECIPES[creature])
 
 
 def build_armature(creature: Creature, *, name: str | None = None, collection=None,
@@ -184,7 +192,8 @@ def add_stage(ob, *, follow: bool = True):
 # -- operators -----------------------------------------------------------------------------
 
 class POSECONTROL_OT_add_creature(bpy.types.Operator):
-    """Add one of the paper's creatures with a skin, a ground plane and a following camera"""
+    """Add one of the paper's creatures with a skin, a ground plane, a following camera and
+    its recipe's graph, objective and search"""
 
     bl_idname = "posecontrol.add_creature"
     bl_label = "Add Pose-Control Creature"
@@ -201,12 +210,7 @@ class POSECONTROL_OT_add_creature(bpy.types.Operator):
         creature = bundled(self.creature)
         ob = build_armature(creature, collection=context.collection)
         add_stage(ob)
-        topology, states, duration, horizon = BUNDLED_GRAPHS[self.creature]
-        s = ob.posecontrol
-        s.topology, s.horizon = topology, horizon
-        for name in states:
-            item = s.states.add()
-            item.name, item.duration = name, duration
+        store_recipe(ob, bundled_recipe(self.creature))
         for other in context.view_layer.objects:
             other.select_set(False)
         ob.select_set(True)

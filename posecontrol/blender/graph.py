@@ -17,13 +17,14 @@ from bpy.props import (
 from ..core.graph import Arc, GraphError, PoseGraph, State, unwind
 from . import poselib
 from .rig import Rig, RigError, armature_poll, armature_poll_with, read_rig
+from .rig import _f as typed  # float32 properties and keys as the decimals typed
 
 
 class POSECONTROL_PG_state(bpy.types.PropertyGroup):
     # ``name`` (inherited) is the state's name in the graph
     pose: PointerProperty(name="Pose", type=bpy.types.Action,
-                          description="Pose asset holding the state's desired pose; none: "
-                          "the rest pose")
+                          description="Pose asset (a pose-library entry) holding the state's "
+                          "desired pose")
     duration: FloatProperty(name="Duration", description="Time in this state before the "
                             "next one", min=0.01, default=0.3, unit="TIME_ABSOLUTE")
     modifiable: BoolProperty(name="Search Pose", default=True,
@@ -51,17 +52,30 @@ class GraphSettings:
                                description="Root pitch at t = 0 (lying down for get-up)")
 
 
+def read_state_pose(ob, rig: Rig, item) -> tuple[float, ...]:
+    """A state's pose from its pose asset; ``GraphError`` naming the state where the asset
+    is gone or is not a pose of this rig's hinges."""
+    if item.pose is None:
+        raise GraphError(f"state {item.name!r} has no pose asset (was it deleted?); pick a "
+                         "pose-library entry for it, or remove the state")
+    try:
+        return tuple(typed(a) for a in poselib.read_pose(ob, rig, item.pose))
+    except poselib.PoseError as exc:
+        raise GraphError(f"state {item.name!r}: {exc}") from None
+
+
 def graph_from_settings(settings, rig: Rig) -> PoseGraph:
     joints = rig.creature.joint_names
     if not len(settings.states):
         raise GraphError("the graph has no states; add one from the current pose")
+    ob = settings.id_data
     states, names = [], [s.name for s in settings.states]
     for item in settings.states:
-        pose = poselib.read_pose(item.pose, rig) if item.pose else (0.0,) * len(joints)
-        states.append(State(item.name, pose, modifiable=item.modifiable))
+        states.append(State(item.name, read_state_pose(ob, rig, item),
+                            modifiable=item.modifiable))
     count = len(names) if settings.topology == "cyclic" else len(names) - 1
     arcs = tuple(
-        Arc(names[i], names[(i + 1) % len(names)], settings.states[i].duration,
+        Arc(names[i], names[(i + 1) % len(names)], typed(settings.states[i].duration),
             modifiable=settings.states[i].duration_modifiable)
         for i in range(count)
     )
@@ -75,17 +89,24 @@ def graph_from_settings(settings, rig: Rig) -> PoseGraph:
     return graph
 
 
-def store_graph(settings, graph: PoseGraph) -> None:
-    """A core graph's states and durations as ``settings``' states (cyclic and linear ones;
-    poses stay the rest pose until the user keys them)."""
-    if graph.topology in ("cyclic", "linear"):
-        settings.topology = graph.topology
-        for state in graph.states:
-            item = settings.states.add()
-            item.name, item.modifiable = state.name, state.modifiable
-            arc = graph.arc_from(state.name)
-            if arc is not None:
-                item.duration, item.duration_modifiable = arc.duration, arc.modifiable
+def store_graph(ob, rig: Rig, graph: PoseGraph) -> None:
+    """A core graph (cyclic or linear) as ``ob``'s states, replacing any it had: each
+    state's pose becomes a new pose asset "<object> <state>", linked to the state."""
+    if graph.topology not in ("cyclic", "linear"):
+        raise GraphError(f"a {graph.topology} graph cannot be stored as states; store the "
+                         "cyclic graph it unwinds and set Unwind Cycles")
+    settings = ob.posecontrol
+    settings.topology = graph.topology
+    settings.states.clear()
+    for state in graph.states:
+        item = settings.states.add()
+        item.name, item.modifiable = state.name, state.modifiable
+        item.pose = poselib.write_pose(ob, rig, poselib.unique_action_name(
+            f"{ob.name} {state.name}"), state.pose)
+        arc = graph.arc_from(state.name)
+        if arc is not None:
+            item.duration, item.duration_modifiable = arc.duration, arc.modifiable
+    settings.active_state = 0
 
 
 # -- operators -----------------------------------------------------------------------------
@@ -115,8 +136,13 @@ class POSECONTROL_OT_state_add(bpy.types.Operator):
         if name in taken:
             self.report({"ERROR"}, f"the graph already has a state {name!r}")
             return {"CANCELLED"}
+        try:
+            angles = poselib.current_pose(ob, rig)
+        except poselib.PoseError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
         pose = poselib.write_pose(ob, rig, poselib.unique_action_name(f"{ob.name} {name}"),
-                                  poselib.current_pose(ob, rig))
+                                  angles)
         item = s.states.add()
         item.name, item.pose = name, pose
         if len(s.states) > 1:
@@ -175,11 +201,16 @@ class POSECONTROL_OT_state_apply(bpy.types.Operator):
     def execute(self, context):
         ob = context.active_object
         s = ob.posecontrol
-        if not len(s.states) or s.states[s.active_state].pose is None:
-            self.report({"WARNING"}, "the active state has no pose asset")
+        if not len(s.states):
+            self.report({"WARNING"}, "the graph has no states")
             return {"CANCELLED"}
-        rig = read_rig(ob)
-        poselib.apply_pose(ob, rig, poselib.read_pose(s.states[s.active_state].pose, rig))
+        try:
+            rig = read_rig(ob)
+            angles = read_state_pose(ob, rig, s.states[s.active_state])
+        except (RigError, GraphError) as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        poselib.apply_pose(ob, rig, angles)
         return {"FINISHED"}
 
 

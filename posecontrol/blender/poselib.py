@@ -6,14 +6,28 @@ A pose asset holds one key per channel; its angles are read straight from the F-
 
 from __future__ import annotations
 
+import math
 import re
 
 import bpy
 from bpy_extras import anim_utils
+from mathutils import Euler, Quaternion, Vector
 
-from .rig import Rig
+from .rig import Channel, Rig
 
-_PATH = re.compile(r'^pose\.bones\["(.+)"\]\.(rotation_euler|rotation_quaternion)$')
+_PATH = re.compile(
+    r'^pose\.bones\["(.+)"\]\.(rotation_quaternion|rotation_euler|rotation_axis_angle)$')
+# Channel values of a bone at rest, per rotation property (what an unkeyed index holds).
+_REST = {"rotation_quaternion": (1.0, 0.0, 0.0, 0.0), "rotation_euler": (0.0, 0.0, 0.0),
+         "rotation_axis_angle": (0.0, 0.0, 1.0, 0.0)}
+_PROPERTY_OF_MODE = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
+# A hinge joint turns about one axis: a pose further off it than this (float32 keys and a
+# steady hand in Front view stay far below) cannot be a state's pose.
+OFF_HINGE_TOLERANCE = math.radians(0.5)
+
+
+class PoseError(ValueError):
+    """A pose that cannot be a state's: the message names the pose asset or the bone."""
 
 
 def new_channelbag(action, ob):
@@ -64,39 +78,77 @@ def write_pose(ob, rig: Rig, name: str, angles, *, frame: float = 1.0):
     return action
 
 
-def read_pose(action, rig: Rig) -> tuple[float, ...]:
-    """Joint angles (rad, creature order) of a pose asset; channels it lacks are at rest."""
-    values: dict[str, dict[int, float]] = {}
+def hinge_angle(channel: Channel, rotation: Quaternion, where: str) -> float:
+    """The angle (rad) of a bone-space rotation about ``channel``'s hinge axis; a rotation
+    with a part about any other axis is refused (``where`` names its source)."""
+    q = rotation.normalized()
+    if q.w < 0.0:  # the same rotation; keeps the angle in [-pi, pi]
+        q.negate()
+    axis, xyz = Vector(channel.hinge), Vector((q.x, q.y, q.z))
+    along = xyz.dot(axis)
+    off = 2.0 * math.asin(min(1.0, (xyz - along * axis).length))
+    if off > OFF_HINGE_TOLERANCE:
+        raise PoseError(
+            f"{where}: bone {channel.bone!r} is rotated {math.degrees(off):.1f}\u00b0 off its "
+            "hinge (a link turns only about the plane normal, +y); rotate it about the view "
+            "axis in Front view, or clear its rotation (Alt R) and pose it again")
+    return 2.0 * math.atan2(along, q.w)
+
+
+def _bone_rotation(pbone, keyed: dict[str, dict[int, float]], where: str) -> Quaternion:
+    """A pose bone's keyed rotation (unkeyed indices at rest) as a quaternion. Keys of the
+    bone's own rotation mode win; Euler keys are read in the bone's Euler order (XYZ when
+    the bone is in another mode)."""
+    mode = pbone.rotation_mode
+    own = _PROPERTY_OF_MODE.get(mode, "rotation_euler")
+    if own in keyed:
+        prop = own
+    elif len(keyed) == 1:
+        prop = next(iter(keyed))
+    else:
+        raise PoseError(f"{where}: bone {pbone.name!r} has rotation keys in several modes "
+                        f"({', '.join(sorted(keyed))}) and none in its own ({mode})")
+    values = list(_REST[prop])
+    for index, value in keyed[prop].items():
+        values[index] = value
+    if prop == "rotation_quaternion":
+        return Quaternion(values)
+    if prop == "rotation_axis_angle":
+        angle, axis = values[0], Vector(values[1:])
+        return Quaternion() if axis.length == 0.0 else Quaternion(axis.normalized(), angle)
+    return Euler(values, mode if mode not in _PROPERTY_OF_MODE else "XYZ").to_quaternion()
+
+
+def read_pose(ob, rig: Rig, action) -> tuple[float, ...]:
+    """Joint angles (rad, creature order) of a pose asset: quaternion, Euler or axis-angle
+    keys, as Blender's pose library or a hand-keyed action holds them, read as each bone's
+    angle about its hinge. Bones the asset does not key are at rest; an asset keying none of
+    the joints, or a bone rotated off its hinge, raises ``PoseError``. (The root link's
+    rotation is not part of a pose: the search never sets it.)"""
+    where = f"pose asset {action.name!r}"
+    frame = action.frame_range[0]
+    keyed: dict[str, dict[str, dict[int, float]]] = {}
     for fc in fcurves(action):
         match = _PATH.match(fc.data_path)
-        if not match or not len(fc.keyframe_points):
-            continue
-        bone, prop = match.groups()
-        frame = fc.keyframe_points[0].co[0]
-        values.setdefault((bone, prop), {})[fc.array_index] = fc.evaluate(frame)
-    angles = []
-    for channel in rig.joint_channels:
-        prop = "rotation_euler" if channel.mode == "EULER" else "rotation_quaternion"
-        angles.append(channel.angle_from_values(values.get((channel.bone, prop), {})))
-    return tuple(angles)
+        if match and len(fc.keyframe_points):
+            bone, prop = match.groups()
+            keyed.setdefault(bone, {}).setdefault(prop, {})[fc.array_index] = fc.evaluate(frame)
+    joints = rig.joint_channels
+    if not any(channel.bone in keyed for channel in joints):
+        raise PoseError(f"{where} keys the rotation of none of the joint bones of {ob.name!r} "
+                        f"({', '.join(c.bone for c in joints)}); is it another armature's?")
+    return tuple(
+        hinge_angle(channel, _bone_rotation(ob.pose.bones[channel.bone], keyed[channel.bone],
+                                            where), where) if channel.bone in keyed else 0.0
+        for channel in joints)
 
 
 def current_pose(ob, rig: Rig) -> tuple[float, ...]:
-    """Joint angles (rad) of the armature's current pose."""
-    angles = []
-    for channel in rig.joint_channels:
-        pbone = ob.pose.bones[channel.bone]
-        if channel.mode == "EULER":
-            if pbone.rotation_mode in ("QUATERNION", "AXIS_ANGLE"):
-                euler = pbone.matrix_basis.to_euler("XYZ")
-            else:
-                euler = pbone.rotation_euler
-            values = {channel.axis: euler[channel.axis]}
-        else:
-            q = pbone.matrix_basis.to_quaternion()
-            values = {0: q.w, 1: q.x, 2: q.y, 3: q.z}
-        angles.append(channel.angle_from_values(values))
-    return tuple(angles)
+    """Joint angles (rad) of the armature's current pose (``PoseError`` for a bone turned
+    off its hinge)."""
+    return tuple(hinge_angle(channel, ob.pose.bones[channel.bone].matrix_basis.to_quaternion(),
+                             f"the current pose of {ob.name!r}")
+                 for channel in rig.joint_channels)
 
 
 def apply_pose(ob, rig: Rig, angles) -> None:

@@ -33,6 +33,7 @@ from . import bake, poselib
 from .background import BackgroundOperator, Running, Work, poll_idle
 from .graph import graph_from_settings, store_graph
 from .rig import Rig, RigError, armature_poll, armature_poll_with, checked_rig, read_rig
+from .rig import _f as typed
 
 
 class POSECONTROL_PG_result(bpy.types.PropertyGroup):
@@ -68,6 +69,9 @@ class SynthesisSettings:
     fall_penalty: FloatProperty(name="Fall Penalty", default=1.0, min=0.0)
     energy_weight: FloatProperty(name="Energy Weight", default=0.0, min=0.0,
                                  description="Score units per kJ of actuator work")
+    slide_weight: FloatProperty(name="Slide Weight", default=0.0, min=0.0,
+                                description="Score units per m a planted foot slides on the "
+                                "ground (steps beat a shuffle)")
     horizon: FloatProperty(name="Horizon", default=5.0, min=0.1, soft_max=30.0,
                            unit="TIME_ABSOLUTE", description="Simulated seconds per trial")
     # search
@@ -106,32 +110,37 @@ def read_request(ob, *, trials: int | None = None) -> Request:
     """Everything synthesis needs from ``ob``, as plain data; raises RigError/GraphError."""
     rig = read_rig(ob)
     s = ob.posecontrol
+    graph = graph_from_settings(s, rig)
     recipe = Recipe(
         name=ob.name,
         path=None,
         creature=rig.creature,
-        graph=graph_from_settings(s, rig),
-        objective=Objective(kind=s.objective, energy_weight=s.energy_weight, falls=s.falls,
-                            fall_penalty=s.fall_penalty),
+        graph=graph,
+        objective=Objective(kind=s.objective, energy_weight=typed(s.energy_weight),
+                            slide_weight=typed(s.slide_weight), falls=s.falls,
+                            fall_penalty=typed(s.fall_penalty)),
         search=SearchSettings(random_trials=s.random_trials, keep=s.keep,
                               local_trials=s.local_trials, method=s.method, batch=s.batch,
                               seed=s.seed),
-        horizon=s.horizon,
-        start=Start(pitch=s.start_pitch),
+        horizon=typed(s.horizon),
+        start=Start(pitch=typed(s.start_pitch)),
+        # as a recipe file's default: gaits must also hold past the horizon
+        validate_gait=graph.topology == "cyclic",
     )
     return Request(ob.name, rig, recipe, trials or None, s.threads or None)
 
 
 def store_recipe(ob, recipe) -> None:
-    """The recipe's graph, objective and search on the armature, so a re-run can redo it."""
+    """The recipe's graph (poses as new pose assets), objective and search on the armature,
+    so that Synthesize Motion redoes the recipe."""
     s = ob.posecontrol
     o, sr = recipe.objective, recipe.search
-    s.objective, s.falls, s.fall_penalty, s.energy_weight = (o.kind, o.falls, o.fall_penalty,
-                                                             o.energy_weight)
+    s.objective, s.falls, s.fall_penalty = o.kind, o.falls, o.fall_penalty
+    s.energy_weight, s.slide_weight = o.energy_weight, o.slide_weight
     s.horizon, s.start_pitch = recipe.horizon, recipe.start.pitch
     s.random_trials, s.keep, s.local_trials = sr.random_trials, sr.keep, sr.local_trials
     s.method, s.batch, s.seed = sr.method, sr.batch, sr.seed
-    store_graph(s, recipe.graph)
+    store_graph(ob, read_rig(ob), recipe.graph)
 
 
 # -- the work (any thread; no bpy) ----------------------------------------------------------

@@ -26,7 +26,7 @@ def test_pose_assets_round_trip_euler_and_quaternion(blank):
         angles = rng.uniform(ranges[:, 0], ranges[:, 1])
         action = poselib.write_pose(ob, rig, f"{ob.name} test pose", angles)
         assert action.asset_data is not None  # a pose-library entry
-        np.testing.assert_allclose(poselib.read_pose(action, rig), angles, atol=1e-6)
+        np.testing.assert_allclose(poselib.read_pose(ob, rig, action), angles, atol=1e-6)
         poselib.apply_pose(ob, rig, angles)
         np.testing.assert_allclose(poselib.current_pose(ob, rig), angles, atol=1e-6)
 
@@ -39,8 +39,8 @@ def test_add_state_from_current_pose(blank):
     assert bpy.ops.posecontrol.state_add() == {"FINISHED"}
     states = ob.posecontrol.states
     assert [s.name for s in states] == ["A", "B"]
-    np.testing.assert_allclose(poselib.read_pose(states[0].pose, rig), (0.3, 0.6, -0.2, 0.4),
-                               atol=1e-6)
+    np.testing.assert_allclose(poselib.read_pose(ob, rig, states[0].pose),
+                               (0.3, 0.6, -0.2, 0.4), atol=1e-6)
     assert bpy.ops.posecontrol.state_move(direction="UP") == {"FINISHED"}
     assert [s.name for s in states] == ["B", "A"]
 
@@ -74,7 +74,8 @@ def test_synthesize_in_background_end_to_end(blank):
     by_state = {st.name: st.pose for st in controller.graph.states}
     for action in synthesized:
         state = action.name.split()[1]
-        np.testing.assert_allclose(poselib.read_pose(action, rig), by_state[state], atol=1e-6)
+        np.testing.assert_allclose(poselib.read_pose(ob, rig, action), by_state[state],
+                                   atol=1e-6)
 
     # and re-bakes to the same keys, deterministically
     assert bpy.ops.posecontrol.rebake() == {"FINISHED"}
@@ -128,9 +129,9 @@ def test_bake_of_a_quaternion_rig_matches_mujoco(blank):
     s = ob.posecontrol
     s.horizon, s.threads = 0.4, 1
     bpy.context.scene.render.fps = 25  # frames on simulation steps
-    for name in "AB":
-        item = s.states.add()
-        item.name, item.duration = name, 0.2
+    for _ in "AB":
+        assert bpy.ops.posecontrol.state_add() == {"FINISHED"}  # the rest pose, twice
+        s.states[-1].duration = 0.2
     assert bpy.ops.posecontrol.synthesize(trials=6) == {"FINISHED"}
     controller = synthesis.stored_controller(s.results[0])
     trials = simulate_controller(controller)
