@@ -50,6 +50,9 @@ class GraphSettings:
         ("hold", "Hold", "Hold the chain's last pose")], default="cycle")
     start_pitch: FloatProperty(name="Start Pitch", unit="ROTATION",
                                description="Root pitch at t = 0 (lying down for get-up)")
+    start_pose: PointerProperty(name="Start Pose", type=bpy.types.Action,
+                                description="Pose asset the joints hold at t = 0 (none: the "
+                                "rest pose)")
 
 
 def read_state_pose(ob, rig: Rig, item) -> tuple[float, ...]:
@@ -62,6 +65,19 @@ def read_state_pose(ob, rig: Rig, item) -> tuple[float, ...]:
         return tuple(typed(a) for a in poselib.read_pose(ob, rig, item.pose))
     except poselib.PoseError as exc:
         raise GraphError(f"state {item.name!r}: {exc}") from None
+
+
+def read_start_joints(ob, rig: Rig) -> dict[str, float]:
+    """{joint: rad} of the start pose asset (empty: the rest pose); ``GraphError`` for an
+    asset that is not a pose of this rig's hinges."""
+    action = ob.posecontrol.start_pose
+    if action is None:
+        return {}
+    try:
+        angles = poselib.read_pose(ob, rig, action)
+    except poselib.PoseError as exc:
+        raise GraphError(f"start pose: {exc}") from None
+    return dict(zip(rig.creature.joint_names, (typed(a) for a in angles)))
 
 
 def graph_from_settings(settings, rig: Rig) -> PoseGraph:

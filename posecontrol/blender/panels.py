@@ -12,6 +12,7 @@ from .synthesis import JOBS
 class POSECONTROL_UL_states(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_prop, index=0):
         row = layout.row(align=True)
+        row.alert = item.pose is None  # synthesis refuses a state without its pose asset
         row.prop(item, "name", text="", emboss=False, icon="POSE_HLT")
         row.prop(item, "pose", text="")
         row.prop(item, "duration", text="")
@@ -95,6 +96,7 @@ class VIEW3D_PT_posecontrol_graph(_Tab, bpy.types.Panel):
         sub.enabled = s.unwind_cycles > 0
         sub.prop(s, "unwind_then", text="")
         layout.prop(s, "start_pitch")
+        layout.prop(s, "start_pose")
 
 
 class VIEW3D_PT_posecontrol_objective(_Tab, bpy.types.Panel):
@@ -105,7 +107,8 @@ class VIEW3D_PT_posecontrol_objective(_Tab, bpy.types.Panel):
         layout = self.layout
         layout.use_property_split = True
         s = context.active_object.posecontrol
-        for name in ("objective", "falls", "fall_penalty", "energy_weight", "horizon"):
+        for name in ("objective", "falls", "fall_penalty", "energy_weight", "slide_weight",
+                     "horizon", "gait_check"):
             layout.prop(s, name)
         layout.separator()
         for name in ("random_trials", "keep", "local_trials", "method", "batch", "seed",

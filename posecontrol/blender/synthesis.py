@@ -31,7 +31,7 @@ from ..core.search import Progress, SearchSettings
 from ..core.synthesis import Controller, Synthesis, run_recipe, simulate_controller
 from . import bake, poselib
 from .background import BackgroundOperator, Running, Work, poll_idle
-from .graph import graph_from_settings, store_graph
+from .graph import graph_from_settings, read_start_joints, store_graph
 from .rig import Rig, RigError, armature_poll, armature_poll_with, checked_rig, read_rig
 from .rig import _f as typed
 
@@ -72,6 +72,9 @@ class SynthesisSettings:
     slide_weight: FloatProperty(name="Slide Weight", default=0.0, min=0.0,
                                 description="Score units per m a planted foot slides on the "
                                 "ground (steps beat a shuffle)")
+    gait_check: BoolProperty(name="Gait Check", default=True,
+                             description="A cyclic graph's result must also stay upright for "
+                             "twice the horizon and travel as far at half the timestep")
     horizon: FloatProperty(name="Horizon", default=5.0, min=0.1, soft_max=30.0,
                            unit="TIME_ABSOLUTE", description="Simulated seconds per trial")
     # search
@@ -123,9 +126,8 @@ def read_request(ob, *, trials: int | None = None) -> Request:
                               local_trials=s.local_trials, method=s.method, batch=s.batch,
                               seed=s.seed),
         horizon=typed(s.horizon),
-        start=Start(pitch=typed(s.start_pitch)),
-        # as a recipe file's default: gaits must also hold past the horizon
-        validate_gait=graph.topology == "cyclic",
+        start=Start(pitch=typed(s.start_pitch), joints=read_start_joints(ob, rig)),
+        validate_gait=s.gait_check and graph.topology == "cyclic",
     )
     return Request(ob.name, rig, recipe, trials or None, s.threads or None)
 
@@ -138,9 +140,14 @@ def store_recipe(ob, recipe) -> None:
     s.objective, s.falls, s.fall_penalty = o.kind, o.falls, o.fall_penalty
     s.energy_weight, s.slide_weight = o.energy_weight, o.slide_weight
     s.horizon, s.start_pitch = recipe.horizon, recipe.start.pitch
+    s.gait_check = recipe.validate_gait
     s.random_trials, s.keep, s.local_trials = sr.random_trials, sr.keep, sr.local_trials
     s.method, s.batch, s.seed = sr.method, sr.batch, sr.seed
-    store_graph(ob, read_rig(ob), recipe.graph)
+    rig = read_rig(ob)
+    store_graph(ob, rig, recipe.graph)
+    start = recipe.start.joint_vector(rig.creature)
+    s.start_pose = poselib.write_pose(ob, rig, poselib.unique_action_name(
+        f"{ob.name} start"), start) if start.any() else None
 
 
 # -- the work (any thread; no bpy) ----------------------------------------------------------

@@ -187,21 +187,27 @@ def test_synthesize_on_a_fresh_walker_is_the_recipes_run(blank):
     assert result.distance > 0.3  # the sketch steps forward; from rest poses it falls
 
 
-def test_run_blend_then_synthesizing_the_saved_scene_reproduces_it(blank, tmp_path, capsys):
-    out = tmp_path / "walk"
+@pytest.mark.parametrize("recipe_file", ["walker_walk.toml", "walker_recover.toml"])
+def test_run_blend_then_synthesizing_the_saved_scene_reproduces_it(blank, tmp_path, capsys,
+                                                                    recipe_file):
+    out = tmp_path / "run"
     assert blender_cli.command([
-        "run", str(REPO / "examples" / "walker_walk.toml"), "--out", str(out), "--trials", "8",
+        "run", str(REPO / "examples" / recipe_file), "--out", str(out), "--trials", "8",
         "--seed", "3", "--threads", "1", "--blend"]) == 0
     first = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
 
     bpy.ops.wm.open_mainfile(filepath=first["blend"])
     ob = bpy.data.objects[first["armature"]]
-    recipe = recipes.load(REPO / "examples" / "walker_walk.toml")
+    recipe = recipes.load(REPO / "examples" / recipe_file)
     rig = read_rig(ob)
     for item, state in zip(ob.posecontrol.states, recipe.graph.states, strict=True):
         assert item.pose is not None and item.pose.asset_data is not None
         np.testing.assert_allclose(poselib.read_pose(ob, rig, item.pose), state.pose,
                                    atol=1e-6)
+    start = synthesis.read_request(ob).recipe.start
+    assert start.pitch == recipe.start.pitch
+    np.testing.assert_array_equal(start.joint_vector(rig.creature),
+                                  recipe.start.joint_vector(rig.creature))
     assert ob.posecontrol.seed == 3
 
     again = tmp_path / "again.blend"
