@@ -117,3 +117,29 @@ def test_gui_shows_progress_cancels_on_esc_and_finishes_a_second_run(installed):
     assert finished["fcurves"] > 0 and finished["trials"] > 0
     for shot in report["screenshots"]:
         assert Path(shot).stat().st_size > 10_000  # not an empty or black capture
+
+
+def test_pose_library_states_and_a_fresh_walker_that_walks(installed):
+    """Blender's own Create Pose Asset as a state (read, Show Pose), and Synthesize Motion on
+    a fresh Add-menu Walker giving what `run walker_walk.toml` gives."""
+    env, home = installed["env"], installed["home"]
+    report_path, trials = home / "poses" / "report.json", 40
+    blender("-b", "--python", str(Path(__file__).with_name("poses_session.py")), "--",
+            str(report_path), str(trials), env=env, cwd=home)
+    report = json.loads(report_path.read_text())
+    assert report["errors"] == [], report["errors"]
+    assert report["create"] == ["FINISHED"] and report["asset"]
+    angles = pytest.approx([-0.4, 0.7, -0.3, 0.2, 0.5, -0.25], abs=1e-5)
+    assert report["read"] == angles
+    assert report["rest"] == pytest.approx([0.0] * 6, abs=1e-9)
+    assert report["show"] == ["FINISHED"] and report["shown"] == angles
+
+    run = blender("-b", "-c", "posecontrol", "run", str(ROOT / "examples" / "walker_walk.toml"),
+                  "--out", str(home / "walk"), "--trials", str(trials), "--threads", "1",
+                  env=env, cwd=home)
+    summary = last_json(run.stdout)
+    fresh = report["fresh"]
+    assert fresh["trials"] == summary["trials"] == trials
+    assert (fresh["score"], fresh["distance"]) == pytest.approx(
+        (summary["score"], summary["distance_m"]), rel=1e-5)
+    assert fresh["distance"] > 0.3  # it steps out; from rest poses it fell where it stood
