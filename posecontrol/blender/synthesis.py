@@ -26,7 +26,7 @@ from bpy.props import (
 from ..core.graph import GraphError
 from ..core.objectives import Objective
 from ..core.progress import ProgressPrinter
-from ..core.recipes import Recipe, Start
+from ..core.recipes import Recipe, Start, fixed_period
 from ..core.search import Progress, SearchSettings
 from ..core.synthesis import Controller, Synthesis, run_recipe, simulate_controller
 from . import bake, poselib
@@ -50,7 +50,9 @@ class POSECONTROL_PG_result(bpy.types.PropertyGroup):
 OBJECTIVES = [("distance", "Distance", "Travel as far forward as possible"),
               ("speed", "Speed", "Highest mean forward speed"),
               ("stop", "Stop", "Stop as soon as possible"),
-              ("uprightness", "Uprightness", "End upright (getting up)")]
+              ("uprightness", "Uprightness", "End upright (getting up)"),
+              ("cycle_speed", "Slowest Cycle Speed",
+               "Speed of the slowest whole cycle after the first (the durations must be fixed)")]
 FALLS = [("penalize", "Penalize", "A fall scores its progress minus a penalty"),
          ("reject", "Reject", "Local search never accepts a fall"),
          ("ignore", "Ignore", "Falls do not matter")]
@@ -121,7 +123,8 @@ def read_request(ob, *, trials: int | None = None) -> Request:
         graph=graph,
         objective=Objective(kind=s.objective, energy_weight=typed(s.energy_weight),
                             slide_weight=typed(s.slide_weight), falls=s.falls,
-                            fall_penalty=typed(s.fall_penalty)),
+                            fall_penalty=typed(s.fall_penalty),
+                            cycle_s=fixed_period(graph) if s.objective == "cycle_speed" else 0.0),
         search=SearchSettings(random_trials=s.random_trials, keep=s.keep,
                               local_trials=s.local_trials, method=s.method, batch=s.batch,
                               seed=s.seed),

@@ -169,7 +169,7 @@ def _build(data: dict, path: Path, chain: tuple) -> Recipe:
     obj_table = _section(data, "objective", {f.name for f in fields(Objective)})
     inherited = base.objective.to_dict() if base else {}
     if obj_table.get("kind") == "cycle_speed":
-        obj_table = {**obj_table, "cycle_s": _fixed_period(g)}
+        obj_table = {**obj_table, "cycle_s": fixed_period(g)}
     objective = Objective(**{**inherited, **obj_table})
 
     search_table = _section(data, "search", {f.name for f in fields(SearchSettings)})
@@ -233,7 +233,7 @@ def _durations(table: dict, states: list, creature: Creature, horizon: float, cy
     return durations
 
 
-def _fixed_period(g: graphs.PoseGraph) -> float:
+def fixed_period(g: graphs.PoseGraph) -> float:
     """The period (s) of a cycle whose timing search leaves alone: what cycle_speed judges."""
     if g.topology != "cyclic":
         raise FieldError("objective.kind", "cycle_speed needs a cyclic graph")
