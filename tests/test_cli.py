@@ -123,7 +123,7 @@ def test_cli_family_schedule_prints_the_visits_and_writes_the_trajectory(tmp_pat
 
     # as for --value, the command refuses an out-of-range request unless --closest
     assert main(["family", str(tmp_path / "fam.toml"), "--trials", "40",
-                 "--schedule", "0:9.0"]) == 3
+                 "--schedule", "0:9.0"]) == 4  # EXIT_OUT_OF_RANGE
     refused = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert "outside what it reaches" in refused["error"] and refused["target"] == 9.0
     assert main(["family", str(tmp_path / "fam.toml"), "--trials", "40",

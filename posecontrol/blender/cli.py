@@ -12,7 +12,8 @@ import sys
 import time
 from pathlib import Path
 
-from ..cli import add_budget_options, main
+from ..cli import EXIT_CANCELLED, add_budget_options, flag_count, flag_type, main
+from ..core.validation import InputError
 
 CLI_ID = "posecontrol"
 _handle = None
@@ -42,15 +43,16 @@ def configure(sub, *, register=None) -> None:
                        threads="simulation threads (default: per core)")
     bake.add_argument("--render", metavar="DIR", help="also render the clip and strobe here")
     _render_options(bake)
-    bake.set_defaults(func=cmd_bake, register=register)
+    bake.set_defaults(func=cmd_bake, register=register, cancellable=True)
 
 
 def _render_options(parser) -> None:
     parser.add_argument("--engine", choices=("workbench", "cycles"), default="workbench")
-    parser.add_argument("--resolution", type=int, nargs=2, default=(480, 270),
-                        metavar=("W", "H"))
-    parser.add_argument("--fps", type=int, default=25, help="scene frame rate for the bake")
-    parser.add_argument("--render-step", type=int, default=2,
+    parser.add_argument("--resolution", type=flag_type(flag_count, "--resolution"), nargs=2,
+                        default=(480, 270), metavar=("W", "H"))
+    parser.add_argument("--fps", type=flag_type(flag_count, "--fps"), default=25,
+                        help="scene frame rate for the bake")
+    parser.add_argument("--render-step", type=flag_type(flag_count, "--render-step"), default=2,
                         help="render every n-th baked frame (the clip plays at fps / n)")
 
 
@@ -122,7 +124,16 @@ def cmd_bake(args) -> int:
     from ..core.progress import ProgressPrinter
     from . import synthesis as synthesis_ui
 
-    bpy.ops.wm.open_mainfile(filepath=str(Path(args.blend).resolve()))
+    blend = Path(args.blend)
+    if not blend.is_file():
+        problem = "is a folder, not a .blend file" if blend.is_dir() else "no such .blend file"
+        raise InputError(blend, "file", problem)
+    if args.out and Path(args.out).is_dir():
+        raise InputError(args.out, "--out", "is a folder; name the .blend file to save")
+    try:
+        bpy.ops.wm.open_mainfile(filepath=str(blend.resolve()))
+    except RuntimeError as exc:
+        raise InputError(blend, "file", f"Blender cannot open it: {exc}".strip()) from None
     _ensure_registered(args.register)
     ob = bpy.data.objects.get(args.armature)
     if ob is None or ob.type != "ARMATURE":
@@ -135,7 +146,11 @@ def cmd_bake(args) -> int:
         ob.posecontrol.threads = args.threads
     request = synthesis_ui.read_request(ob, trials=args.trials)
     job = synthesis_ui.Job(request, echo=ProgressPrinter(ob.name))
+    job.cancel = args.cancel  # Ctrl-C here is the Esc of the panel
     job.run()
+    if job.cancel.is_set():
+        print(f"posecontrol: cancelled; {args.blend} was left as it was", file=sys.stderr)
+        return EXIT_CANCELLED
     if job.error is not None:
         print(f"posecontrol: error: synthesis failed: {job.error}", file=sys.stderr)
         return 1
