@@ -1,6 +1,9 @@
 import sys
 
-from .blender import configure_cli  # imports bpy only when its subcommands run
-from .cli import main
+try:
+    from .blender import configure_cli  # imports bpy only when its subcommands run
+    from .cli import main
+except KeyboardInterrupt:  # Ctrl-C while numpy and mujoco load: no traceback either
+    sys.exit(130)
 
 sys.exit(main(extensions=[configure_cli]))

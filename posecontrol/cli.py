@@ -38,6 +38,7 @@ from .core import experiments, recipes
 from .core import validation as v
 from .core.creature import build_model
 from .core.families import FamilyRangeError
+from .core.objectives import MEASURES
 from .core.progress import ProgressPrinter
 from .core.synthesis import (
     Controller,
@@ -168,6 +169,8 @@ def check_out(out: str | Path, *, force: bool = False, flag: str = "--out") -> P
         if not force:
             raise FlagError(flag, f"{out} holds another result; pass --force to replace it, "
                                   f"or name a new folder")
+        if Path.cwd().resolve().is_relative_to(out.resolve()):
+            raise FlagError(flag, f"{out} holds the working folder; it cannot be replaced")
     ancestor = out.absolute().parent
     while not ancestor.exists():
         ancestor = ancestor.parent
@@ -183,20 +186,21 @@ def result_folder(out: Path, *, force: bool = False):
     """A fresh folder beside ``out`` to write the result in; on leaving without an error it
     replaces ``out`` by renames, so ``out`` holds either what it held or the whole new
     result, never a mix. An error or Ctrl-C while writing leaves ``out`` as it was."""
-    out = check_out(out, force=force)
-    out.absolute().parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial",
-                                    dir=out.absolute().parent))
+    check_out(out, force=force)
+    place = Path(out).resolve()  # "." and ".." have no name to put a folder beside
+    place.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{place.name}.", suffix=".partial",
+                                    dir=place.parent))
     try:
         yield staging
         check_out(out, force=force)  # nothing else took the place while the work ran
         with _sigint_held():
             old = None
-            if out.exists():
-                old = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".old",
-                                            dir=staging.parent))
-                os.replace(out, old)
-            os.replace(staging, out)
+            if place.exists():
+                old = Path(tempfile.mkdtemp(prefix=f".{place.name}.", suffix=".old",
+                                            dir=place.parent))
+                os.replace(place, old)
+            os.replace(staging, place)
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
     finally:
@@ -341,11 +345,20 @@ def cmd_run(args) -> int:
         if args.filmstrip:
             summary["figures"] = _figures(staging, result.trials, result.controller,
                                           result.search.history)
+        failed = None
         for hook in args.after_run:
-            summary.update(hook(args, recipe, result, staging))
+            try:
+                summary.update(hook(args, recipe, result, staging))
+            except Exception as exc:  # noqa: BLE001 (re-raised once the search's result is kept)
+                failed = exc
+                summary["warnings"] = [*summary.get("warnings", []),
+                                       f"{type(exc).__name__}: {exc}"]
+                break
         summary.update(mujoco_warnings(mark))
         summary = relocated({**summary, "out": str(out)}, staging, out)
         write_result(staging, summary=summary)
+    if failed is not None:
+        raise RuntimeError(f"{failed} (the synthesized result is in {out})") from failed
     return finish(summary, out=out, cancelled=bool(summary.get("cancelled")))
 
 
@@ -575,7 +588,8 @@ def build_parser(extensions: Iterable[Extension] = ()) -> argparse.ArgumentParse
     add_budget_options(var, "seed", seed="override the synthesis recipe's seed")
     var.add_argument("--palette-seed", type=flag_type(v.flag_seed, "--palette-seed"),
                      default=0, help="seed of the random directions")
-    var.add_argument("--metric", default="speed", help="similarity metric (default speed)")
+    var.add_argument("--metric", default="speed", choices=sorted(MEASURES),
+                     help="similarity metric (default speed)")
     var.add_argument("--tolerance", type=flag_type(flag_positive, "--tolerance"),
                      default=0.30, help="relative (default 0.30)")
     var.add_argument("--allow-falls", action="store_true", help="similar may fall")
@@ -586,7 +600,8 @@ def build_parser(extensions: Iterable[Extension] = ()) -> argparse.ArgumentParse
     f.add_argument("recipe", help="family recipe (examples/*_family.toml) or derived recipe")
     f.add_argument("--value", type=flag_type(flag_value, "--value"),
                    help="requested value (m/s, m), or 'mid' (default: recipe's)")
-    f.add_argument("--measure", help="speed | distance | leap | stop_distance")
+    f.add_argument("--measure", choices=sorted(MEASURES),
+                   help="the family's value (default: the recipe's)")
     f.add_argument("--tolerance", type=flag_type(flag_positive, "--tolerance"),
                    help="absolute tolerance on the value")
     f.add_argument("--closest", action="store_true",

@@ -276,3 +276,27 @@ def test_bake_refuses_bad_input_in_one_line(tmp_path, argv, named):
     message = proc.stderr.strip().splitlines()[-1]
     for name in named:
         assert name in message, f"{name!r} not in {message!r}"
+
+
+def test_a_failing_after_run_hook_keeps_the_search_result(tmp_path, capsys):
+    def broken_blend(args, recipe, synthesis, out):
+        raise RuntimeError("Blender could not save scene.blend")
+
+    def extension(sub):
+        sub.choices["run"].set_defaults(after_run=[broken_blend])
+
+    out = tmp_path / "hop"
+    assert cli.main(["run", HOP, "--out", str(out), "--trials", "20", "--threads", "1"],
+                     extensions=[extension]) == 1
+    message = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "could not save scene.blend" in message and str(out) in message
+    assert (out / "controller.json").is_file()
+    assert "could not save" in json.loads((out / "summary.json").read_text())["warnings"][-1]
+
+
+def test_force_never_replaces_the_working_folder(tmp_path, monkeypatch, capsys):
+    (tmp_path / "summary.json").write_text("{}")
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["run", HOP, "--out", ".", "--force", "--trials", "20"]) == 2
+    assert "working folder" in capsys.readouterr().err
+    assert os.listdir(tmp_path) == ["summary.json"]
