@@ -298,12 +298,12 @@ def _figures(out: Path, trials, controller: Controller, history=None) -> list[st
 
 # -- synthesis: run, simulate, plot, mjcf --------------------------------------------------
 
-def finish(summary: dict, *, out: Path | None = None, cancelled: bool = False,
-           mujoco_since: int | None = None) -> int:
+def finish(summary: dict, *, out: Path | None = None, cancelled: bool = False) -> int:
     """Print the summary (strict JSON, last line of stdout), the warnings on stderr, and
     return the exit code: divergence is an error, a cancel is 130."""
     for warning in summary.get("warnings", []):
-        print(f"posecontrol: warning: {warning}", file=sys.stderr)
+        if not (summary.get("diverged") and warning.startswith("the simulation diverged")):
+            print(f"posecontrol: warning: {warning}", file=sys.stderr)  # else the error says it
     for warning in summary.get("mujoco_warnings", []):
         print(f"posecontrol: warning: MuJoCo: {warning}", file=sys.stderr)
     print(dumps(summary), flush=True)

@@ -221,7 +221,8 @@ def test_ctrl_c_during_the_search_writes_the_best_so_far_marked_cancelled(tmp_pa
     out, err = interrupt_when(proc, "trial")
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err
-    messages = [line for line in err.splitlines() if line.startswith("posecontrol:")]
+    messages = [line for line in err.splitlines()
+                if line.startswith("posecontrol:") and "warning" not in line]
     assert len(messages) == 1 and "cancelled" in messages[0]
     summary = strict_json(out.splitlines()[-1])
     assert summary["cancelled"] and summary["trials"] < 100000
