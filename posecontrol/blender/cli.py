@@ -144,8 +144,13 @@ def cmd_bake(args) -> int:
     result = synthesis_ui.apply_result(bpy.context, ob, request.rig, job.synthesis)
     target = Path(args.out or args.blend).resolve()
     bpy.ops.wm.save_as_mainfile(filepath=str(target))
-    summary = {**job.synthesis.summary, "blend": str(target), "armature": ob.name,
-               "action": result.action.name, "controller": result.controller.name}
+    summary = {**job.synthesis.summary, "gait_check_text": result.gait_text,
+               "blend": str(target), "armature": ob.name, "action": result.action.name,
+               "controller": result.controller.name}
+    print(f"posecontrol: {ob.name} {synthesis_ui.outcome_line(result, job.synthesis.summary)}",
+          file=sys.stderr)
+    for warning in filter(None, result.warnings.split("\n")):
+        print(f"posecontrol: warning: {warning}", file=sys.stderr)
     if args.render:
         summary.update(render_outputs(scene, ob, Path(args.render).resolve(), args))
     print(json.dumps(summary))

@@ -8,13 +8,13 @@ import math
 
 import bmesh
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
+from bpy.props import EnumProperty, FloatProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 from mathutils import Matrix
 
 from ..core.creature import Creature, to_mjcf
 from ..core.creatures import bundled
-from .rig import NORMAL, RigError, armature_poll, read_rig
+from .rig import NORMAL, RigError, armature_poll, read_rig, store_fall_rules
 
 
 class CreatureSettings:
@@ -26,12 +26,7 @@ class CreatureSettings:
     timestep: FloatProperty(name="Timestep", default=0.004, min=1e-4, max=0.02,
                             precision=4, unit="TIME_ABSOLUTE")
     friction: FloatProperty(name="Friction", default=1.0, min=0.0)
-    use_fall_pitch: BoolProperty(name="Fall Pitch", description="The root tilting further "
-                                 "than this is a fall")
-    fall_pitch: FloatProperty(name="Fall Pitch", default=1.2, min=0.0, unit="ROTATION")
-    use_fall_height: BoolProperty(name="Fall Height", description="The root's head lower "
-                                  "than this is a fall")
-    fall_height: FloatProperty(name="Fall Height", default=0.5, min=0.0, unit="LENGTH")
+    # the fall rules are rig.FallRuleSettings
 
 
 # Default graphs for the bundled creatures: (topology, states, seconds per state).
@@ -90,10 +85,7 @@ def build_armature(creature: Creature, *, name: str | None = None, collection=No
     settings.description = creature.description
     settings.timestep = creature.timestep
     settings.friction = creature.friction
-    settings.use_fall_pitch = creature.fall_pitch is not None
-    settings.fall_pitch = creature.fall_pitch or settings.fall_pitch
-    settings.use_fall_height = creature.fall_height is not None
-    settings.fall_height = creature.fall_height or settings.fall_height
+    store_fall_rules(settings, creature)
     if skin:
         add_skin(ob, creature, collection)
     context.view_layer.objects.active = previous if previous is not None else ob

@@ -20,9 +20,38 @@ class POSECONTROL_UL_states(bpy.types.UIList):
 class POSECONTROL_UL_results(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_prop, index=0):
         row = layout.row()
-        row.label(text=item.name, icon="ACTION")
+        row.label(text=item.name, icon="ACTION" if item.trusted else "ERROR")
+        if item.diverged:  # a blown-up simulation measured nothing
+            row.label(text="diverged")
+            return
         row.label(text=f"{item.score:.3f}")
         row.label(text=f"{item.distance:.2f} m" + (" fell" if item.fell else ""))
+        if item.gait_check != "NONE":
+            row.label(text="", icon=GAIT_ICONS[item.gait_check])
+
+
+GAIT_ICONS = {"NONE": "INFO", "PASSED": "CHECKMARK", "FAILED": "ERROR", "DIVERGED": "ERROR"}
+
+
+def result_lines(result) -> list[tuple[str, str]]:
+    """(text, icon) lines the result box shows: the measures (or the divergence), the gait
+    check, and any other warning."""
+    if result.diverged:
+        lines = [(f"Diverged {result.divergence}", "ERROR")]
+    else:
+        lines = [(f"Score {result.score:.3f}, {result.distance:.2f} m"
+                  + (", fell" if result.fell else ""), "ACTION")]
+    if result.gait_check == "NONE":
+        lines.append(("No gait check: a one-off motion", "INFO"))
+    else:
+        lines.append((f"Gait check: {result.gait_text}", GAIT_ICONS[result.gait_check]))
+    # The core's warnings say the divergence and the failed check again: show the others.
+    said = [result.gait_text] + ([result.divergence.split("; likely cause")[0]]
+                                 if result.diverged else [])
+    for warning in filter(None, result.warnings.split("\n")):
+        if not any(s in warning for s in said):
+            lines.append((warning[0].upper() + warning[1:], "ERROR"))
+    return lines
 
 
 class _Tab:
@@ -43,13 +72,14 @@ class VIEW3D_PT_posecontrol(_Tab, bpy.types.Panel):
         layout = self.layout
         ob = context.active_object
         try:
-            creature = read_rig(ob).creature
+            rig = read_rig(ob)
         except RigError as exc:
             box = layout.box()
             box.label(text="Not a creature:", icon="ERROR")
             for line in _wrap(str(exc)):
                 box.label(text=line)
             return
+        creature = rig.creature
         layout.label(text=f"{creature.name}: {len(creature.links)} links, "
                           f"{len(creature.joint_names)} joints, {creature.total_mass:.1f} kg",
                      icon="ARMATURE_DATA")
@@ -57,12 +87,32 @@ class VIEW3D_PT_posecontrol(_Tab, bpy.types.Panel):
         col = layout.column(align=True)
         col.prop(s, "timestep")
         col.prop(s, "friction")
-        row = layout.row(align=True)
-        row.prop(s, "use_fall_pitch", text="")
-        row.prop(s, "fall_pitch")
-        row = layout.row(align=True)
-        row.prop(s, "use_fall_height", text="")
-        row.prop(s, "fall_height")
+        _draw_fall_rules(layout, ob, rig)
+
+
+def _draw_fall_rules(layout, ob, rig) -> None:
+    """The rules that make a trial a fall: root tilt, height and turn, and which bones may
+    touch the ground (each bone's setting, with what "At Rest" came to)."""
+    s = ob.posecontrol
+    col = layout.column(align=True)
+    for rule in ("fall_pitch", "fall_height", "fall_turn"):
+        row = col.row(align=True)
+        row.prop(s, f"use_{rule}", text="")
+        sub = row.row(align=True)
+        sub.active = getattr(s, f"use_{rule}")
+        sub.prop(s, rule)
+    allowed = {c.bone: rig.creature.link(c.link).ground_contact_allowed for c in rig.channels}
+    feet = [bone for bone, yes in allowed.items() if yes]
+    header, body = layout.panel("posecontrol_ground_contact", default_closed=True)
+    header.label(text="May touch ground: " + (", ".join(feet) if feet else "none"),
+                 icon="SNAP_FACE")
+    if body is None:
+        return
+    col = body.column(align=True)
+    for bone in ob.data.bones:
+        row = col.row(align=True)
+        row.label(text=bone.name, icon="CHECKMARK" if allowed[bone.name] else "BLANK1")
+        row.prop(bone.posecontrol, "ground_contact", text="")
 
 
 class VIEW3D_PT_posecontrol_graph(_Tab, bpy.types.Panel):
@@ -130,6 +180,10 @@ class VIEW3D_PT_posecontrol_synthesize(_Tab, bpy.types.Panel):
             layout.template_list("POSECONTROL_UL_results", "", s, "results", s,
                                  "active_result", rows=2)
             result = s.results[s.active_result]
+            box = layout.box()
+            for text, icon in result_lines(result):
+                for i, line in enumerate(_wrap(text)):
+                    box.label(text=line, icon=icon if i == 0 else "BLANK1")
             col = layout.column()
             col.prop(result, "action")
             col.prop(result, "controller")
@@ -255,6 +309,8 @@ class BONE_PT_posecontrol(bpy.types.Panel):
         layout.prop(s, "mass")
         layout.prop(s, "radius")
         layout.prop(s, "ground_contact")
+        if s.ground_contact == "AUTO":
+            layout.label(text=_at_rest(context.object, context.bone))
         if context.bone.parent is None:
             layout.label(text="Root link: moves freely in the x/z plane")
             return
@@ -265,6 +321,18 @@ class BONE_PT_posecontrol(bpy.types.Panel):
             col.prop(s, name)
         layout.label(text="Joint range: IK limits or a Limit Rotation constraint "
                           "on the hinge axis")
+
+
+def _at_rest(ob, bone) -> str:
+    """What "At Rest" comes to for ``bone`` on this rig."""
+    try:
+        rig = read_rig(ob)
+    except RigError:
+        return "At rest: unknown until the rig reads as a creature"
+    link = next(c.link for c in rig.channels if c.bone == bone.name)
+    if rig.creature.link(link).ground_contact_allowed:
+        return "At rest it touches the ground: it may"
+    return "At rest it is off the ground: touching it is a fall"
 
 
 class VIEW3D_MT_posecontrol_creature_add(bpy.types.Menu):

@@ -1,6 +1,6 @@
 """Properties stored in the .blend, assembled here: each concept's module defines its part
-(``rig``: per-bone link settings; ``creatures``: the creature's settings; ``graph``: the
-states; ``synthesis``: objective, search and results; ``variations``, ``blend`` and
+(``rig``: per-bone link settings and the fall rules; ``creatures``: the creature's settings;
+``graph``: the states; ``synthesis``: objective, search and results; ``variations``, ``blend`` and
 ``families``: their sides of ``design``), and ``props`` puts them on ``ob.posecontrol``.
 
 Registered first, so that operators and panels find ``ob.posecontrol``.
@@ -15,7 +15,7 @@ from .blend import BlendSettings
 from .creatures import CreatureSettings
 from .families import FamilySettings
 from .graph import GraphSettings, POSECONTROL_PG_state
-from .rig import POSECONTROL_PG_bone
+from .rig import FallRuleSettings, POSECONTROL_PG_bone
 from .synthesis import POSECONTROL_PG_result, SynthesisSettings
 from .variations import PaletteSettings, POSECONTROL_PG_variation
 
@@ -25,8 +25,8 @@ class POSECONTROL_PG_design(PaletteSettings, BlendSettings, FamilySettings,
     """Design through selection (Figure 11): the palette, the sliders and the families."""
 
 
-class POSECONTROL_PG_settings(CreatureSettings, GraphSettings, SynthesisSettings,
-                              bpy.types.PropertyGroup):
+class POSECONTROL_PG_settings(CreatureSettings, FallRuleSettings, GraphSettings,
+                              SynthesisSettings, bpy.types.PropertyGroup):
     """Per armature (``ob.posecontrol``): the creature, its graph, objective and search, the
     results, and design through selection."""
 

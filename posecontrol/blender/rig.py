@@ -13,13 +13,21 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty
 from mathutils import Matrix, Vector
 
-from ..core.creature import ROOT_JOINTS, Creature, CreatureError, Link
+from ..core.creature import (
+    DEFAULT_FALL_TURN,
+    RESTING_CONTACT,
+    ROOT_JOINTS,
+    Creature,
+    CreatureError,
+    Link,
+    resting_contacts,
+)
 from ..core.creatures import pd_gains
 
 PLANE_TOLERANCE = 1e-3  # m: a bone's ends may leave the x/z plane by this much
@@ -28,7 +36,6 @@ AXIS_TOLERANCE = 1e-4  # |cos| off 1 for a bone axis to count as the hinge axis
 DENSITY = 1000.0  # kg / m^3, for bones without a mass of their own (about water)
 RADIUS_FRACTION = 0.1  # of the bone's length, for bones without a radius of their own
 DEFAULT_RANGE = (-math.pi / 2, math.pi / 2)  # rad, for bones without rotation limits
-GROUND_SLACK = 0.02  # m: a link this close to the rig's lowest point may touch the ground
 SUPPORTED_CONSTRAINTS = {"LIMIT_ROTATION"}
 NORMAL = Vector((0.0, 1.0, 0.0))  # the hinge axis in armature space
 
@@ -39,11 +46,13 @@ class POSECONTROL_PG_bone(bpy.types.PropertyGroup):
     radius: FloatProperty(name="Radius", description="Collision capsule radius; 0: a tenth "
                           "of the bone's length", min=0.0, soft_max=1.0, unit="LENGTH")
     ground_contact: EnumProperty(
-        name="Ground Contact",
-        description="Whether this link touching the ground counts as a fall",
-        items=[("AUTO", "Automatic", "Allowed for links that touch the ground at rest"),
-               ("YES", "Allowed", "A foot or base: touching the ground is fine"),
-               ("NO", "Fall", "Touching the ground means the creature fell")],
+        name="May Touch Ground",
+        description="Whether this link may touch the ground; any other link touching it is "
+                    "a fall",
+        items=[("AUTO", "At Rest", "Yes if the link touches the ground at rest (its lowest "
+                f"point within {RESTING_CONTACT * 1000:.0f} mm of the rig's), else no"),
+               ("YES", "Yes", "A foot or base: touching the ground is fine"),
+               ("NO", "No", "Touching the ground means the creature fell")],
         default="AUTO")
     use_gains: BoolProperty(name="Custom Gains", description="Use these PD gains instead "
                             "of defaults scaled by the carried mass and lever")
@@ -54,6 +63,40 @@ class POSECONTROL_PG_bone(bpy.types.PropertyGroup):
     rotor_inertia: FloatProperty(name="Rotor Inertia", description="kg m^2: armature "
                                  "inertia that steadies stiff gains on light links",
                                  min=0.0, default=0.0, precision=4)
+
+
+MIN_FALL_ANGLE = math.radians(1.0)  # rad: a fall rule tighter than this falls standing still
+MIN_FALL_HEIGHT = 1e-3  # m
+
+
+class FallRuleSettings:
+    """When a creature has fallen, on ``ob.posecontrol`` (assembled in ``props``); the links
+    that may touch the ground are per bone (``POSECONTROL_PG_bone.ground_contact``)."""
+
+    use_fall_pitch: BoolProperty(name="Fall Pitch", description="The root tilting further "
+                                 "than this is a fall")
+    fall_pitch: FloatProperty(name="Fall Pitch", default=1.2, min=MIN_FALL_ANGLE,
+                              soft_max=math.pi, unit="ROTATION")
+    use_fall_height: BoolProperty(name="Fall Height", description="The root's head lower "
+                                  "than this is a fall")
+    fall_height: FloatProperty(name="Fall Height", default=0.5, min=MIN_FALL_HEIGHT,
+                               unit="LENGTH")
+    use_fall_turn: BoolProperty(
+        name="Fall Turn", default=True,
+        description="The root turning further than this from its start is a fall (a "
+                    "cartwheel or a flip); an Uprightness objective turns it off")
+    fall_turn: FloatProperty(name="Fall Turn", default=DEFAULT_FALL_TURN, min=MIN_FALL_ANGLE,
+                             soft_max=2 * math.pi, unit="ROTATION")
+
+
+def store_fall_rules(settings, creature: Creature) -> None:
+    """``creature``'s fall rules on the armature's settings (a rule that is off keeps the
+    value shown, for when the user turns it on)."""
+    for rule in ("fall_pitch", "fall_height", "fall_turn"):
+        value = getattr(creature, rule)
+        setattr(settings, f"use_{rule}", value is not None)
+        if value is not None:
+            setattr(settings, rule, value)
 
 
 class RigError(ValueError):
@@ -124,6 +167,34 @@ class Rig:
 def _f(value: float) -> float:
     """A float32 property as the decimal it was typed as (0.95, not 0.949999988)."""
     return float(f"{value:.7g}")
+
+
+def _angle(value: float) -> float:
+    """A float32 angle property as typed: in degrees in the UI (90 deg is pi / 2, not
+    1.57079637), else as a decimal in radians (1.2)."""
+    degrees = math.degrees(value)
+    if abs(degrees - round(degrees, 1)) < 1e-4:
+        return math.radians(round(degrees, 1))
+    return _f(value)
+
+
+FALL_RULES = {"fall_pitch": ("Fall Pitch", _angle), "fall_height": ("Fall Height", _f),
+              "fall_turn": ("Fall Turn", _angle)}
+
+
+def _fall_rules(settings) -> dict[str, float | None]:
+    """The creature's fall rules from the panel; a rule that is on needs a positive value."""
+    rules = {}
+    for rule, (label, value_of) in FALL_RULES.items():
+        value = getattr(settings, rule)
+        if not getattr(settings, f"use_{rule}"):
+            rules[rule] = None
+        elif not (math.isfinite(value) and value > 0):
+            raise RigError(f"{label} must be a positive number, not {value!r}; turn the rule "
+                           "off to allow any value")
+        else:
+            rules[rule] = value_of(value)
+    return rules
 
 
 def link_name(bone_name: str) -> str:
@@ -245,7 +316,6 @@ def read_rig(ob) -> Rig:
         mass[bone.name] = _f(s.mass) if s.mass > 0 else DENSITY * math.pi * r * r * (
             length + 4.0 * r / 3.0)
     total = sum(mass.values())
-    lowest = min(min(b.head_local.z, b.tail_local.z) - radius[b.name] for b in arm.bones)
 
     links, channels = [], []
     for bone in arm.bones:
@@ -253,12 +323,10 @@ def read_rig(ob) -> Rig:
         s = bone.posecontrol
         channel = _channel(pbone, names[bone.name])
         channels.append(channel)
-        low = min(bone.head_local.z, bone.tail_local.z) - radius[bone.name]
-        contact = {"YES": True, "NO": False}.get(s.ground_contact, low - lowest < GROUND_SLACK)
         fields = dict(name=names[bone.name], parent=names[bone.parent.name] if bone.parent
                       else None, head=xz(bone.head_local), tail=xz(bone.tail_local),
                       radius=radius[bone.name], mass=mass[bone.name],
-                      ground_contact_allowed=contact)
+                      ground_contact_allowed=s.ground_contact == "YES")
         if bone.parent is not None:
             limits = _limits(pbone, channel)
             fields["joint_range"] = limits if limits is not None else DEFAULT_RANGE
@@ -274,16 +342,23 @@ def read_rig(ob) -> Rig:
                 fields.update(pd_gains(supported, lever),
                               armature=0.002 * supported * lever * lever)
         links.append(Link(**fields))
+    rules = _fall_rules(settings)
     try:
         creature = Creature(
             settings.creature_name or ob.name,
             tuple(links),
             timestep=_f(settings.timestep),
             friction=_f(settings.friction),
-            fall_pitch=_f(settings.fall_pitch) if settings.use_fall_pitch else None,
-            fall_height=_f(settings.fall_height) if settings.use_fall_height else None,
             description=settings.description,
+            **rules,
         )
+        # "At Rest" is the core's rule, so a rig and its exported creature agree on feet.
+        automatic = {names[b.name] for b in arm.bones if b.posecontrol.ground_contact == "AUTO"}
+        feet = automatic & set(resting_contacts(creature))
+        if feet:
+            creature = replace(creature, links=tuple(
+                replace(link, ground_contact_allowed=True) if link.name in feet else link
+                for link in creature.links))
     except CreatureError as exc:
         bone_of = {v: k for k, v in names.items()}
         message = str(exc)

@@ -11,6 +11,7 @@ the bake on the main thread.
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 
 import bpy
@@ -21,18 +22,33 @@ from bpy.props import (
     FloatProperty,
     IntProperty,
     PointerProperty,
+    StringProperty,
 )
 
+from ..core.creature import build_model
 from ..core.graph import GraphError
 from ..core.objectives import Objective
 from ..core.progress import ProgressPrinter
 from ..core.recipes import Recipe, Start
 from ..core.search import Progress, SearchSettings
-from ..core.synthesis import Controller, Synthesis, run_recipe, simulate_controller
+from ..core.synthesis import (
+    Controller,
+    Synthesis,
+    gait_check_text,
+    run_recipe,
+    simulate_controller,
+)
+from ..core.trials import STABLE_STIFFNESS, diagnose_divergence
 from . import bake, poselib
 from .background import BackgroundOperator, Running, Work, poll_idle
 from .graph import graph_from_settings, store_graph
 from .rig import Rig, RigError, armature_poll, armature_poll_with, checked_rig, read_rig
+
+GAIT_CHECKS = [("NONE", "Not Checked", "The graph does not cycle: a one-off motion"),
+               ("PASSED", "Passed", "Stays up for twice the horizon, and at half the timestep"),
+               ("FAILED", "Failed", "Falls within twice the horizon or at half the timestep, "
+                "or goes another distance at half the timestep"),
+               ("DIVERGED", "Diverged", "The gait check's simulation blew up")]
 
 
 class POSECONTROL_PG_result(bpy.types.PropertyGroup):
@@ -44,6 +60,22 @@ class POSECONTROL_PG_result(bpy.types.PropertyGroup):
     fell: BoolProperty(name="Fell")
     trials: IntProperty(name="Trials")
     seed: IntProperty(name="Seed")
+    # A diverged simulation measured nothing: score and distance are 0 and never shown.
+    diverged: BoolProperty(name="Diverged", description="The simulation blew up")
+    divergence: StringProperty(name="Divergence", description="When the simulation blew "
+                               "up and the likely cause (the bone or actuator)")
+    gait_check: EnumProperty(name="Gait Check", items=GAIT_CHECKS, default="NONE")
+    gait_fell_at: FloatProperty(name="Falls At", unit="TIME_ABSOLUTE", description="When "
+                                "the gait check's run fell (0: it did not)")
+    gait_text: StringProperty(name="Gait Check", description="The gait check's outcome")
+    warnings: StringProperty(name="Warnings", description="What to distrust about this "
+                             "result, one per line")
+
+    @property
+    def trusted(self) -> bool:
+        """Whether nothing warns against this result (it did not diverge, nor fail the
+        gait check)."""
+        return not self.diverged and self.gait_check in ("NONE", "PASSED")
 
 
 OBJECTIVES = [("distance", "Distance", "Travel as far forward as possible"),
@@ -182,20 +214,84 @@ def apply_result(context, ob, rig: Rig, synthesis: Synthesis):
     for state in controller.graph.states:
         poselib.write_pose(ob, rig, poselib.unique_action_name(
             f"{ob.name} {state.name} (synthesized {number})"), state.pose)
-    action = bake.bake(ob, rig, synthesis.trials.times, synthesis.trials.qpos[0],
-                       scene=context.scene, name=f"{ob.name} posecontrol {number}",
-                       horizon=controller.horizon)
+    times, qpos, horizon = bake_span(synthesis.trials, controller.horizon,
+                                     synthesis.summary.get("divergence"))
+    action = bake.bake(ob, rig, times, qpos, scene=context.scene,
+                       name=f"{ob.name} posecontrol {number}", horizon=horizon)
     result = settings.results.add()
     result.name = f"Result {number}"
     result.controller, result.action = text, action
-    summary = synthesis.summary
-    result.score = summary.get("score", 0.0)
-    result.distance = summary.get("distance_m", 0.0)
+    store_outcome(result, synthesis.summary, rig)
+    settings.active_result = len(settings.results) - 1
+    return result
+
+
+def bake_span(trials, horizon: float, divergence: dict | None):
+    """(times, qpos, horizon) to bake: past a blow-up the trajectory is NaN or MuJoCo's
+    reset, so a diverged motion is baked up to the frame before it went wrong."""
+    times, qpos = trials.times, trials.qpos[0]
+    if divergence is None or divergence.get("frame") is None:
+        return times, qpos, horizon
+    end = max(int(divergence["frame"]), 1)
+    return times[:end], qpos[:end], float(times[end - 1])
+
+
+def bone_terms(text: str, rig: Rig) -> str:
+    """Core text in the rig's own bone names ("joint shin.L", not its link "shin_L")."""
+    renamed = {c.link: c.bone for c in rig.channels if c.link != c.bone}
+    if not renamed:
+        return text
+    names = "|".join(re.escape(name) for name in sorted(renamed, key=len, reverse=True))
+    return re.sub(rf"\b(?:{names})\b", lambda m: renamed[m.group(0)], text)
+
+
+def divergence_text(cause: dict) -> str:
+    """When and where it blew up, and the gains that likely did it when they are others:
+    a stiff joint often throws its parent first."""
+    text = f"at {cause['at_s']} s: {cause['what']}"
+    stiff, ratio = cause.get("stiffest_actuator"), cause.get("kp_dt2_over_inertia") or 0.0
+    if stiff and stiff != cause.get("joint") and ratio > STABLE_STIFFNESS:
+        text += (f"; likely cause: {stiff}'s stiffness (kp dt^2 / inertia {ratio:.3g}, "
+                 f"stable below about {STABLE_STIFFNESS:g})")
+    return text
+
+
+def store_outcome(result, summary: dict, rig: Rig) -> None:
+    """The run's measures, gait check and warnings on its result entry (in bone names)."""
+    result.diverged = bool(summary.get("diverged"))
+    cause = summary.get("divergence")
+    result.divergence = bone_terms(divergence_text(cause), rig) if cause else ""
+    result.score = 0.0 if result.diverged else summary["score"]
+    result.distance = 0.0 if result.diverged else summary["distance_m"]
     result.fell = bool(summary.get("fell", False))
     result.trials = int(summary.get("trials", 0))
     result.seed = int(summary.get("seed", 0))
-    settings.active_result = len(settings.results) - 1
-    return result
+    check = summary.get("gait_check")
+    if check is None:
+        result.gait_check, result.gait_fell_at = "NONE", 0.0
+    elif check["passed"]:
+        result.gait_check, result.gait_fell_at = "PASSED", 0.0
+    elif check["diverged"]:
+        result.gait_check = "DIVERGED"
+        result.gait_fell_at = check["divergence"]["at_s"] or 0.0
+    else:
+        result.gait_check = "FAILED"
+        result.gait_fell_at = check["fell_at_s"] or check["fell_half_step_at_s"] or 0.0
+    result.gait_text = bone_terms(gait_check_text(check), rig)
+    result.warnings = "\n".join(bone_terms(w, rig) for w in summary.get("warnings", ()))
+
+
+def outcome_line(result, summary: dict) -> str:
+    """The result in one line for the operator's report and the command line."""
+    if result.diverged:
+        measures = f"diverged {result.divergence}"
+    else:
+        measures = (f"score {result.score:.3f}, {result.distance:.2f} m in "
+                    f"{summary['sim_s']:.1f} s{' (fell)' if result.fell else ''}")
+    gait = f", gait check: {result.gait_text}" if result.gait_check != "NONE" else ""
+    warn = "" if result.trusted else " (do not trust it)"
+    trials = f"{result.trials} trial{'' if result.trials == 1 else 's'}"
+    return f"{result.name}{warn}: {measures}{gait}, {trials}"
 
 
 def stored_controller(result) -> Controller:
@@ -209,8 +305,11 @@ def rebake(context, ob, result):
     controller = stored_controller(result)
     rig = checked_rig(ob, controller)
     trials = simulate_controller(controller)
-    action = bake.bake(ob, rig, trials.times, trials.qpos[0], scene=context.scene,
-                       name=f"{ob.name} {result.name} rebake", horizon=controller.horizon)
+    cause = diagnose_divergence(trials, build_model(controller.creature)) if (
+        trials.diverged[0]) else None
+    times, qpos, horizon = bake_span(trials, controller.horizon, cause)
+    action = bake.bake(ob, rig, times, qpos, scene=context.scene,
+                       name=f"{ob.name} {result.name} rebake", horizon=horizon)
     result.action = action
     return action
 
@@ -220,11 +319,8 @@ def apply_job(context, job: Job) -> tuple[str, str, str]:
     if job.synthesis is None or ob is None:
         return "CANCELLED", "INFO", job.cancelled_message()
     result = apply_result(context, ob, job.request.rig, job.synthesis)
-    s = job.synthesis.summary
-    return "FINISHED", "INFO", (
-        f"{result.name}: score {s['score']:.3f}, {s['distance_m']:.2f} m in "
-        f"{s['sim_s']:.1f} s{' (fell)' if s['fell'] else ''}, {s['trials']} trials, "
-        f"baked to {result.action.name!r}")
+    return "FINISHED", "INFO" if result.trusted else "WARNING", (
+        f"{outcome_line(result, job.synthesis.summary)}, baked to {result.action.name!r}")
 
 
 # -- operators -------------------------------------------------------------------------------
