@@ -6,6 +6,7 @@ from testkit import REPO
 
 from posecontrol.blender import cli as blender_cli
 from posecontrol.blender import render
+from posecontrol.core.synthesis import gait_check_text
 
 
 def test_run_blend_render_then_bake_through_the_cli_callback(blank, tmp_path, capsys):
@@ -29,10 +30,18 @@ def test_run_blend_render_then_bake_through_the_cli_callback(blank, tmp_path, ca
     code = blender_cli.command(["bake", str(blend), "--armature", summary["armature"],
                                 "--trials", "6", "--threads", "1", "--out", str(baked)])
     assert code == 0
+    printed = capsys.readouterr()
+    baked_summary = json.loads(printed.out.strip().splitlines()[-1])
+    # a hop cycles: its gait check is in the summary, said on stderr as on the panel
+    text = baked_summary["gait_check_text"]
+    assert baked_summary["gait_check"] is not None
+    assert text == gait_check_text(baked_summary["gait_check"])
+    assert f"gait check: {text}" in printed.err
     bpy.ops.wm.open_mainfile(filepath=str(baked))
     ob = bpy.data.objects[summary["armature"]]
     assert [r.name for r in ob.posecontrol.results] == ["Result 1", "Result 2"]
     assert ob.animation_data.action is ob.posecontrol.results[1].action
+    assert ob.posecontrol.results[1].gait_text == text
 
 
 def test_bake_names_a_missing_armature(blank, tmp_path, capsys):
