@@ -242,8 +242,11 @@ def test_synthesize_on_the_modal_path_bakes_its_result(blank, clean_registry):
     assert drive(op, context) == {"FINISHED"}
     assert PROGRESS.fullmatch(op._work.text) and op._work.text.startswith("modify trial 6 of 6")
     [(level, message)] = op.reports
-    assert level == {"INFO"} and message.startswith("Result 1: score ")
     results = ob.posecontrol.results
+    trusted = results[0].trusted  # a 6-trial hop may well fail its gait check: it says so
+    assert level == ({"INFO"} if trusted else {"WARNING"})
+    assert message.startswith(f"Result 1{'' if trusted else ' (do not trust it)'}: score ")
+    assert f"gait check: {results[0].gait_text}" in message
     assert len(results) == 1 and results[0].trials == 6
     assert results[0].action is not None and results[0].controller is not None
     assert context.window_manager.removed == context.window_manager.timers

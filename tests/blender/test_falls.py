@@ -37,6 +37,37 @@ def _hopper(poses, duration=0.3, horizon=1.5):
     return ob
 
 
+class Layout:
+    """Stands in for a panel's layout: records its labels as (text, icon) and the settings it
+    shows; rows, columns and boxes record into the same lists."""
+
+    def __init__(self, labels=None, props=None):
+        self.labels = [] if labels is None else labels
+        self.props = [] if props is None else props
+
+    def label(self, text="", icon="NONE"):
+        self.labels.append((text, icon))
+
+    def prop(self, data, name, **_kw):
+        self.props.append((data, name))
+
+    def panel(self, idname, default_closed=False):
+        return self._nested(), self._nested()  # drawn open
+
+    def _nested(self, *_args, **_kw):
+        return Layout(self.labels, self.props)
+
+    def __getattr__(self, name):  # row, column, box, operator, template_list, ...
+        return self._nested
+
+
+def _draw(panel, ob, **context):
+    layout = Layout()
+    panel.draw(type("Panel", (), {"layout": layout})(),
+               type("Context", (), {"active_object": ob, "object": ob, **context})())
+    return layout
+
+
 def _synthesize(ob):
     """Synthesize as the operator does; (result entry, report level, report line)."""
     job = synthesis.Job(synthesis.read_request(ob))
@@ -102,6 +133,26 @@ def test_may_touch_ground_round_trips_between_bones_and_the_creature(blank):
     assert not built.posecontrol.use_fall_turn and read_rig(built).creature.fall_turn is None
 
 
+def test_the_creature_box_and_the_bone_panel_show_and_edit_the_fall_rules(blank):
+    ob = draw_rig(HOPPER)
+    box = _draw(panels.VIEW3D_PT_posecontrol, ob)
+    shown = [name for _, name in box.props]
+    for rule in ("fall_pitch", "fall_height", "fall_turn"):
+        assert f"use_{rule}" in shown and rule in shown
+    assert shown.count("ground_contact") == len(ob.data.bones)  # one switch per bone
+    assert ("May touch ground: shin.L, shin.R", "SNAP_FACE") in box.labels
+
+    bones = ob.data.bones
+    foot = _draw(panels.BONE_PT_posecontrol, ob, bone=bones["shin.L"])
+    assert "At rest it touches the ground: it may" in [text for text, _ in foot.labels]
+    body = _draw(panels.BONE_PT_posecontrol, ob, bone=bones["body"])
+    assert ("At rest it is off the ground: touching it is a fall"
+            in [text for text, _ in body.labels])
+    bones["body"].posecontrol.ground_contact = "YES"
+    box = _draw(panels.VIEW3D_PT_posecontrol, ob)
+    assert ("May touch ground: body, shin.L, shin.R", "SNAP_FACE") in box.labels
+
+
 def test_fall_rules_refuse_values_that_are_no_angle(blank):
     ob = draw_rig(HOPPER)
     s = ob.posecontrol
@@ -124,6 +175,9 @@ def test_result_entry_and_panel_lines_for_a_passing_and_a_failing_gait(blank):
     assert ("Gait check: stays up for 2× horizon ✓", "CHECKMARK") in lines
     assert all(icon != "ERROR" for _, icon in lines)
 
+    assert ("Gait check: stays up for 2× horizon ✓", "CHECKMARK") in _draw(
+        panels.VIEW3D_PT_posecontrol_synthesize, standing).labels
+
     tumbling = _hopper(TUMBLE, duration=TUMBLE_S)
     failed, _, _ = _synthesize(tumbling)
     assert failed.gait_check == "FAILED" and failed.fell
@@ -131,6 +185,11 @@ def test_result_entry_and_panel_lines_for_a_passing_and_a_failing_gait(blank):
     text = f"Gait check: falls at {failed.gait_fell_at:.1f} s"
     assert (text, "ERROR") in panels.result_lines(failed)
     assert len(panels.result_lines(failed)) == 2  # the warning is that line, not said twice
+    # drawn: in the result box, and the list marks the result
+    assert (text, "ERROR") in _draw(panels.VIEW3D_PT_posecontrol_synthesize, tumbling).labels
+    row = Layout()
+    panels.POSECONTROL_UL_results.draw_item(None, bpy.context, row, None, failed, 0, None, "")
+    assert row.labels[0] == (failed.name, "ERROR") and ("", "ERROR") in row.labels
 
     # a one-off motion has no gait to check, and says so
     tumbling.posecontrol.topology = "linear"
@@ -153,6 +212,9 @@ def test_a_diverged_synthesis_names_the_bone_and_shows_no_distance(blank):
     assert lines[1][1] == "ERROR" and lines[1][0].startswith("Gait check: diverges at")
     assert len(lines) == 2  # the core's two warnings are those lines
     assert not any(text.startswith("Score") for text, _ in lines)
+    row = Layout()
+    panels.POSECONTROL_UL_results.draw_item(None, bpy.context, row, None, result, 0, None, "")
+    assert row.labels == [(result.name, "ERROR"), ("diverged", "NONE")]
     # what was baked is the motion before it blew up: no NaN keys
     baked = keys(result.action)
     assert baked and all(np.isfinite(k).all() for k in baked.values())

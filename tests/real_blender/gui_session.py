@@ -38,11 +38,15 @@ def screenshot(name):
         report["errors"].append(f"screenshot {name}: {exc}")
 
 
-def background_module():
-    for name, module in sys.modules.items():
-        if name.endswith(".blender.background") and name.startswith("bl_ext."):
+def extension_module(name="background"):
+    for key, module in sys.modules.items():
+        if key.endswith(f".blender.{name}") and key.startswith("bl_ext."):
             return module
-    raise RuntimeError("the extension's background module is not loaded")
+    raise RuntimeError(f"the extension's {name} module is not loaded")
+
+
+def background_module():
+    return extension_module("background")
 
 
 def view3d():
@@ -115,7 +119,9 @@ def steps():
     note("finished", results=len(settings.results), action=result.action.name,
          animated=ob.animation_data.action.name if ob.animation_data else None,
          distance=result.distance, trials=result.trials,
-         fcurves=sum(1 for _ in iter_fcurves(result.action)))
+         fcurves=sum(1 for _ in iter_fcurves(result.action)),
+         gait_check=result.gait_check, gait_text=result.gait_text,
+         result_box=extension_module("panels").result_lines(result))
     yield 0.5
     screenshot("3-result")
 

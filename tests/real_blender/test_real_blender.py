@@ -79,7 +79,9 @@ def test_command_line_synthesizes_writes_a_scene_and_bakes_it_again(installed):
     bake = blender("-b", "-c", "posecontrol", "bake", str(scene), "--armature",
                    summary["armature"], "--out", str(baked), env=env, cwd=home)
     assert baked.is_file()
-    assert last_json(bake.stdout)["armature"] == summary["armature"]
+    baked_summary = last_json(bake.stdout)
+    assert baked_summary["armature"] == summary["armature"]
+    assert f"gait check: {baked_summary['gait_check_text']}" in bake.stderr
 
 
 def test_gui_shows_progress_cancels_on_esc_and_finishes_a_second_run(installed):
@@ -115,5 +117,9 @@ def test_gui_shows_progress_cancels_on_esc_and_finishes_a_second_run(installed):
     finished = steps["finished"]
     assert finished["results"] == 1 and finished["animated"] == finished["action"]
     assert finished["fcurves"] > 0 and finished["trials"] > 0
+    # the hop cycles: the result box says how its gait check went, marked when it failed
+    assert finished["gait_check"] != "NONE" and finished["gait_text"]
+    icon = "CHECKMARK" if finished["gait_check"] == "PASSED" else "ERROR"
+    assert [f"Gait check: {finished['gait_text']}", icon] in finished["result_box"]
     for shot in report["screenshots"]:
         assert Path(shot).stat().st_size > 10_000  # not an empty or black capture
