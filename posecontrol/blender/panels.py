@@ -19,17 +19,18 @@ class POSECONTROL_UL_states(bpy.types.UIList):
 
 class POSECONTROL_UL_results(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_prop, index=0):
-        row = layout.row()
-        row.label(text=item.name, icon="ACTION" if item.trusted else "ERROR")
+        split = layout.split(factor=0.45)  # room for "Result 12" beside the measures
+        split.label(text=item.name, icon="ACTION" if item.gait_check == "NONE" else
+                    GAIT_ICONS[item.gait_check] if item.trusted else "ERROR")
+        row = split.row()
         if item.diverged:  # a blown-up simulation measured nothing
             row.label(text="diverged")
             return
         row.label(text=f"{item.score:.3f}")
         row.label(text=f"{item.distance:.2f} m" + (" fell" if item.fell else ""))
-        if item.gait_check != "NONE":
-            row.label(text="", icon=GAIT_ICONS[item.gait_check])
 
 
+RESULT_WIDTH = 34  # characters per line of the result box, beside its icons
 GAIT_ICONS = {"NONE": "INFO", "PASSED": "CHECKMARK", "FAILED": "ERROR", "DIVERGED": "ERROR"}
 
 
@@ -104,8 +105,7 @@ def _draw_fall_rules(layout, ob, rig) -> None:
     allowed = {c.bone: rig.creature.link(c.link).ground_contact_allowed for c in rig.channels}
     feet = [bone for bone, yes in allowed.items() if yes]
     header, body = layout.panel("posecontrol_ground_contact", default_closed=True)
-    header.label(text="May touch ground: " + (", ".join(feet) if feet else "none"),
-                 icon="SNAP_FACE")
+    header.label(text="May touch ground: " + (", ".join(feet) if feet else "none"))
     if body is None:
         return
     col = body.column(align=True)
@@ -182,7 +182,7 @@ class VIEW3D_PT_posecontrol_synthesize(_Tab, bpy.types.Panel):
             result = s.results[s.active_result]
             box = layout.box()
             for text, icon in result_lines(result):
-                for i, line in enumerate(_wrap(text)):
+                for i, line in enumerate(_wrap(text, RESULT_WIDTH)):
                     box.label(text=line, icon=icon if i == 0 else "BLANK1")
             col = layout.column()
             col.prop(result, "action")

@@ -61,6 +61,17 @@ class Layout:
         return self._nested
 
 
+def _lines(layout):
+    """The layout's labels with wrapped lines (continued beside a blank icon) joined."""
+    lines = []
+    for text, icon in layout.labels:
+        if icon == "BLANK1" and lines:
+            lines[-1] = (f"{lines[-1][0]} {text}", lines[-1][1])
+        else:
+            lines.append((text, icon))
+    return lines
+
+
 def _draw(panel, ob, **context):
     layout = Layout()
     panel.draw(type("Panel", (), {"layout": layout})(),
@@ -140,7 +151,7 @@ def test_the_creature_box_and_the_bone_panel_show_and_edit_the_fall_rules(blank)
     for rule in ("fall_pitch", "fall_height", "fall_turn"):
         assert f"use_{rule}" in shown and rule in shown
     assert shown.count("ground_contact") == len(ob.data.bones)  # one switch per bone
-    assert ("May touch ground: shin.L, shin.R", "SNAP_FACE") in box.labels
+    assert ("May touch ground: shin.L, shin.R", "NONE") in box.labels
 
     bones = ob.data.bones
     foot = _draw(panels.BONE_PT_posecontrol, ob, bone=bones["shin.L"])
@@ -150,7 +161,7 @@ def test_the_creature_box_and_the_bone_panel_show_and_edit_the_fall_rules(blank)
             in [text for text, _ in body.labels])
     bones["body"].posecontrol.ground_contact = "YES"
     box = _draw(panels.VIEW3D_PT_posecontrol, ob)
-    assert ("May touch ground: body, shin.L, shin.R", "SNAP_FACE") in box.labels
+    assert ("May touch ground: body, shin.L, shin.R", "NONE") in box.labels
 
 
 def test_fall_rules_refuse_values_that_are_no_angle(blank):
@@ -175,8 +186,8 @@ def test_result_entry_and_panel_lines_for_a_passing_and_a_failing_gait(blank):
     assert ("Gait check: stays up for 2× horizon ✓", "CHECKMARK") in lines
     assert all(icon != "ERROR" for _, icon in lines)
 
-    assert ("Gait check: stays up for 2× horizon ✓", "CHECKMARK") in _draw(
-        panels.VIEW3D_PT_posecontrol_synthesize, standing).labels
+    assert ("Gait check: stays up for 2× horizon ✓", "CHECKMARK") in _lines(_draw(
+        panels.VIEW3D_PT_posecontrol_synthesize, standing))
 
     tumbling = _hopper(TUMBLE, duration=TUMBLE_S)
     failed, _, _ = _synthesize(tumbling)
@@ -186,10 +197,12 @@ def test_result_entry_and_panel_lines_for_a_passing_and_a_failing_gait(blank):
     assert (text, "ERROR") in panels.result_lines(failed)
     assert len(panels.result_lines(failed)) == 2  # the warning is that line, not said twice
     # drawn: in the result box, and the list marks the result
-    assert (text, "ERROR") in _draw(panels.VIEW3D_PT_posecontrol_synthesize, tumbling).labels
+    assert (text, "ERROR") in _lines(_draw(panels.VIEW3D_PT_posecontrol_synthesize, tumbling))
     row = Layout()
     panels.POSECONTROL_UL_results.draw_item(None, bpy.context, row, None, failed, 0, None, "")
-    assert row.labels[0] == (failed.name, "ERROR") and ("", "ERROR") in row.labels
+    assert row.labels[0] == (failed.name, "ERROR")
+    panels.POSECONTROL_UL_results.draw_item(None, bpy.context, row, None, passed, 0, None, "")
+    assert row.labels[3] == (passed.name, "CHECKMARK")
 
     # a one-off motion has no gait to check, and says so
     tumbling.posecontrol.topology = "linear"

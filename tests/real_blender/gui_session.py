@@ -124,6 +124,27 @@ def steps():
          result_box=extension_module("panels").result_lines(result))
     yield 0.5
     screenshot("3-result")
+    # the result box sits below the fold of a 1000-pixel screen: scroll the sidebar to it
+    ui = next(r for r in area.regions if r.type == "UI")
+    with bpy.context.temp_override(window=window, area=area, region=ui, screen=window.screen):
+        for _ in range(4):
+            bpy.ops.view2d.scroll_down(page=True)
+    yield 0.5
+    screenshot("4-result-box")
+
+    # the graph as drawn (every state the rest pose, no trials): it stands, and passes
+    settings.random_trials, settings.local_trials = 0, 0
+    note("invoke 3", status=start_synthesis())
+    deadline = time.monotonic() + 60
+    while running() or len(settings.results) < 2:
+        if time.monotonic() > deadline:
+            raise RuntimeError("the third synthesis did not finish in 60 s")
+        yield 0.25
+    result = settings.results[1]
+    note("standing", gait_check=result.gait_check, gait_text=result.gait_text,
+         result_box=extension_module("panels").result_lines(result))
+    yield 0.5
+    screenshot("5-standing")
 
 
 def iter_fcurves(action):

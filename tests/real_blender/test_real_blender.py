@@ -121,5 +121,8 @@ def test_gui_shows_progress_cancels_on_esc_and_finishes_a_second_run(installed):
     assert finished["gait_check"] != "NONE" and finished["gait_text"]
     icon = "CHECKMARK" if finished["gait_check"] == "PASSED" else "ERROR"
     assert [f"Gait check: {finished['gait_text']}", icon] in finished["result_box"]
+    standing = steps["standing"]
+    assert standing["gait_check"] == "PASSED"
+    assert ["Gait check: stays up for 2× horizon ✓", "CHECKMARK"] in standing["result_box"]
     for shot in report["screenshots"]:
         assert Path(shot).stat().st_size > 10_000  # not an empty or black capture
