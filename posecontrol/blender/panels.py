@@ -20,8 +20,8 @@ class POSECONTROL_UL_states(bpy.types.UIList):
 class POSECONTROL_UL_results(bpy.types.UIList):
     def draw_item(self, context, layout, data, item, icon, active_data, active_prop, index=0):
         split = layout.split(factor=0.45)  # room for "Result 12" beside the measures
-        split.label(text=item.name, icon="ACTION" if item.gait_check == "NONE" else
-                    GAIT_ICONS[item.gait_check] if item.trusted else "ERROR")
+        split.label(text=item.name, icon="ACTION" if item.gait_outcome == "NONE" else
+                    GAIT_ICONS[item.gait_outcome] if item.trusted else "ERROR")
         row = split.row()
         if item.diverged:  # a blown-up simulation measured nothing
             row.label(text="diverged")
@@ -42,10 +42,10 @@ def result_lines(result) -> list[tuple[str, str]]:
     else:
         lines = [(f"Score {result.score:.3f}, {result.distance:.2f} m"
                   + (", fell" if result.fell else ""), "ACTION")]
-    if result.gait_check == "NONE":
+    if result.gait_outcome == "NONE":
         lines.append(("No gait check: a one-off motion", "INFO"))
     else:
-        lines.append((f"Gait check: {result.gait_text}", GAIT_ICONS[result.gait_check]))
+        lines.append((f"Gait check: {result.gait_text}", GAIT_ICONS[result.gait_outcome]))
     # The core's warnings say the divergence and the failed check again: show the others.
     said = [result.gait_text] + ([result.divergence.split("; likely cause")[0]]
                                  if result.diverged else [])

@@ -64,7 +64,7 @@ class POSECONTROL_PG_result(bpy.types.PropertyGroup):
     diverged: BoolProperty(name="Diverged", description="The simulation blew up")
     divergence: StringProperty(name="Divergence", description="When the simulation blew "
                                "up and the likely cause (the bone or actuator)")
-    gait_check: EnumProperty(name="Gait Check", items=GAIT_CHECKS, default="NONE")
+    gait_outcome: EnumProperty(name="Gait Check", items=GAIT_CHECKS, default="NONE")
     gait_fell_at: FloatProperty(name="Falls At", unit="TIME_ABSOLUTE", description="When "
                                 "the gait check's run fell (0: it did not)")
     gait_text: StringProperty(name="Gait Check", description="The gait check's outcome")
@@ -75,7 +75,7 @@ class POSECONTROL_PG_result(bpy.types.PropertyGroup):
     def trusted(self) -> bool:
         """Whether nothing warns against this result (it did not diverge, nor fail the
         gait check)."""
-        return not self.diverged and self.gait_check in ("NONE", "PASSED")
+        return not self.diverged and self.gait_outcome in ("NONE", "PASSED")
 
 
 OBJECTIVES = [("distance", "Distance", "Travel as far forward as possible"),
@@ -268,14 +268,14 @@ def store_outcome(result, summary: dict, rig: Rig) -> None:
     result.seed = int(summary.get("seed", 0))
     check = summary.get("gait_check")
     if check is None:
-        result.gait_check, result.gait_fell_at = "NONE", 0.0
+        result.gait_outcome, result.gait_fell_at = "NONE", 0.0
     elif check["passed"]:
-        result.gait_check, result.gait_fell_at = "PASSED", 0.0
+        result.gait_outcome, result.gait_fell_at = "PASSED", 0.0
     elif check["diverged"]:
-        result.gait_check = "DIVERGED"
+        result.gait_outcome = "DIVERGED"
         result.gait_fell_at = check["divergence"]["at_s"] or 0.0
     else:
-        result.gait_check = "FAILED"
+        result.gait_outcome = "FAILED"
         result.gait_fell_at = check["fell_at_s"] or check["fell_half_step_at_s"] or 0.0
     result.gait_text = bone_terms(gait_check_text(check), rig)
     result.warnings = "\n".join(bone_terms(w, rig) for w in summary.get("warnings", ()))
@@ -288,7 +288,7 @@ def outcome_line(result, summary: dict) -> str:
     else:
         measures = (f"score {result.score:.3f}, {result.distance:.2f} m in "
                     f"{summary['sim_s']:.1f} s{' (fell)' if result.fell else ''}")
-    gait = f", gait check: {result.gait_text}" if result.gait_check != "NONE" else ""
+    gait = f", gait check: {result.gait_text}" if result.gait_outcome != "NONE" else ""
     warn = "" if result.trusted else " (do not trust it)"
     trials = f"{result.trials} trial{'' if result.trials == 1 else 's'}"
     return f"{result.name}{warn}: {measures}{gait}, {trials}"

@@ -103,7 +103,7 @@ def test_a_hand_drawn_rig_that_cartwheels_has_fallen_by_default(blank):
 
     tumbled, level, message = _synthesize(ob)
     assert _turn(tumbled) > 2 * math.pi  # it really goes head over heels
-    assert tumbled.fell and tumbled.gait_check == "FAILED" and not tumbled.trusted
+    assert tumbled.fell and tumbled.gait_outcome == "FAILED" and not tumbled.trusted
     assert 0 < tumbled.gait_fell_at < 1.0 and tumbled.gait_text.startswith("falls at")
     assert level == "WARNING" and "do not trust" in message and "falls at" in message
 
@@ -179,7 +179,7 @@ def test_fall_rules_refuse_values_that_are_no_angle(blank):
 def test_result_entry_and_panel_lines_for_a_passing_and_a_failing_gait(blank):
     standing = _hopper([(0.0, 0.0, 0.0, 0.0)] * 2)
     passed, level, message = _synthesize(standing)
-    assert passed.gait_check == "PASSED" and passed.trusted and not passed.warnings
+    assert passed.gait_outcome == "PASSED" and passed.trusted and not passed.warnings
     assert level == "INFO" and "gait check: stays up for 2× horizon ✓" in message
     lines = panels.result_lines(passed)
     assert lines[0][0].startswith("Score ") and lines[0][0].endswith(" m")
@@ -191,7 +191,7 @@ def test_result_entry_and_panel_lines_for_a_passing_and_a_failing_gait(blank):
 
     tumbling = _hopper(TUMBLE, duration=TUMBLE_S)
     failed, _, _ = _synthesize(tumbling)
-    assert failed.gait_check == "FAILED" and failed.fell
+    assert failed.gait_outcome == "FAILED" and failed.fell
     assert "fails the gait check" in failed.warnings
     text = f"Gait check: falls at {failed.gait_fell_at:.1f} s"
     assert (text, "ERROR") in panels.result_lines(failed)
@@ -207,7 +207,7 @@ def test_result_entry_and_panel_lines_for_a_passing_and_a_failing_gait(blank):
     # a one-off motion has no gait to check, and says so
     tumbling.posecontrol.topology = "linear"
     once, _, message = _synthesize(tumbling)
-    assert once.gait_check == "NONE" and "gait check" not in message
+    assert once.gait_outcome == "NONE" and "gait check" not in message
     assert ("No gait check: a one-off motion", "INFO") in panels.result_lines(once)
 
 
@@ -216,7 +216,7 @@ def test_a_diverged_synthesis_names_the_bone_and_shows_no_distance(blank):
     absurd = ob.data.bones["shin.L"].posecontrol
     absurd.use_gains, absurd.kp, absurd.kd, absurd.torque_limit = True, 1e9, 0.0, 1e9
     result, level, message = _synthesize(ob)
-    assert result.diverged and not result.trusted and result.gait_check == "DIVERGED"
+    assert result.diverged and not result.trusted and result.gait_outcome == "DIVERGED"
     assert "shin.L" in result.divergence  # the bone as the user named it, not link shin_L
     assert level == "WARNING" and "diverged at" in message and "shin.L" in message
     assert " m in " not in message  # never a distance

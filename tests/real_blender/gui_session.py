@@ -120,7 +120,7 @@ def steps():
          animated=ob.animation_data.action.name if ob.animation_data else None,
          distance=result.distance, trials=result.trials,
          fcurves=sum(1 for _ in iter_fcurves(result.action)),
-         gait_check=result.gait_check, gait_text=result.gait_text,
+         gait_check=result.gait_outcome, gait_text=result.gait_text,
          result_box=extension_module("panels").result_lines(result))
     yield 0.5
     screenshot("3-result")
@@ -141,7 +141,7 @@ def steps():
             raise RuntimeError("the third synthesis did not finish in 60 s")
         yield 0.25
     result = settings.results[1]
-    note("standing", gait_check=result.gait_check, gait_text=result.gait_text,
+    note("standing", gait_check=result.gait_outcome, gait_text=result.gait_text,
          result_box=extension_module("panels").result_lines(result))
     yield 0.5
     screenshot("5-standing")
