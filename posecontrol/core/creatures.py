@@ -95,17 +95,26 @@ def cheetah() -> Creature:
                  **gains[2]),
         ]
 
-    strong = {"kp": 400.0, "kd": 12.0, "torque_limit": 240.0}
-    medium = {"kp": 300.0, "kd": 9.0, "torque_limit": 180.0}
-    weak = {"kp": 150.0, "kd": 5.0, "torque_limit": 90.0}
+    # A bound of two body lengths at 1.4 Hz is about 3.5 m/s: each leg pair must swing through
+    # a radian within a tenth of a second and push the 40 kg body off at twice its weight.
+    # With a quarter of these gains (kp 400 N m / rad at the hip) the best gait found was a
+    # 1.4 m/s shuffle whose slowest bound was 0.2 torso lengths. kd rose fourfold with kp,
+    # which doubles each joint's damping ratio (about 0.65 at the hip): with half this kd the
+    # stiff legs rang after each landing, the slowest bound was half as long and the feet
+    # slipped 29 % of the distance against 17 % (measured on the earlier, softer ground).
+    strong = {"kp": 1600.0, "kd": 48.0, "torque_limit": 480.0}
+    medium = {"kp": 1200.0, "kd": 36.0, "torque_limit": 360.0}
+    weak = {"kp": 600.0, "kd": 20.0, "torque_limit": 180.0}
+    # The hips reach 63 degrees forward as well as back (the back hip reached 30 before), room
+    # for a reaching front leg and a back leg drawn under the body; not measured on its own.
     return Creature(
         "cheetah",
         (
             Link("torso", None, (-0.5, 0.70), (0.6, 0.70), 0.06, 24.0),
             *limb("b", (-0.5, 0.70), (-0.62, 0.45), (-0.45, 0.22), (-0.50, 0.03),
-                  ((-0.52, 1.05), (-0.785, 0.785), (-0.4, 0.785)), (strong, medium, weak)),
+                  ((-1.1, 1.05), (-0.785, 0.785), (-0.4, 0.785)), (strong, medium, weak)),
             *limb("f", (0.5, 0.70), (0.40, 0.47), (0.48, 0.24), (0.52, 0.03),
-                  ((-1.0, 0.7), (-1.2, 0.87), (-0.5, 0.5)), (strong, medium, weak)),
+                  ((-1.1, 0.9), (-1.2, 0.87), (-0.5, 0.5)), (strong, medium, weak)),
         ),
         fall_pitch=1.0,  # the torso pitched past 57 degrees is flipping over
         description="Planar quadruped in side view: 7 links, 6 actuators.",

@@ -72,8 +72,8 @@ class Recipe:
 _RECIPE_KEYS = {"name", "creature", "horizon", "base", "description", "validate_gait",
                 "fall_turn"}
 _GRAPH_KEYS = {  # per topology: a key that does not apply is an error, not ignored
-    "cyclic": {"topology", "states", "period", "durations", "poses"},
-    "linear": {"topology", "states", "durations", "poses", "fixed"},
+    "cyclic": {"topology", "states", "period", "durations", "poses", "fixed_timing"},
+    "linear": {"topology", "states", "durations", "poses", "fixed", "fixed_timing"},
     "unwound": {"topology", "cycles", "modifiable", "then"},
 }
 
@@ -168,6 +168,8 @@ def _build(data: dict, path: Path, chain: tuple) -> Recipe:
 
     obj_table = _section(data, "objective", {f.name for f in fields(Objective)})
     inherited = base.objective.to_dict() if base else {}
+    if obj_table.get("kind") == "cycle_speed":
+        obj_table = {**obj_table, "cycle_s": fixed_period(g)}
     objective = Objective(**{**inherited, **obj_table})
 
     search_table = _section(data, "search", {f.name for f in fields(SearchSettings)})
@@ -231,8 +233,28 @@ def _durations(table: dict, states: list, creature: Creature, horizon: float, cy
     return durations
 
 
+def fixed_period(g: graphs.PoseGraph) -> float:
+    """The period (s) of a cycle whose timing search leaves alone: what cycle_speed judges."""
+    if g.topology != "cyclic":
+        raise FieldError("objective.kind", "cycle_speed needs a cyclic graph")
+    if any(arc.modifiable for arc in g.arcs):
+        raise FieldError("objective.kind",
+                         "cycle_speed judges whole cycles of the graph's period, so the period "
+                         "must not change: set [graph] fixed_timing = true")
+    return sum(arc.duration for arc in g.arcs)
+
+
 def _graph(table: dict, creature: Creature, base: Recipe | None,
            horizon: float) -> graphs.PoseGraph:
+    g = _graph_of_topology(table, creature, base, horizon)
+    if v.boolean(table.get("fixed_timing", False), "graph.fixed_timing"):
+        # The timing is a priori information (the paper's section 3): search only the poses.
+        g = replace(g, arcs=tuple(replace(arc, modifiable=False) for arc in g.arcs))
+    return g
+
+
+def _graph_of_topology(table: dict, creature: Creature, base: Recipe | None,
+                       horizon: float) -> graphs.PoseGraph:
     topology = v.string(table.get("topology"), "graph.topology", choices=TOPOLOGIES)
     if topology == "unwound" and base is None:
         raise FieldError("graph.topology",
