@@ -17,6 +17,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+SIDES = (("_l", "_r"), ("_L", "_R"), (".l", ".r"), (".L", ".R"))  # Blender's and ours
 POSE_STEP = 0.05  # of the joint range: the paper's modify-and-test delta for angles
 DURATION_STEP = 0.05  # of the original duration: the paper's delta for transition times
 DURATION_BOUNDS = (0.25, 2.5)  # of the original duration, for search and blends
@@ -31,6 +32,10 @@ class State:
     name: str
     pose: tuple[float, ...]  # rad, one per actuated joint, in the graph's joint order
     modifiable: bool = True
+    # The state whose pose this one takes with left and right swapped, and whose time it
+    # takes too (the arc out of it lasts as long as the arc out of that state): a
+    # symmetric gait searches half the poses and timings. Not searched itself.
+    mirror_of: str | None = None
 
 
 @dataclass(frozen=True)
@@ -63,6 +68,8 @@ class PoseGraph:
         )
         object.__setattr__(self, "arcs", tuple(self.arcs))
         self._validate()
+        if any(s.mirror_of for s in self.states):
+            self._derive_mirrors()
 
     def _validate(self) -> None:
         names = [s.name for s in self.states]
@@ -97,6 +104,40 @@ class PoseGraph:
                     f"arc {arc.source}->{arc.target}: duration must be positive, "
                     f"got {arc.duration}"
                 )
+
+        for state in self.states:
+            if state.mirror_of is None:
+                continue
+            if state.mirror_of not in names:
+                raise GraphError(f"state {state.name!r} mirrors {state.mirror_of!r}, "
+                                 "which is not a state of the graph")
+            if self.state(state.mirror_of).mirror_of is not None:
+                raise GraphError(f"state {state.name!r} mirrors {state.mirror_of!r}, which "
+                                 "is itself a mirror; mirror an original state")
+            if (self.arc_from(state.name) is None) != (self.arc_from(state.mirror_of) is None):
+                raise GraphError(f"state {state.name!r} mirrors {state.mirror_of!r}, but only "
+                                 "one of them has a timed arc out")
+        if any(s.mirror_of for s in self.states):
+            mirror_permutation(self.joints)  # raises when no joint has a left/right partner
+
+    def _derive_mirrors(self) -> None:
+        swap = mirror_permutation(self.joints)
+        by_name = {s.name: s for s in self.states}
+        states = tuple(
+            replace(s, pose=tuple(float(v) for v in np.asarray(by_name[s.mirror_of].pose)[swap]),
+                    modifiable=False)
+            if s.mirror_of else s
+            for s in self.states
+        )
+        arcs = []
+        for arc in self.arcs:
+            source = by_name[arc.source]
+            if source.mirror_of:
+                twin = self.arc_from(source.mirror_of)
+                arc = replace(arc, duration=twin.duration, modifiable=False, nominal=twin.nominal)
+            arcs.append(arc)
+        object.__setattr__(self, "states", states)
+        object.__setattr__(self, "arcs", tuple(arcs))
 
     # -- lookups ---------------------------------------------------------------------------
     def state(self, name: str) -> State:
@@ -193,7 +234,8 @@ class PoseGraph:
             "joints": list(self.joints),
             "start": self.start,
             "states": [
-                {"name": s.name, "pose": list(s.pose), "modifiable": s.modifiable}
+                {"name": s.name, "pose": list(s.pose), "modifiable": s.modifiable,
+                 **({"mirror_of": s.mirror_of} if s.mirror_of else {})}
                 for s in self.states
             ],
             "arcs": [
@@ -213,7 +255,8 @@ class PoseGraph:
         return cls(
             joints=tuple(data["joints"]),
             states=tuple(
-                State(s["name"], tuple(s["pose"]), bool(s.get("modifiable", True)))
+                State(s["name"], tuple(s["pose"]), bool(s.get("modifiable", True)),
+                      s.get("mirror_of"))
                 for s in data["states"]
             ),
             arcs=tuple(
@@ -262,6 +305,35 @@ class ParameterSpace:
 
 # -- topologies ---------------------------------------------------------------------------
 
+def mirror_permutation(joints: Sequence[str]) -> np.ndarray:
+    """Index of each joint's left/right partner (``thigh_l`` <-> ``thigh_r``, ``Shin.L`` <->
+    ``Shin.R``); a joint without a side is its own partner."""
+    index = {name: i for i, name in enumerate(joints)}
+    swap = np.arange(len(joints))
+    for i, name in enumerate(joints):
+        for left, right in SIDES:
+            for a, b in ((left, right), (right, left)):
+                if name.endswith(a) and name[: -len(a)] + b in index:
+                    swap[i] = index[name[: -len(a)] + b]
+    if np.array_equal(swap, np.arange(len(joints))):
+        raise GraphError(
+            f"a mirrored state needs left/right joints (names ending in _l/_r or .L/.R); "
+            f"the graph has {list(joints)}")
+    return swap
+
+
+def _mirrors(states: Sequence[str], mirror: Mapping[str, str] | None,
+             poses: Mapping | None) -> dict:
+    mirror = dict(mirror or {})
+    for name in mirror:
+        if name not in states:
+            raise GraphError(f"mirror: {name!r} is not a state of the graph {list(states)}")
+        if poses is not None and name in poses:
+            raise GraphError(f"state {name!r} mirrors {mirror[name]!r}: give it no pose "
+                             "of its own")
+    return mirror
+
+
 def _pose_of(name: str, poses: Mapping[str, Sequence[float]] | None, joints) -> tuple:
     if poses is not None and name in poses:
         return tuple(poses[name])
@@ -269,16 +341,22 @@ def _pose_of(name: str, poses: Mapping[str, Sequence[float]] | None, joints) -> 
 
 
 def cyclic(joints: Sequence[str], states: Sequence[str], durations: Sequence[float] | float,
-           poses: Mapping[str, Sequence[float]] | None = None) -> PoseGraph:
-    """A cycle s0 -> s1 -> ... -> s0; ``durations`` per arc, or a period split evenly."""
+           poses: Mapping[str, Sequence[float]] | None = None,
+           mirror: Mapping[str, str] | None = None) -> PoseGraph:
+    """A cycle s0 -> s1 -> ... -> s0; ``durations`` per arc, or a period split evenly.
+
+    ``mirror`` maps a state to the one it mirrors ({"C": "A", "D": "B"}: C and D are A and
+    B with the legs swapped, held as long as A and B); those states are not searched."""
     states = list(states)
+    mirror = _mirrors(states, mirror, poses)
     if isinstance(durations, (int, float)):
         durations = [float(durations) / len(states)] * len(states)
     if len(durations) != len(states):
         raise GraphError(f"a cycle of {len(states)} states needs {len(states)} durations")
     return PoseGraph(
         joints=tuple(joints),
-        states=tuple(State(n, _pose_of(n, poses, joints)) for n in states),
+        states=tuple(State(n, _pose_of(n, poses, joints), mirror_of=mirror.get(n))
+                     for n in states),
         arcs=tuple(
             Arc(states[i], states[(i + 1) % len(states)], float(d))
             for i, d in enumerate(durations)

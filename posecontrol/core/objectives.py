@@ -68,6 +68,16 @@ def foot_slide(trials: Trials, allowed: np.ndarray, until: np.ndarray | None = N
     return travel.sum(axis=(1, 2))
 
 
+def flight_time(trials: Trials, allowed: np.ndarray, until: np.ndarray | None = None):
+    """Time (s) with none of the links allowed on the ground touching it: zero for a walk,
+    which always has a foot down; a run or a hop spends part of each stride in the air."""
+    airborne = ~trials.touching[:, :, allowed].any(axis=-1)  # (nbatch, nframe)
+    if until is not None:
+        frames = np.arange(airborne.shape[1])
+        airborne &= frames[None, :] <= until[:, None]
+    return airborne.sum(axis=1) * float(trials.times[1] - trials.times[0])
+
+
 def base_centre(trials: Trials, allowed: np.ndarray) -> np.ndarray:
     """(nbatch, nframe, 3): mean of the end points of the links allowed on the ground."""
     return trials.endpoints[:, :, allowed].mean(axis=(2, 3))
@@ -86,6 +96,7 @@ class Objective:
     kind: str = "distance"
     energy_weight: float = 0.0  # score units per kJ of actuator work
     slide_weight: float = 0.0  # score units per m of feet sliding on the ground
+    flight_weight: float = 0.0  # score units per s with no foot on the ground (a walk: none)
     falls: str = "penalize"  # penalize | reject (local search never accepts a fall) | ignore
     fall_penalty: float = 1.0  # score units for falling at once; less the longer it stood
 
@@ -94,9 +105,10 @@ class Objective:
             raise ValueError(f"objective kind must be one of {KINDS}, got {self.kind!r}")
         if self.falls not in FALL_RULES:
             raise ValueError(f"objective falls must be one of {FALL_RULES}, got {self.falls!r}")
-        if self.fall_penalty < 0 or self.energy_weight < 0 or self.slide_weight < 0:
-            raise ValueError(
-                "objective fall_penalty, energy_weight and slide_weight must not be negative")
+        if min(self.fall_penalty, self.energy_weight, self.slide_weight,
+               self.flight_weight) < 0:
+            raise ValueError("objective fall_penalty, energy_weight, slide_weight and "
+                             "flight_weight must not be negative")
 
     @property
     def counts_falls(self) -> bool:
@@ -132,9 +144,12 @@ class Objective:
         value = value - self.energy_weight * trials.energy / 1000.0
         if self.slide_weight:
             value = value - self.slide_weight * foot_slide(trials, allowed, until)
+        if self.flight_weight:
+            value = value - self.flight_weight * flight_time(trials, allowed, until)
         value = np.where(trials.diverged | ~np.isfinite(value), DIVERGED_SCORE, value)
         return value
 
     def to_dict(self) -> dict:
         return {"kind": self.kind, "energy_weight": self.energy_weight, "falls": self.falls,
-                "fall_penalty": self.fall_penalty, "slide_weight": self.slide_weight}
+                "fall_penalty": self.fall_penalty, "slide_weight": self.slide_weight,
+                **({"flight_weight": self.flight_weight} if self.flight_weight else {})}

@@ -9,7 +9,7 @@ unwinds it, and searches only the parameters it marks modifiable.
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +37,25 @@ class Start:
 
     pitch: float = 0.0  # rad, root pitch
     joints: dict = field(default_factory=dict)  # rad per actuated joint; others at 0
+    # Search scores each controller from ``samples`` starts spread evenly over pitch
+    # +- ``pitch_jitter`` (rad), by the worst of them, so that what it finds is no knife-edge
+    # that works from one exact start only. 1: the exact start only.
+    samples: int = 1
+    pitch_jitter: float = 0.0
+
+    def __post_init__(self):
+        if not isinstance(self.samples, int) or self.samples < 1:
+            raise ValueError(f"start samples must be a positive integer, got {self.samples!r}")
+        if self.pitch_jitter < 0:
+            raise ValueError(f"start pitch_jitter must not be negative, got {self.pitch_jitter}")
+        if self.samples > 1 and self.pitch_jitter == 0:
+            raise ValueError("start samples > 1 needs a pitch_jitter to spread them over")
+
+    def pitches(self) -> np.ndarray:
+        """The start pitches search scores from (rad)."""
+        if self.samples == 1:
+            return np.array([self.pitch])
+        return self.pitch + np.linspace(-self.pitch_jitter, self.pitch_jitter, self.samples)
 
     def joint_vector(self, creature: Creature) -> np.ndarray:
         return np.array([float(self.joints.get(n, 0.0)) for n in creature.joint_names])
@@ -58,7 +77,8 @@ class Recipe:
 
 
 _GRAPH_KEYS = {"topology", "states", "period", "durations", "poses", "fixed", "cycles",
-               "modifiable", "then"}
+               "modifiable", "then", "mirror", "timing"}
+TIMINGS = ("searched", "fixed")  # whether search varies the transition times too
 
 
 def _table(data: dict, key: str, path) -> dict:
@@ -173,10 +193,16 @@ def load(path: str | Path, *, _chain: tuple = ()) -> Recipe:
         raise RecipeError(path, "search", str(exc)) from None
 
     start_table = _table(data, "start", path)
-    _check_keys(start_table, {"pitch", "joints"}, "start", path)
+    _check_keys(start_table, {"pitch", "joints", "samples", "pitch_jitter"}, "start", path)
     start_joints = _poses({"start": start_table.get("joints", {})}, creature, "start", path)
-    start = Start(float(start_table.get("pitch", 0.0)),
-                  dict(zip(creature.joint_names, start_joints["start"])))
+    _check_type(start_table.get("samples", 1), 1, "start.samples", path)
+    _check_type(start_table.get("pitch_jitter", 0.0), 0.0, "start.pitch_jitter", path)
+    try:
+        start = Start(float(start_table.get("pitch", 0.0)),
+                      dict(zip(creature.joint_names, start_joints["start"])),
+                      start_table.get("samples", 1), float(start_table.get("pitch_jitter", 0.0)))
+    except ValueError as exc:
+        raise RecipeError(path, "start", str(exc)) from None
     if base is not None and not start_table:
         start = base.start
 
@@ -197,6 +223,17 @@ def load(path: str | Path, *, _chain: tuple = ()) -> Recipe:
 
 def _graph(table: dict, creature: Creature, base: Recipe | None, path) -> graphs.PoseGraph:
     _check_keys(table, _GRAPH_KEYS, "graph", path)
+    timing = table.get("timing", "searched")
+    if timing not in TIMINGS:
+        raise RecipeError(path, "graph.timing", f"must be one of {TIMINGS}, got {timing!r}")
+    g = _graph_of_topology(table, creature, base, path)
+    if timing == "fixed":
+        g = replace(g, arcs=tuple(replace(a, modifiable=False) for a in g.arcs))
+    return g
+
+
+def _graph_of_topology(table: dict, creature: Creature, base: Recipe | None,
+                       path) -> graphs.PoseGraph:
     topology = table.get("topology")
     if topology not in TOPOLOGIES:
         raise RecipeError(path, "graph.topology", f"must be one of {TOPOLOGIES}, got {topology!r}")
@@ -220,12 +257,18 @@ def _graph(table: dict, creature: Creature, base: Recipe | None, path) -> graphs
         unknown = sorted(set(poses) - set(states))
         if unknown:
             raise RecipeError(path, "graph.poses", f"poses for states not in the graph: {unknown}")
+        mirror = table.get("mirror", {})
+        if not isinstance(mirror, dict) or not all(isinstance(v, str) for v in mirror.values()):
+            raise RecipeError(path, "graph.mirror",
+                              'must be a table of state = "state it mirrors", e.g. { C = "A" }')
+        if mirror and topology != "cyclic":
+            raise RecipeError(path, "graph.mirror", "mirrored states are for cyclic graphs")
         if topology == "cyclic":
             if "durations" in table:
                 durations = [_positive(d, "graph.durations", path) for d in table["durations"]]
             else:
                 durations = _positive(table.get("period"), "graph.period", path)
-            return graphs.cyclic(joints, states, durations, poses)
+            return graphs.cyclic(joints, states, durations, poses, mirror)
         durations = [_positive(d, "graph.durations", path) for d in table.get("durations", [])]
         fixed = table.get("fixed", [])
         missing = sorted(set(fixed) - set(poses))

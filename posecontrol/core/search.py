@@ -33,6 +33,8 @@ class SearchSettings:
     cooling: float = 1.0e-3  # final temperature as a fraction of the initial one
     seed: int = 0
     random_spread: float = 1.0  # random poses span this fraction of each joint range about rest
+    popsize: int = 0  # CMA-ES population; 0: twice the batch (at least 4)
+    sigma: float = 0.1  # CMA-ES initial step, as a fraction of each parameter's range
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -44,6 +46,8 @@ class SearchSettings:
             raise ValueError("search random_spread must be in (0, 1]")
         if self.keep < 1 or self.batch < 1:
             raise ValueError("search keep and batch must be at least 1")
+        if self.popsize < 0 or not 0.0 < self.sigma <= 1.0:
+            raise ValueError("search popsize must not be negative and sigma must be in (0, 1]")
 
     @property
     def proposals_per_step(self) -> int:
@@ -257,9 +261,9 @@ def _cma(space, evaluate, settings, rng, origin, kept, book, reject_falls, check
     span = np.where(space.span > 0, space.span, 1.0)
     to_unit = lambda x: (x - space.lower) / span  # noqa: E731
     from_unit = lambda u: space.clip(space.lower + u * span)  # noqa: E731
-    popsize = max(4, settings.proposals_per_step * 2)
+    popsize = settings.popsize or max(4, settings.proposals_per_step * 2)
     es = cma.CMAEvolutionStrategy(
-        to_unit(origin.vector), 0.1,
+        to_unit(origin.vector), settings.sigma,
         {"bounds": [0.0, 1.0], "popsize": popsize, "seed": int(settings.seed) + 1,
          "verbose": -9, "maxfevals": settings.local_trials},
     )

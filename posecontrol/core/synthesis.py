@@ -88,6 +88,10 @@ class Problem:
         self.space: ParameterSpace = graph.parameter_space(creature.joint_ranges)
         init = self.cm.initial_state(start.joint_vector(creature), start.pitch)
         self.simulator = Simulator(self.cm, threads=threads, initial_state=init)
+        # (samples, nstate): the starts each controller is scored from (the first: the exact
+        # start only, unless the recipe spreads them to score robustly).
+        self._starts = np.array([self.cm.initial_state(start.joint_vector(creature), p)
+                                 for p in start.pitches()]) if start.samples > 1 else None
         self._fine = None
         self._checked: dict[bytes, dict] = {}  # the search's checks, reused for the summary
         self.checks_run = 0
@@ -107,9 +111,20 @@ class Problem:
 
     def evaluate(self, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ctrl = self.simulator.controls(self.graphs(vectors), self.horizon)
+        if self._starts is not None:
+            return self._evaluate_from_starts(ctrl)
         trials = self.simulator.run(ctrl, scratch=True)
         fell = trials.fell if self.objective.counts_falls else trials.diverged
         return self.scores(trials), fell
+
+    def _evaluate_from_starts(self, ctrl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each controller from every start: its worst score; it fell if it fell from any."""
+        samples, count = len(self._starts), len(ctrl)
+        trials = self.simulator.run(np.repeat(ctrl, samples, axis=0),
+                                    np.tile(self._starts, (count, 1)), scratch=True)
+        fell = trials.fell if self.objective.counts_falls else trials.diverged
+        scores = self.scores(trials).reshape(count, samples).min(axis=1)
+        return scores, fell.reshape(count, samples).any(axis=1)
 
     def robustness(self, vector: np.ndarray) -> dict:
         """Gait checks in one rollout call: upright for twice the horizon, and at half the

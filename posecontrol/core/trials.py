@@ -123,7 +123,7 @@ class Simulator:
 
     def run(self, ctrl: np.ndarray, initial_state: np.ndarray | None = None, *,
             scratch: bool = False) -> Trials:
-        """Simulate each row of ``ctrl`` from the initial state.
+        """Simulate each row of ``ctrl`` from the initial state (one for all, or one per row).
 
         With ``scratch=True`` the outputs live in buffers this simulator reuses for the next
         scratch run of the same shape (fresh pages cost as much as the trial analysis):
@@ -136,7 +136,7 @@ class Simulator:
         init = self.initial_state if initial_state is None else np.asarray(initial_state)
         buffers = self._scratch(nbatch, nstep) if scratch else {}
         state, sensordata = self._pool.rollout(
-            [self.model], self._datas, init[None, :], ctrl,
+            [self.model], self._datas, init if init.ndim == 2 else init[None, :], ctrl,
             state=buffers.get("state"), sensordata=buffers.get("sensordata"),
         )
         self.trials_run += nbatch
