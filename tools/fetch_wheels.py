@@ -4,7 +4,7 @@ MuJoCo module per platform and Python, and pure-Python cma.
 MuJoCo 4.x ships its compiled module, and ``mujoco/__init__.py`` itself, in ``mujoco_core``;
 the ``mujoco`` wheel is pure Python and not needed inside Blender.
 
-    python tools/fetch_wheels.py [--dest wheels] [--only-current]
+    python tools/fetch_wheels.py [--dest wheels] [--only-current [--python X.Y]]
 """
 
 from __future__ import annotations
@@ -17,7 +17,9 @@ from pathlib import Path
 
 MUJOCO_VERSION = "4.0.1"  # keep in step with requirements.txt
 CMA_VERSION = "4.5.0"  # pure Python; the CMA-ES local search (numpy comes with Blender)
-PYTHONS = ("3.11", "3.13")  # Blender 4.5-5.0, Blender 5.1+
+PYTHONS = ("3.11", "3.12", "3.13", "3.14")
+# Blender 4.5-5.0 embed 3.11, 5.1+ embed 3.13; distribution builds (Debian's 5.2 runs on the
+# system Python 3.14) may run on any CPython that MuJoCo ships a wheel for.
 PLATFORMS = ("manylinux_2_28_x86_64", "macosx_11_0_arm64", "win_amd64")
 
 
@@ -55,10 +57,12 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dest", default="wheels")
     parser.add_argument("--only-current", action="store_true",
-                        help="just this interpreter's Python on linux x86_64 (for tests)")
+                        help="just one Python (this interpreter's unless --python) on linux "
+                             "x86_64 (for tests)")
+    parser.add_argument("--python", metavar="X.Y", help="with --only-current: that Python")
     args = parser.parse_args(argv)
     if args.only_current:
-        pythons = (f"{sys.version_info.major}.{sys.version_info.minor}",)
+        pythons = (args.python or f"{sys.version_info.major}.{sys.version_info.minor}",)
         platforms = (current_platform(),)
     else:
         pythons, platforms = PYTHONS, PLATFORMS
