@@ -97,6 +97,9 @@ class Objective:
     energy_weight: float = 0.0  # score units per kJ of actuator work
     slide_weight: float = 0.0  # score units per m of feet sliding on the ground
     flight_weight: float = 0.0  # score units per s with no foot on the ground (a walk: none)
+    # A value to reach instead of a maximum (a walk at 0.7 m/s): the score is then minus the
+    # measure's distance from it, in the measure's units.
+    target: float | None = None
     falls: str = "penalize"  # penalize | reject (local search never accepts a fall) | ignore
     fall_penalty: float = 1.0  # score units for falling at once; less the longer it stood
 
@@ -105,6 +108,8 @@ class Objective:
             raise ValueError(f"objective kind must be one of {KINDS}, got {self.kind!r}")
         if self.falls not in FALL_RULES:
             raise ValueError(f"objective falls must be one of {FALL_RULES}, got {self.falls!r}")
+        if self.target is not None and not np.isfinite(self.target):
+            raise ValueError(f"objective target must be a finite number, got {self.target}")
         if min(self.fall_penalty, self.energy_weight, self.slide_weight,
                self.flight_weight) < 0:
             raise ValueError("objective fall_penalty, energy_weight, slide_weight and "
@@ -115,7 +120,12 @@ class Objective:
         return self.falls != "ignore"
 
     def measure(self, trials: Trials, allowed: np.ndarray, until: np.ndarray | None = None):
-        """The raw measure per trial: m, m/s, -m (stop) or rad (uprightness)."""
+        """The raw measure per trial: m, m/s, -m (stop) or rad (uprightness); with a
+        ``target``, minus its distance from the target."""
+        value = self._raw(trials, allowed, until)
+        return value if self.target is None else -np.abs(value - self.target)
+
+    def _raw(self, trials: Trials, allowed: np.ndarray, until: np.ndarray | None = None):
         if self.kind == "distance":
             return distance(trials, until)
         if self.kind == "speed":
@@ -152,4 +162,5 @@ class Objective:
     def to_dict(self) -> dict:
         return {"kind": self.kind, "energy_weight": self.energy_weight, "falls": self.falls,
                 "fall_penalty": self.fall_penalty, "slide_weight": self.slide_weight,
-                **({"flight_weight": self.flight_weight} if self.flight_weight else {})}
+                **({"flight_weight": self.flight_weight} if self.flight_weight else {}),
+                **({"target": self.target} if self.target is not None else {})}

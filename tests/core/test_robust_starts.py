@@ -70,3 +70,19 @@ def test_flight_time_counts_frames_with_no_foot_down(small_creature):
     plain = Objective("distance").score(trials, allowed)
     walk = Objective("distance", flight_weight=2.0).score(trials, allowed)
     assert walk[0] == pytest.approx(plain[0] - 2.0 * 50 * dt)
+
+
+def test_a_target_speed_scores_the_miss(small_creature):
+    creature = small_creature()
+    problem = _problem(creature, Start())
+    trials = problem.simulate(np.zeros(len(problem.space)))
+    problem.close()
+    allowed = np.array([link.ground_contact_allowed for link in creature.links])
+    moved = trials.com[0, -1, 0] - trials.com[0, 0, 0]
+    speed = moved / trials.times[-1]
+    aim = Objective("speed", target=0.7)
+    assert aim.score(trials, allowed)[0] == pytest.approx(-abs(speed - 0.7))
+    assert aim.to_dict()["target"] == 0.7
+    assert Objective(**aim.to_dict()) == aim
+    with pytest.raises(ValueError, match="target must be a finite number"):
+        Objective("speed", target=float("nan"))
