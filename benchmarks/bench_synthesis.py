@@ -126,7 +126,10 @@ def main() -> int:
     print(f"throughput: engine {tp['engine_s']} s vs raw rollout {tp['raw_rollout_s']} s for "
           f"{tp['trials']} x 5 s walker trials: ratio {tp['engine_vs_raw']} (target >= 0.9), "
           f"{tp['sim_s_per_wall_s']} simulated s per wall s")
-    for name, target in (("walker_walk", 5.0), ("cheetah_bound", 5.0), ("luxo_leap", 2.0)):
+    # walker_walk_from_timing searches from the timing alone with ten times the paper's
+    # budget (5,000 trials), so ten times the paper-scale target.
+    for name, target in (("walker_walk", 5.0), ("walker_walk_from_timing", 50.0),
+                         ("cheetah_bound", 5.0), ("luxo_leap", 2.0)):
         report[name] = r = synthesis_wall(name, threads)
         own = r.get("own_wall_s", r["wall_s"])
         print(f"{name}: {own} s for its own {r['trials']} trials (target <= {target} s), of "

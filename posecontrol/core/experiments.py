@@ -94,7 +94,9 @@ def load_recipe(path: str | Path) -> recipes.Recipe:
 
 
 def _objective(table: dict) -> Objective:
-    return Objective(kind=table.get("objective", "speed"), falls=table.get("falls", "reject"))
+    # ``target``: an end that reaches a value (a slow walk) rather than the most of it.
+    return Objective(kind=table.get("objective", "speed"), falls=table.get("falls", "reject"),
+                     target=table.get("target"))
 
 
 # -- families ------------------------------------------------------------------------------
