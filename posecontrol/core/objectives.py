@@ -69,7 +69,7 @@ def foot_slide(trials: Trials, allowed: np.ndarray, until: np.ndarray | None = N
     return travel.sum(axis=(1, 2))
 
 
-def flight_time(trials: Trials, allowed: np.ndarray, until: np.ndarray | None = None):
+def airborne_time(trials: Trials, allowed: np.ndarray, until: np.ndarray | None = None):
     """Time (s) with none of the links allowed on the ground touching it: zero for a walk,
     which always has a foot down; a run or a hop spends part of each stride in the air."""
     airborne = ~trials.touching[:, :, allowed].any(axis=-1)  # (nbatch, nframe)
@@ -97,7 +97,7 @@ class Objective:
     kind: str = "distance"
     energy_weight: float = 0.0  # score units per kJ of actuator work
     slide_weight: float = 0.0  # score units per m of feet sliding on the ground
-    flight_weight: float = 0.0  # score units per s with no foot on the ground (a walk: none)
+    airborne_weight: float = 0.0  # score units per s with no foot on the ground (a walk: none)
     # A value to reach instead of a maximum (a walk at 0.7 m/s): the score is then minus the
     # measure's distance from it, in the measure's units.
     target: float | None = None
@@ -112,9 +112,9 @@ class Objective:
         if self.target is not None and not np.isfinite(self.target):
             raise ValueError(f"objective target must be a finite number, got {self.target}")
         if min(self.fall_penalty, self.energy_weight, self.slide_weight,
-               self.flight_weight) < 0:
+               self.airborne_weight) < 0:
             raise ValueError("objective fall_penalty, energy_weight, slide_weight and "
-                             "flight_weight must not be negative")
+                             "airborne_weight must not be negative")
 
     @property
     def counts_falls(self) -> bool:
@@ -155,15 +155,15 @@ class Objective:
         value = value - self.energy_weight * trials.energy / 1000.0
         if self.slide_weight:
             value = value - self.slide_weight * foot_slide(trials, allowed, until)
-        if self.flight_weight:
-            value = value - self.flight_weight * flight_time(trials, allowed, until)
+        if self.airborne_weight:
+            value = value - self.airborne_weight * airborne_time(trials, allowed, until)
         value = np.where(trials.diverged | ~np.isfinite(value), DIVERGED_SCORE, value)
         return value
 
     def to_dict(self) -> dict:
         return {"kind": self.kind, "energy_weight": self.energy_weight, "falls": self.falls,
                 "fall_penalty": self.fall_penalty, "slide_weight": self.slide_weight,
-                **({"flight_weight": self.flight_weight} if self.flight_weight else {}),
+                **({"airborne_weight": self.airborne_weight} if self.airborne_weight else {}),
                 **({"target": self.target} if self.target is not None else {})}
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from posecontrol.core import graph as g
 from posecontrol.core import recipes
-from posecontrol.core.objectives import Objective, flight_time
+from posecontrol.core.objectives import Objective, airborne_time
 from posecontrol.core.recipes import Start
 from posecontrol.core.synthesis import Problem
 
@@ -56,19 +56,19 @@ def test_bad_start_spread_is_refused(tmp_path, table, message):
         recipes.load(path)
 
 
-def test_flight_time_counts_frames_with_no_foot_down(small_creature):
+def test_airborne_time_counts_frames_with_no_foot_down(small_creature):
     creature = small_creature()
     problem = _problem(creature, Start())
     trials = problem.simulate(np.zeros(len(problem.space)))  # stands still on its base
     problem.close()
     allowed = np.array([link.ground_contact_allowed for link in creature.links])
-    assert flight_time(trials, allowed)[0] == 0.0  # the base stays on the ground
+    assert airborne_time(trials, allowed)[0] == 0.0  # the base stays on the ground
     trials.touching[0, 10:60] = False  # 50 frames in the air
     dt = trials.times[1]
-    assert flight_time(trials, allowed)[0] == pytest.approx(50 * dt)
-    assert flight_time(trials, allowed, until=np.array([29]))[0] == pytest.approx(20 * dt)
+    assert airborne_time(trials, allowed)[0] == pytest.approx(50 * dt)
+    assert airborne_time(trials, allowed, until=np.array([29]))[0] == pytest.approx(20 * dt)
     plain = Objective("distance").score(trials, allowed)
-    walk = Objective("distance", flight_weight=2.0).score(trials, allowed)
+    walk = Objective("distance", airborne_weight=2.0).score(trials, allowed)
     assert walk[0] == pytest.approx(plain[0] - 2.0 * 50 * dt)
 
 
