@@ -262,6 +262,12 @@ def _cma(space, evaluate, settings, rng, origin, kept, book, reject_falls, check
     to_unit = lambda x: (x - space.lower) / span  # noqa: E731
     from_unit = lambda u: space.clip(space.lower + u * span)  # noqa: E731
     popsize = settings.popsize or max(4, settings.proposals_per_step * 2)
+    if check is not None and not origin.fell and (book.best_valid is None
+                                                  or better(origin, book.best_valid)):
+        # The start is checked too, as annealing does: otherwise the first generation best
+        # that passes (even one that walks backwards) outranks a start that stands and passes.
+        if check(origin.vector):
+            book.validated(origin)
     es = cma.CMAEvolutionStrategy(
         to_unit(origin.vector), settings.sigma,
         {"bounds": [0.0, 1.0], "popsize": popsize, "seed": int(settings.seed) + 1,
