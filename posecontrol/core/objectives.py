@@ -92,6 +92,16 @@ def foot_slide(trials: Trials, allowed: np.ndarray, until: np.ndarray | None = N
     return travel.sum(axis=(1, 2))
 
 
+def airborne_time(trials: Trials, allowed: np.ndarray, until: np.ndarray | None = None):
+    """Time (s) with none of the links allowed on the ground touching it: zero for a walk,
+    which always has a foot down; a run or a hop spends part of each stride in the air."""
+    airborne = ~trials.touching[:, :, allowed].any(axis=-1)  # (nbatch, nframe)
+    if until is not None:
+        frames = np.arange(airborne.shape[1])
+        airborne &= frames[None, :] <= until[:, None]
+    return airborne.sum(axis=1) * float(trials.times[1] - trials.times[0])
+
+
 def base_centre(trials: Trials, allowed: np.ndarray) -> np.ndarray:
     """(nbatch, nframe, 3): mean of the end points of the links allowed on the ground."""
     return trials.endpoints[:, :, allowed].mean(axis=(2, 3))
@@ -110,6 +120,10 @@ class Objective:
     kind: str = "distance"
     energy_weight: float = 0.0  # score units per kJ of actuator work
     slide_weight: float = 0.0  # score units per m of feet sliding on the ground
+    airborne_weight: float = 0.0  # score units per s with no foot on the ground (a walk: none)
+    # A value to reach instead of a maximum (a walk at 0.7 m/s): the score is then minus the
+    # measure's distance from it, in the measure's units.
+    target: float | None = None
     falls: str = "penalize"  # penalize | reject (local search never accepts a fall) | ignore
     fall_penalty: float = 1.0  # score units for falling at once; less the longer it stood
     cycle_s: float = 0.0  # s, the gait's period: the cycle that cycle_speed judges
@@ -117,7 +131,7 @@ class Objective:
     def __post_init__(self):
         v.string(self.kind, "objective.kind", choices=KINDS)
         v.string(self.falls, "objective.falls", choices=FALL_RULES)
-        for name in ("energy_weight", "slide_weight", "fall_penalty"):
+        for name in ("energy_weight", "slide_weight", "fall_penalty", "airborne_weight"):
             # A weight of inf or nan makes every score non-finite: every trial would tie at
             # DIVERGED_SCORE and the search would learn nothing.
             value = v.number(getattr(self, name), f"objective.{name}", low=0.0,
@@ -127,6 +141,8 @@ class Objective:
             # The slowest cycle needs its length; a recipe takes it from the fixed period.
             value = v.positive(self.cycle_s, "objective.cycle_s", high=v.MAX_HORIZON, unit="s")
             object.__setattr__(self, "cycle_s", value)
+        if self.target is not None:
+            object.__setattr__(self, "target", v.number(self.target, "objective.target"))
 
     @property
     def counts_falls(self) -> bool:
@@ -134,7 +150,11 @@ class Objective:
 
     def measure(self, trials: Trials, allowed: np.ndarray, until: np.ndarray | None = None):
         """The raw measure per trial: m, m/s (speed, cycle_speed), -m (stop) or rad
-        (uprightness)."""
+        (uprightness); with a ``target``, minus its distance from the target."""
+        value = self._raw(trials, allowed, until)
+        return value if self.target is None else -np.abs(value - self.target)
+
+    def _raw(self, trials: Trials, allowed: np.ndarray, until: np.ndarray | None = None):
         if self.kind == "distance":
             return distance(trials, until)
         if self.kind == "speed":
@@ -165,13 +185,17 @@ class Objective:
         value = value - self.energy_weight * trials.energy / 1000.0
         if self.slide_weight:
             value = value - self.slide_weight * foot_slide(trials, allowed, until)
+        if self.airborne_weight:
+            value = value - self.airborne_weight * airborne_time(trials, allowed, until)
         value = np.where(trials.diverged | ~np.isfinite(value), DIVERGED_SCORE, value)
         return value
 
     def to_dict(self) -> dict:
         return {"kind": self.kind, "energy_weight": self.energy_weight, "falls": self.falls,
                 "fall_penalty": self.fall_penalty, "slide_weight": self.slide_weight,
-                **({"cycle_s": self.cycle_s} if self.cycle_s else {})}
+                **({"cycle_s": self.cycle_s} if self.cycle_s else {}),
+                **({"airborne_weight": self.airborne_weight} if self.airborne_weight else {}),
+                **({"target": self.target} if self.target is not None else {})}
 
 
 # -- measures: what families are solved for and variations compared by ----------------------

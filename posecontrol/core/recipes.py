@@ -37,6 +37,17 @@ class Start:
 
     pitch: float = 0.0  # rad, root pitch
     joints: dict = field(default_factory=dict)  # rad per actuated joint; others at 0
+    # Search scores each controller from ``samples`` starts spread evenly over pitch
+    # +- ``pitch_jitter`` (rad), by the worst of them, so that what it finds is no knife-edge
+    # that works from one exact start only. 1: the exact start only.
+    samples: int = 1
+    pitch_jitter: float = 0.0
+
+    def pitches(self) -> np.ndarray:
+        """The start pitches search scores from (rad)."""
+        if self.samples == 1:
+            return np.array([self.pitch])
+        return self.pitch + np.linspace(-self.pitch_jitter, self.pitch_jitter, self.samples)
 
     def __post_init__(self):
         object.__setattr__(self, "pitch", v.number(self.pitch, "start.pitch", low=-v.MAX_PITCH,
@@ -45,6 +56,13 @@ class Start:
         object.__setattr__(self, "joints", {
             name: v.number(angle, f"start.joints.{name}", unit="rad")
             for name, angle in joints.items()})
+        object.__setattr__(self, "samples", v.integer(self.samples, "start.samples", low=1,
+                                                      high=v.MAX_KEEP))
+        object.__setattr__(self, "pitch_jitter", v.number(
+            self.pitch_jitter, "start.pitch_jitter", low=0.0, high=v.MAX_PITCH, unit="rad"))
+        if self.samples > 1 and self.pitch_jitter == 0:
+            raise FieldError("start.pitch_jitter", "start samples > 1 needs a pitch_jitter to "
+                                                   "spread them over")
 
     def joint_vector(self, creature: Creature) -> np.ndarray:
         return np.array([float(self.joints.get(n, 0.0)) for n in creature.joint_names])
@@ -72,7 +90,7 @@ class Recipe:
 _RECIPE_KEYS = {"name", "creature", "horizon", "base", "description", "validate_gait",
                 "fall_turn"}
 _GRAPH_KEYS = {  # per topology: a key that does not apply is an error, not ignored
-    "cyclic": {"topology", "states", "period", "durations", "poses", "fixed_timing"},
+    "cyclic": {"topology", "states", "period", "durations", "poses", "fixed_timing", "mirror"},
     "linear": {"topology", "states", "durations", "poses", "fixed", "fixed_timing"},
     "unwound": {"topology", "cycles", "modifiable", "then"},
 }
@@ -175,12 +193,13 @@ def _build(data: dict, path: Path, chain: tuple) -> Recipe:
     search_table = _section(data, "search", {f.name for f in fields(SearchSettings)})
     search = SearchSettings(**search_table)
 
-    start_table = _section(data, "start", {"pitch", "joints"})
+    start_table = _section(data, "start", {"pitch", "joints", "samples", "pitch_jitter"})
     if base is not None and not start_table:
         start = base.start
     else:
-        start = Start(start_table.get("pitch", 0.0), v.table(start_table.get("joints", {}),
-                                                              "start.joints"))
+        start = Start(start_table.get("pitch", 0.0),
+                      v.table(start_table.get("joints", {}), "start.joints"),
+                      start_table.get("samples", 1), start_table.get("pitch_jitter", 0.0))
         start.check(creature)
 
     validate_gait = head.get("validate_gait", g.topology == "cyclic")
@@ -273,9 +292,12 @@ def _graph_of_topology(table: dict, creature: Creature, base: Recipe | None,
     unknown = sorted(set(poses) - set(states))
     if unknown:
         raise FieldError("graph.poses", f"poses for states not in the graph: {unknown}")
+    mirror = v.table(table.get("mirror", {}), "graph.mirror")
+    for name, of in mirror.items():
+        v.string(of, f"graph.mirror.{name}")
     durations = _durations(table, states, creature, horizon, topology == "cyclic")
     if topology == "cyclic":
-        return graphs.cyclic(joints, states, durations, poses)
+        return graphs.cyclic(joints, states, durations, poses, mirror)
     fixed = v.string_list(table.get("fixed", []), "graph.fixed")
     missing = sorted(set(fixed) - set(poses))
     if missing:

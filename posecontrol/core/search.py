@@ -36,6 +36,7 @@ class SearchSettings:
     seed: int = 0
     random_spread: float = 1.0  # random poses span this fraction of each joint range about rest
     cma_sigma: float = 0.1  # CMA-ES initial step, as a fraction of each parameter's range
+    popsize: int = 0  # CMA-ES population; 0: twice the batch (at least 4)
 
     def __post_init__(self):
         # Keys as a recipe spells them, so the recipe reader can name the file and the key.
@@ -57,6 +58,7 @@ class SearchSettings:
             "seed": v.integer(self.seed, "search.seed", high=v.MAX_SEED),
             "random_spread": v.number(self.random_spread, "search.random_spread", low=0.0,
                                       low_open=True, high=1.0),
+            "popsize": v.integer(self.popsize, "search.popsize", high=v.MAX_BATCH),
             "cma_sigma": v.number(self.cma_sigma, "search.cma_sigma", low=0.0, low_open=True,
                                   high=1.0),
         }
@@ -277,7 +279,7 @@ def _cma(space, evaluate, settings, rng, origin, kept, book, reject_falls, check
     span = np.where(space.span > 0, space.span, 1.0)
     to_unit = lambda x: (x - space.lower) / span  # noqa: E731
     from_unit = lambda u: space.clip(space.lower + u * span)  # noqa: E731
-    popsize = max(4, settings.proposals_per_step * 2)
+    popsize = settings.popsize or max(4, settings.proposals_per_step * 2)
     es = cma.CMAEvolutionStrategy(
         to_unit(origin.vector), settings.cma_sigma,
         {"bounds": [0.0, 1.0], "popsize": popsize, "seed": int(settings.seed) + 1,
@@ -285,7 +287,8 @@ def _cma(space, evaluate, settings, rng, origin, kept, book, reject_falls, check
     )
     if check is not None and not origin.fell and check(origin.vector):
         # As in annealing: a start that passes is kept, so the search never returns a
-        # passing controller worse than the one it started from.
+        # passing controller worse than the one it started from (the first generation's best
+        # that passes, even one that walks backwards, would otherwise outrank it).
         book.validated(origin)
     done = 0
     while done < settings.local_trials and not book.cancelled():
