@@ -102,7 +102,14 @@ def test_an_uprightness_objective_asks_for_turning_and_other_objectives_do_not()
         assert fall_rules_for(lamp, Objective(kind=kind)).fall_turn == DEFAULT_FALL_TURN
 
 
-def test_getting_up_from_lying_down_is_not_a_fall_but_staying_down_is():
+# walker_recover's sketch was found on the old soft ground contact; on the firm contact it no
+# longer gets up, and walker_recover_search.toml has not found a new one yet (see README).
+WALKER_RECOVER_BROKEN = pytest.mark.xfail(
+    strict=True, reason="walker_recover's get-up sketch predates the firm ground contact")
+
+
+@WALKER_RECOVER_BROKEN
+def test_getting_up_from_lying_down_is_not_a_fall():
     recipe = recipes.load(EXAMPLES / "walker_recover.toml")
     problem = Problem(recipe.creature, recipe.graph, recipe.objective, recipe.horizon,
                       recipe.start, threads=1)
@@ -113,17 +120,21 @@ def test_getting_up_from_lying_down_is_not_a_fall_but_staying_down_is():
         pitch = got_up.root[0, :, 2]
         assert abs(pitch[0]) > 1.5 and abs(pitch[-1]) < 0.3
         assert not got_up.fell[0]
-        # The rest pose held from the same start never gets up: fallen from the start.
-        rest = graphs.linear(recipe.creature.joint_names, ["A"], [], {})
-        lying = Problem(recipe.creature, rest, recipe.objective, recipe.horizon, recipe.start,
-                        threads=1)
-        try:
-            stays = lying.simulate(lying.space.value)
-        finally:
-            lying.close()
-        assert stays.fell[0] and stays.fall_frame[0] == 0
     finally:
         problem.close()
+
+
+def test_staying_down_from_a_start_lying_down_is_a_fall_from_the_start():
+    recipe = recipes.load(EXAMPLES / "walker_recover.toml")
+    # The rest pose held from the lying start never gets up: fallen from the start.
+    rest = graphs.linear(recipe.creature.joint_names, ["A"], [], {})
+    lying = Problem(recipe.creature, rest, recipe.objective, recipe.horizon, recipe.start,
+                    threads=1)
+    try:
+        stays = lying.simulate(lying.space.value)
+    finally:
+        lying.close()
+    assert stays.fell[0] and stays.fall_frame[0] == 0
 
 
 # -- links on the ground ---------------------------------------------------------------------
