@@ -1,5 +1,8 @@
-"""Bake a simulated motion to keyframes: joint angles and root motion, at the scene's frame
-rate, into a new action (the user's own action is kept, with a fake user).
+"""Bake a simulated motion to keyframes, the way Blender's own action tools do: joint angles
+and root motion at the scene's frame rate into a new action, keyed in each bone's own
+rotation mode; the action it replaces is stashed on a muted NLA track (as the Action
+Editor's Stash does). Options: a start frame, the scene's frame range set to the bake, and a
+gait baked as a cycle (its last whole period, repeated by Cycles F-modifiers).
 
 The simulation runs at its own timestep (4 ms); frame i of the bake is the trajectory at
 t = i / fps, linearly interpolated between the two simulation frames around it (exact when
@@ -10,13 +13,69 @@ the frame time lands on a simulation frame, e.g. 25 fps at 4 ms). Keys are writt
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import bpy
 import numpy as np
+from bpy.props import BoolProperty, IntProperty
 from bpy_extras import anim_utils
+from mathutils import Euler
 
+from ..core.graph import GraphError, cycle_order
 from .poselib import channelbag, new_channelbag, new_fcurve, unique_action_name
 from .rig import Rig
+
+STASH_TRACK = "[Action Stash]"  # Blender's name for the tracks its Stash makes
+
+
+class BakeSettings:
+    """How results are baked (assembled into ``ob.posecontrol`` in ``props``)."""
+
+    use_start_frame: BoolProperty(name="Start Frame", description="Bake from this frame "
+                                  "instead of the scene's start frame")
+    start_frame: IntProperty(name="Start Frame", default=1,
+                             description="The frame the baked motion starts on")
+    use_cycle: BoolProperty(name="Bake as Cycle", description="Bake one period of a cyclic "
+                            "gait (its last whole one, after the start-up) and repeat it with "
+                            "Cycles F-modifiers; the root keeps walking (Repeat with Offset)")
+    set_frame_range: BoolProperty(name="Set Frame Range", description="Set the scene's frame "
+                                  "range to the bake (else the end is only extended)")
+
+
+def draw_settings(layout, settings) -> None:
+    """The bake options, for the panel that holds the Synthesize button."""
+    col = layout.column(heading="Bake")
+    row = col.row(align=True)
+    row.prop(settings, "use_start_frame", text="")
+    sub = row.row(align=True)
+    sub.active = settings.use_start_frame
+    sub.prop(settings, "start_frame")
+    col.prop(settings, "use_cycle")
+    col.prop(settings, "set_frame_range")
+
+
+def cycle_period(graph) -> float | None:
+    """The period (s) of a graph that is one cycle through its start, else None."""
+    try:
+        order = cycle_order(graph)
+    except GraphError:
+        return None
+    return sum(graph.arc_from(name).duration for name in order)
+
+
+@dataclass(frozen=True)
+class BakeOptions:
+    start: float | None = None  # first frame; None: the scene's start frame
+    period: float | None = None  # s: bake one period as a cycle; None: the whole motion
+    set_frame_range: bool = False
+
+    @classmethod
+    def read(cls, settings, graph) -> BakeOptions:
+        """The options of ``ob.posecontrol``; a cycle only for a cyclic ``graph``."""
+        return cls(start=float(settings.start_frame) if settings.use_start_frame else None,
+                   period=cycle_period(graph) if settings.use_cycle else None,
+                   set_frame_range=settings.set_frame_range)
 
 
 def scene_fps(scene) -> float:
@@ -29,6 +88,16 @@ def frame_times(horizon: float, fps: float) -> np.ndarray:
     return np.arange(count) / fps
 
 
+def cycle_window(horizon: float, period: float) -> tuple[float, float] | None:
+    """The last whole period (start, end) (s) within ``horizon``, or None if none fits."""
+    if period <= 0.0:
+        return None
+    turns = math.floor(horizon / period + 1e-9)
+    if turns < 1:
+        return None
+    return ((turns - 1) * period, turns * period)
+
+
 def sample(times: np.ndarray, qpos: np.ndarray, at: np.ndarray) -> np.ndarray:
     """qpos (nframe, nq) at times ``at`` (s), linear between simulation frames."""
     at = np.clip(at, times[0], times[-1])
@@ -36,59 +105,109 @@ def sample(times: np.ndarray, qpos: np.ndarray, at: np.ndarray) -> np.ndarray:
 
 
 def channel_curves(rig: Rig, qpos: np.ndarray) -> dict[tuple[str, int], np.ndarray]:
-    """{(data path, index): values per frame} for sampled qpos (root x, z, pitch, joints)."""
+    """{(data path, index): values per frame} for sampled qpos (root x, z, pitch, joints),
+    in each bone's rotation mode."""
     curves: dict[tuple[str, int], list] = {}
     root = rig.root
-    root_xz = qpos[:, :2]
-    for dx, dz in root_xz:
-        for index, value in enumerate(root.location_values(float(dx), float(dz))):
+    for dx, dz in qpos[:, :2]:
+        for index, value in enumerate(rig.root_location(float(dx), float(dz))):
             curves.setdefault((root.location_path, index), []).append(value)
     angles = [(root, qpos[:, 2])] + [
         (channel, qpos[:, 3 + j]) for j, channel in enumerate(rig.joint_channels)
     ]
     for channel, series in angles:
+        previous = None  # an Euler decomposition follows the last one (no 2 pi jumps)
         for angle in series:
-            for index, value in channel.rotation_values(float(angle)):
+            values = channel.rotation_values(float(angle), previous)
+            if len(values) == 3:
+                previous = Euler([v for _, v in values], channel.rotation_mode)
+            for index, value in values:
                 curves.setdefault((channel.rotation_path, index), []).append(value)
     return {key: np.asarray(values) for key, values in curves.items()}
 
 
-def bake(ob, rig: Rig, times: np.ndarray, qpos: np.ndarray, *, scene, name: str,
-         horizon: float | None = None):
-    """A new action on ``ob`` holding the trajectory (times (nframe,), qpos (nframe, nq))
-    at the scene's frame rate from ``scene.frame_start``; returns it, already assigned."""
-    fps = scene_fps(scene)
-    at = frame_times(float(times[-1]) if horizon is None else horizon, fps)
-    sampled = sample(times, qpos, at)
-    frames = scene.frame_start + np.arange(len(at), dtype=float)
-
-    action = bpy_actions_new(unique_action_name(name))
-    slot, bag = new_channelbag(action, ob)
-    for (path, index), values in channel_curves(rig, sampled).items():
-        bone = path.split('"')[1]
-        fc = new_fcurve(bag, path, index, bone)
-        points = fc.keyframe_points
+def _write_keys(fc, frames: np.ndarray, values: np.ndarray) -> None:
+    points = fc.keyframe_points
+    if len(points) != len(frames):
+        points.clear()
         points.add(len(frames))
-        co = np.empty(2 * len(frames))
-        co[0::2], co[1::2] = frames, values
-        points.foreach_set("co", co)
-        # Keys sit on every frame; linear keeps sub-frames between them honest too.
-        points.foreach_set("interpolation", [1] * len(frames))  # 1: LINEAR
-        fc.update()
+    co = np.empty(2 * len(frames))
+    co[0::2], co[1::2] = frames, values
+    points.foreach_set("co", co)
+    # Keys sit on every frame; linear keeps sub-frames between them honest too.
+    points.foreach_set("interpolation", [1] * len(frames))  # 1: LINEAR
+    fc.update()
 
-    for channel in rig.channels:
-        pbone = ob.pose.bones[channel.bone]
-        if channel.mode == "EULER" and pbone.rotation_mode in ("QUATERNION", "AXIS_ANGLE"):
-            pbone.rotation_mode = "XYZ"
-        elif channel.mode == "QUATERNION":
-            pbone.rotation_mode = "QUATERNION"
+
+def _cycle(fc, offset: bool) -> None:
+    mod = next((m for m in fc.modifiers if m.type == "CYCLES"), None) or fc.modifiers.new(
+        "CYCLES")
+    mode = "REPEAT_OFFSET" if offset else "REPEAT"
+    mod.mode_before = mod.mode_after = mode
+
+
+def stash(ob, action) -> None:
+    """Keep ``action`` on a muted, locked NLA track of ``ob``, as Blender's Stash does;
+    nothing happens when it is already on one of ``ob``'s tracks."""
+    ad = ob.animation_data
+    for track in ad.nla_tracks:
+        if any(strip.action is action for strip in track.strips):
+            return
+    stashes = [t for t in ad.nla_tracks if t.name.startswith(STASH_TRACK)]
+    track = ad.nla_tracks.new(prev=stashes[-1] if stashes else None)
+    track.name = STASH_TRACK
+    strip = track.strips.new(action.name, int(action.frame_range[0]), action)
+    if ad.action_slot is not None and hasattr(strip, "action_slot"):
+        strip.action_slot = ad.action_slot
+    strip.use_sync_length = True
+    track.mute = True
+    track.lock = True
+
+
+def assign(ob, action, slot) -> None:
+    """Make ``action`` the object's active action; the one it replaces is stashed."""
     ad = ob.animation_data or ob.animation_data_create()
     if ad.action is not None and ad.action is not action:
-        ad.action.use_fake_user = True  # the user's action stays in the file
+        stash(ob, ad.action)
     ad.action = action
     ad.action_slot = slot
-    last = int(frames[-1])
-    if scene.frame_end < last:
+
+
+def bake(ob, rig: Rig, times: np.ndarray, qpos: np.ndarray, *, scene, name: str,
+         horizon: float | None = None, options: BakeOptions = BakeOptions()):
+    """A new action on ``ob`` holding the trajectory (times (nframe,), qpos (nframe, nq))
+    at the scene's frame rate from ``options.start`` (else ``scene.frame_start``); returns
+    it, already assigned."""
+    rig = rig.in_rotation_modes(ob)  # the user may have changed a mode since the rig was read
+    fps = scene_fps(scene)
+    horizon = float(times[-1]) if horizon is None else horizon
+    first = float(scene.frame_start if options.start is None else options.start)
+    window = None if options.period is None else cycle_window(horizon, options.period)
+    if window is None:
+        at = frame_times(horizon, fps)
+        sampled = sample(times, qpos, at)
+    else:
+        begin, end = window
+        at = begin + frame_times(end - begin, fps)
+        if end - at[-1] > 1e-9:  # the period ends between frames: a key there closes it
+            at = np.append(at, end)
+        sampled = sample(times, qpos, at)
+        sampled[:, 0] -= sampled[0, 0]  # the cycle starts where the rig stands
+        at = at - begin
+    frames = first + at * fps
+
+    action = bpy.data.actions.new(unique_action_name(name))
+    slot, bag = new_channelbag(action, ob)
+    for (path, index), values in channel_curves(rig, sampled).items():
+        fc = new_fcurve(bag, path, index, path.split('"')[1])
+        _write_keys(fc, frames, values)
+        if window is not None:
+            _cycle(fc, offset=path == rig.root.location_path)
+    assign(ob, action, slot)
+    last = math.ceil(frames[-1] - 1e-6)
+    if options.set_frame_range:
+        scene.frame_start, scene.frame_end = int(first), max(last, int(first) + 1)
+    elif scene.frame_end < last:
         scene.frame_end = last
     return action
 
@@ -98,6 +217,7 @@ def bake(ob, rig: Rig, times: np.ndarray, qpos: np.ndarray, *, scene, name: str,
 def rewrite(ob, rig: Rig, times, qpos, *, scene, horizon: float):
     """Bake ``qpos`` into ``ob``'s design action, replacing its keys in place (created the
     first time, or again if it was deleted); the action is assigned to ``ob``."""
+    rig = rig.in_rotation_modes(ob)
     d = ob.posecontrol.design
     action = d.action
     if action is None:
@@ -111,25 +231,13 @@ def rewrite(ob, rig: Rig, times, qpos, *, scene, horizon: float):
     sampled = sample(times, qpos, at)
     frames = scene.frame_start + np.arange(len(at), dtype=float)
     slot, bag = channelbag(action, ob)
-    co = np.empty(2 * len(frames))
-    co[0::2] = frames
     for (path, index), values in channel_curves(rig, sampled).items():
         fc = bag.fcurves.find(path, index=index) or new_fcurve(bag, path, index,
                                                                path.split('"')[1])
-        points = fc.keyframe_points
-        if len(points) != len(frames):
-            points.clear()
-            points.add(len(frames))
-            points.foreach_set("interpolation", [1] * len(frames))  # 1: LINEAR
-        co[1::2] = values
-        points.foreach_set("co", co)
-        fc.update()
-    ad = ob.animation_data or ob.animation_data_create()
-    if ad.action is not action:
-        if ad.action is not None:
-            ad.action.use_fake_user = True  # the user's action stays in the file
-        ad.action = action
-        ad.action_slot = slot
+        _write_keys(fc, frames, values)
+    ad = ob.animation_data
+    if ad is None or ad.action is not action:
+        assign(ob, action, slot)
     if scene.frame_end < int(frames[-1]):
         scene.frame_end = int(frames[-1])
     ob.update_tag()
@@ -195,7 +303,3 @@ def sample_value(fc, scene, times: np.ndarray) -> np.ndarray:
     return np.array([fc.evaluate(float(f)) for f in frames])
 
 
-def bpy_actions_new(name: str):
-    import bpy
-
-    return bpy.data.actions.new(name)

@@ -157,6 +157,7 @@ def add_stage(ob, *, follow: bool = True):
         ground = bpy.data.objects.new("posecontrol ground", mesh)
         ground.scale = (200.0, 3.0, 1.0)
         collection.objects.link(ground)
+    ob.posecontrol.ground_object = bpy.data.objects["posecontrol ground"]
     bones = ob.data.bones
     height = max(max(b.head_local.z, b.tail_local.z) for b in bones)
     span = max(b.head_local.x for b in bones) - min(b.head_local.x for b in bones)

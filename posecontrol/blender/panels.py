@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import bpy
 
+from . import bake
 from .background import Work, running
-from .rig import RigError, read_rig
+from .rig import RigError, describe_bone, read_rig
 from .synthesis import JOBS
 
 
@@ -136,6 +137,21 @@ class VIEW3D_PT_posecontrol_synthesize(_Tab, bpy.types.Panel):
             col.operator("posecontrol.rebake", icon="FILE_REFRESH")
 
 
+class VIEW3D_PT_posecontrol_bake(_Tab, bpy.types.Panel):
+    """Where the creature stands and how results are baked."""
+
+    bl_label = "Bake"
+    bl_parent_id = "VIEW3D_PT_posecontrol"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        s = context.active_object.posecontrol
+        layout.prop(s, "ground_object")
+        bake.draw_settings(layout, s)
+
+
 class VIEW3D_PT_posecontrol_variations(_Tab, bpy.types.Panel):
     """Design through selection (Figure 11): a palette of similar variations and one slider
     per member blending the creature's controller toward it."""
@@ -255,16 +271,17 @@ class BONE_PT_posecontrol(bpy.types.Panel):
         layout.prop(s, "mass")
         layout.prop(s, "radius")
         layout.prop(s, "ground_contact")
+        col = layout.column(align=True)
+        for icon, line in describe_bone(context.object, context.bone.name):
+            for i, part in enumerate(_wrap(line, 52)):
+                col.label(text=part, icon=icon if i == 0 else "BLANK1")
         if context.bone.parent is None:
-            layout.label(text="Root link: moves freely in the x/z plane")
             return
         layout.prop(s, "use_gains")
         col = layout.column()
         col.enabled = s.use_gains
         for name in ("kp", "kd", "torque_limit", "rotor_inertia"):
             col.prop(s, name)
-        layout.label(text="Joint range: IK limits or a Limit Rotation constraint "
-                          "on the hinge axis")
 
 
 class VIEW3D_MT_posecontrol_creature_add(bpy.types.Menu):
@@ -321,7 +338,8 @@ def _wrap(text: str, width: int = 42) -> list[str]:
 
 classes = (POSECONTROL_UL_states, POSECONTROL_UL_results, VIEW3D_PT_posecontrol,
            VIEW3D_PT_posecontrol_graph, VIEW3D_PT_posecontrol_objective,
-           VIEW3D_PT_posecontrol_synthesize, VIEW3D_PT_posecontrol_variations,
+           VIEW3D_PT_posecontrol_synthesize, VIEW3D_PT_posecontrol_bake,
+           VIEW3D_PT_posecontrol_variations,
            VIEW3D_PT_posecontrol_family, BONE_PT_posecontrol,
            VIEW3D_MT_posecontrol_creature_add)
 _register, _unregister = bpy.utils.register_classes_factory(classes)

@@ -13,7 +13,8 @@ from bpy_extras import anim_utils
 
 from .rig import Rig
 
-_PATH = re.compile(r'^pose\.bones\["(.+)"\]\.(rotation_euler|rotation_quaternion)$')
+_PATH = re.compile(
+    r'^pose\.bones\["(.+)"\]\.(rotation_euler|rotation_quaternion|rotation_axis_angle)$')
 
 
 def new_channelbag(action, ob):
@@ -76,41 +77,22 @@ def read_pose(action, rig: Rig) -> tuple[float, ...]:
         values.setdefault((bone, prop), {})[fc.array_index] = fc.evaluate(frame)
     angles = []
     for channel in rig.joint_channels:
-        prop = "rotation_euler" if channel.mode == "EULER" else "rotation_quaternion"
+        prop = channel.rotation_path.rsplit(".", 1)[1]
         angles.append(channel.angle_from_values(values.get((channel.bone, prop), {})))
     return tuple(angles)
 
 
 def current_pose(ob, rig: Rig) -> tuple[float, ...]:
     """Joint angles (rad) of the armature's current pose."""
-    angles = []
-    for channel in rig.joint_channels:
-        pbone = ob.pose.bones[channel.bone]
-        if channel.mode == "EULER":
-            if pbone.rotation_mode in ("QUATERNION", "AXIS_ANGLE"):
-                euler = pbone.matrix_basis.to_euler("XYZ")
-            else:
-                euler = pbone.rotation_euler
-            values = {channel.axis: euler[channel.axis]}
-        else:
-            q = pbone.matrix_basis.to_quaternion()
-            values = {0: q.w, 1: q.x, 2: q.y, 3: q.z}
-        angles.append(channel.angle_from_values(values))
-    return tuple(angles)
+    return tuple(channel.angle_of(ob.pose.bones[channel.bone])
+                 for channel in rig.joint_channels)
 
 
 def apply_pose(ob, rig: Rig, angles) -> None:
-    """Set the pose bones to ``angles`` (rad), switching each to its hinge channel's mode."""
+    """Set the pose bones to ``angles`` (rad), each in its own rotation mode."""
+    rig = rig.in_rotation_modes(ob)
     for channel, angle in zip(rig.joint_channels, angles):
-        pbone = ob.pose.bones[channel.bone]
-        if channel.mode == "EULER":
-            if pbone.rotation_mode in ("QUATERNION", "AXIS_ANGLE"):
-                pbone.rotation_mode = "XYZ"
-            pbone.rotation_euler[channel.axis] = channel.sign * angle
-        else:
-            pbone.rotation_mode = "QUATERNION"
-            for index, value in channel.rotation_values(angle):
-                pbone.rotation_quaternion[index] = value
+        channel.set_angle(ob.pose.bones[channel.bone], angle)
 
 
 def unique_action_name(base: str) -> str:

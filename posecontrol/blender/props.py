@@ -11,11 +11,12 @@ from __future__ import annotations
 import bpy
 from bpy.props import PointerProperty
 
+from .bake import BakeSettings
 from .blend import BlendSettings
 from .creatures import CreatureSettings
 from .families import FamilySettings
 from .graph import GraphSettings, POSECONTROL_PG_state
-from .rig import POSECONTROL_PG_bone
+from .rig import PlacementSettings, POSECONTROL_PG_bone
 from .synthesis import POSECONTROL_PG_result, SynthesisSettings
 from .variations import PaletteSettings, POSECONTROL_PG_variation
 
@@ -25,8 +26,8 @@ class POSECONTROL_PG_design(PaletteSettings, BlendSettings, FamilySettings,
     """Design through selection (Figure 11): the palette, the sliders and the families."""
 
 
-class POSECONTROL_PG_settings(CreatureSettings, GraphSettings, SynthesisSettings,
-                              bpy.types.PropertyGroup):
+class POSECONTROL_PG_settings(CreatureSettings, PlacementSettings, GraphSettings,
+                              SynthesisSettings, BakeSettings, bpy.types.PropertyGroup):
     """Per armature (``ob.posecontrol``): the creature, its graph, objective and search, the
     results, and design through selection."""
 

@@ -2,8 +2,16 @@
 
 A creature is drawn in the armature's x/z plane (Blender's front view): every bone is a
 capsule link from its head to its tail, hinged at its head about the plane's normal (+y);
-the root bone moves freely in the plane. The armature's own space is the creature's world
-(ground at z = 0), so keep the rig's feet on z = 0 at rest.
+the root bone moves freely in the plane. The armature object may stand anywhere: its
+location, its rotation about z and a uniform scale are honoured (the creature is simulated at
+its size in the scene and walks along the armature's +x). The ground is the rig's rest floor
+(the lowest point of its bones at rest) unless ``ob.posecontrol.ground_object`` names an
+object, whose top (highest bounding-box point) is the ground then.
+
+Each link hinges about one axis of its bone: local X or Z when the bone's roll puts that
+axis along the plane normal (``Channel.hinge_axis``); joint ranges are read from that axis of
+a Local-Space Limit Rotation constraint or of the bone's IK limits, and a limit on another
+axis is refused naming the hinge axis. Keys are written in each bone's own rotation mode.
 
 ``read_rig`` reads everything once into a frozen ``Rig`` (the creature plus how each link's
 angle maps onto its pose bone's channels); the rest of the extension works on that.
@@ -13,11 +21,11 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import bpy
-from bpy.props import BoolProperty, EnumProperty, FloatProperty
-from mathutils import Matrix, Vector
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, PointerProperty
+from mathutils import Euler, Matrix, Quaternion, Vector
 
 from ..core.creature import ROOT_JOINTS, Creature, CreatureError, Link
 from ..core.creatures import pd_gains
@@ -25,6 +33,7 @@ from ..core.creatures import pd_gains
 PLANE_TOLERANCE = 1e-3  # m: a bone's ends may leave the x/z plane by this much
 MIN_LENGTH = 1e-3  # m: shorter bones cannot be links
 AXIS_TOLERANCE = 1e-4  # |cos| off 1 for a bone axis to count as the hinge axis
+PLACEMENT_TOLERANCE = 1e-4  # tilt (|cos| off 1) and scale mismatch an armature may have
 DENSITY = 1000.0  # kg / m^3, for bones without a mass of their own (about water)
 RADIUS_FRACTION = 0.1  # of the bone's length, for bones without a radius of their own
 DEFAULT_RANGE = (-math.pi / 2, math.pi / 2)  # rad, for bones without rotation limits
@@ -60,42 +69,93 @@ class RigError(ValueError):
     """An armature that cannot be a creature; the message names the bone and the problem."""
 
 
+class PlacementSettings:
+    """Where the creature stands (assembled into ``ob.posecontrol`` in ``props``)."""
+
+    ground_object: PointerProperty(
+        name="Ground", type=bpy.types.Object,
+        description="The object whose top is the ground; empty: the rig's rest floor (the "
+                    "lowest point of its bones at rest)")
+
+
+EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
+ROTATION_PROPS = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
+
+
 @dataclass(frozen=True)
 class Channel:
-    """How one link's joint angle appears on its pose bone."""
+    """How one link's joint angle appears on its pose bone, in the bone's own rotation mode."""
 
     bone: str  # Blender bone name
     link: str  # creature link name (an identifier)
-    mode: str  # "EULER": one Euler channel; "QUATERNION": a quaternion about ``hinge``
-    axis: int  # Euler index (0 = X, 2 = Z) when mode is EULER
-    sign: float  # angle = sign * rotation_euler[axis]
+    mode: str  # "EULER": the hinge is the bone's local ``axis``; "QUATERNION": no bone axis is
+    axis: int  # local axis index (0 = X, 2 = Z) along the hinge when mode is EULER
+    sign: float  # angle = sign * rotation about local ``axis``
     hinge: tuple[float, float, float]  # the hinge axis in bone-local coordinates
     to_local: tuple  # 3x3 rows: armature-space vectors into the pose bone's location space
+    rotation_mode: str = "QUATERNION"  # the pose bone's: QUATERNION, AXIS_ANGLE or an order
+
+    @property
+    def hinge_axis(self) -> str | None:
+        """The bone axis the link hinges about, as Blender names it ("X", "-Z"), or None."""
+        if self.mode != "EULER":
+            return None
+        return ("-" if self.sign < 0 else "") + "XYZ"[self.axis]
 
     @property
     def rotation_path(self) -> str:
-        prop = "rotation_euler" if self.mode == "EULER" else "rotation_quaternion"
+        prop = ROTATION_PROPS.get(self.rotation_mode, "rotation_euler")
         return f'pose.bones["{self.bone}"].{prop}'
 
     @property
     def location_path(self) -> str:
         return f'pose.bones["{self.bone}"].location'
 
-    def rotation_values(self, angle: float) -> list[tuple[int, float]]:
-        """(array index, value) pairs that put this bone at ``angle`` (rad) about +y."""
+    def quaternion(self, angle: float) -> Quaternion:
+        return Quaternion(Vector(self.hinge), angle)
+
+    def rotation_values(self, angle: float, compatible=None) -> list[tuple[int, float]]:
+        """(array index, value) pairs that put this bone at ``angle`` (rad) about +y, in
+        the bone's rotation mode; ``compatible``: the previous Euler, for continuity."""
+        mode = self.rotation_mode
+        if mode == "QUATERNION":
+            return list(enumerate(self.quaternion(angle)))
+        if mode == "AXIS_ANGLE":
+            return [(0, angle)] + [(i + 1, self.hinge[i]) for i in range(3)]
         if self.mode == "EULER":
             return [(self.axis, self.sign * angle)]
-        half = 0.5 * angle
-        s = math.sin(half)
-        return [(0, math.cos(half))] + [(i + 1, s * self.hinge[i]) for i in range(3)]
+        euler = self.quaternion(angle).to_euler(mode, *(() if compatible is None
+                                                         else (compatible,)))
+        return list(enumerate(euler))
 
     def angle_from_values(self, values: dict[int, float]) -> float:
-        """The hinge angle from channel values (missing ones at rest)."""
-        if self.mode == "EULER":
+        """The hinge angle from channel values in the bone's rotation mode (missing ones at
+        rest). The one place a rotation becomes a hinge angle."""
+        mode = self.rotation_mode
+        if mode not in ROTATION_PROPS and self.mode == "EULER":
             return self.sign * values.get(self.axis, 0.0)
-        w = values.get(0, 1.0)
-        xyz = Vector([values.get(i + 1, 0.0) for i in range(3)])
-        return 2.0 * math.atan2(xyz.dot(Vector(self.hinge)), w)
+        if mode == "QUATERNION":
+            q = Quaternion([values.get(i, 1.0 if i == 0 else 0.0) for i in range(4)])
+        elif mode == "AXIS_ANGLE":
+            axis = Vector([values.get(i + 1, self.hinge[i]) for i in range(3)])
+            q = Quaternion(axis, values.get(0, 0.0))
+        else:
+            q = Euler([values.get(i, 0.0) for i in range(3)], mode).to_quaternion()
+        return 2.0 * math.atan2(Vector(q[1:]).dot(Vector(self.hinge)), q[0])
+
+    def angle_of(self, pbone) -> float:
+        """The hinge angle of the pose bone's current rotation, whatever its mode now."""
+        mode = pbone.rotation_mode
+        if mode == self.rotation_mode and mode not in ROTATION_PROPS and self.mode == "EULER":
+            return self.sign * pbone.rotation_euler[self.axis]
+        q = pbone.matrix_basis.to_quaternion()
+        return 2.0 * math.atan2(Vector(q[1:]).dot(Vector(self.hinge)), q[0])
+
+    def set_angle(self, pbone, angle: float) -> None:
+        """Pose the bone at ``angle`` in its own rotation mode."""
+        prop = getattr(pbone, self.rotation_path.rsplit(".", 1)[1])
+        for index, value in self.rotation_values(angle):
+            prop[index] = value
 
     def location_values(self, dx: float, dz: float) -> list[float]:
         """Pose-bone location that moves the head by (dx, 0, dz) in armature space."""
@@ -108,6 +168,8 @@ class Rig:
     object_name: str
     creature: Creature
     channels: tuple[Channel, ...]  # in creature.links order
+    scale: float = 1.0  # the armature object's uniform scale: creature metres per rig unit
+    ground: float = 0.0  # armature-space z of the ground
 
     def channel(self, link: str) -> Channel:
         return next(c for c in self.channels if c.link == link)
@@ -119,6 +181,17 @@ class Rig:
     @property
     def joint_channels(self) -> tuple[Channel, ...]:
         return tuple(self.channel(name) for name in self.creature.joint_names)
+
+    def in_rotation_modes(self, ob) -> Rig:
+        """This rig keyed in the rotation modes ``ob``'s pose bones have now."""
+        channels = tuple(replace(c, rotation_mode=ob.pose.bones[c.bone].rotation_mode)
+                         for c in self.channels)
+        return self if channels == self.channels else replace(self, channels=channels)
+
+    def root_location(self, dx: float, dz: float) -> list[float]:
+        """The root's pose location for a simulated root displacement (dx, dz) (m, from
+        the rest pose with the simulation's ground at z = 0)."""
+        return self.root.location_values(dx / self.scale, dz / self.scale + self.ground)
 
 
 def _f(value: float) -> float:
@@ -146,35 +219,80 @@ def _channel(pbone, link: str) -> Channel:
             mode, axis, sign = "EULER", i, math.copysign(1.0, hinge[i])
     to_local = m3.transposed() if bone.use_local_location else Matrix.Identity(3)
     return Channel(bone.name, link, mode, axis, sign, tuple(hinge),
-                   tuple(tuple(row) for row in to_local))
+                   tuple(tuple(row) for row in to_local), pbone.rotation_mode)
+
+
+ROLL_FIX = ("set the bone's roll so its X or Z axis lies along the plane normal +y (Edit "
+            "Mode, front view: Armature > Bone Roll > Recalculate Roll > View Axis)")
+
+
+def _limited_axes(source, prefix: str) -> list[str]:
+    return [a for a in "xyz" if getattr(source, f"{prefix}{a}")]
 
 
 def _limits(pbone, channel: Channel) -> tuple[float, float] | None:
-    """Joint range from a Limit Rotation constraint or IK limits on the hinge axis."""
+    """Joint range from a Limit Rotation constraint or IK limits on the hinge axis; a limit
+    on any other axis, or one not in Local Space, is refused with the fix in the message."""
     letter = "xyz"[channel.axis] if channel.mode == "EULER" else None
+    hinge = f"its hinge is its {channel.hinge_axis} axis" if letter else ""
+    found = None
     for con in pbone.constraints:
-        if con.type == "LIMIT_ROTATION" and letter and getattr(con, f"use_limit_{letter}"):
-            if con.owner_space != "LOCAL":
-                raise RigError(f"bone {pbone.name!r}: its Limit Rotation constraint must work "
-                               f"in Local Space, not {con.owner_space}")
-            lo, hi = getattr(con, f"min_{letter}"), getattr(con, f"max_{letter}")
-            break
-    else:
-        if letter and getattr(pbone, f"use_ik_limit_{letter}"):
-            lo, hi = getattr(pbone, f"ik_min_{letter}"), getattr(pbone, f"ik_max_{letter}")
-        else:
-            if channel.mode == "QUATERNION" and (
-                any(c.type == "LIMIT_ROTATION" for c in pbone.constraints)
-                or pbone.use_ik_limit_x or pbone.use_ik_limit_z
-            ):
-                raise RigError(
-                    f"bone {pbone.name!r}: rotation limits need the bone's roll to put its X "
-                    "or Z axis along the plane normal (+y); use Recalculate Roll > View Axis "
-                    "in front view"
-                )
-            return None
-    lo, hi = sorted((channel.sign * _f(lo), channel.sign * _f(hi)))
+        if con.type != "LIMIT_ROTATION" or con.mute:
+            continue
+        axes = _limited_axes(con, "use_limit_")
+        if not axes:
+            continue
+        if letter is None:
+            raise RigError(f"bone {pbone.name!r}: Limit Rotation {con.name!r} cannot set a "
+                           f"joint range: no axis of the bone is its hinge; {ROLL_FIX}")
+        if con.owner_space != "LOCAL":
+            space = con.owner_space.replace("_", " ").title()
+            raise RigError(
+                f"bone {pbone.name!r}: Limit Rotation {con.name!r} works in {space} Space; "
+                f"set its Owner space to Local Space (a joint range is the angle from the "
+                f"parent), limiting {letter.upper()} ({hinge})")
+        others = [a.upper() for a in axes if a != letter]
+        if others:
+            raise RigError(
+                f"bone {pbone.name!r}: Limit Rotation {con.name!r} limits "
+                f"{', '.join(others)}, but {hinge}; limit {letter.upper()} instead")
+        if found is None:
+            found = getattr(con, f"min_{letter}"), getattr(con, f"max_{letter}")
+    axes = _limited_axes(pbone, "use_ik_limit_")
+    if axes and letter is None:
+        raise RigError(f"bone {pbone.name!r}: IK limits cannot set a joint range: no axis of "
+                       f"the bone is its hinge; {ROLL_FIX}")
+    others = [a.upper() for a in axes if a != letter]
+    if others:
+        raise RigError(f"bone {pbone.name!r}: its IK limits are on {', '.join(others)}, but "
+                       f"{hinge}; limit {letter.upper()} instead")
+    if found is None and axes:
+        found = getattr(pbone, f"ik_min_{letter}"), getattr(pbone, f"ik_max_{letter}")
+    if found is None:
+        return None
+    lo, hi = sorted((channel.sign * _f(found[0]), channel.sign * _f(found[1])))
     return (lo, hi)
+
+
+def _placement(ob) -> tuple[float, float]:
+    """(scale, ground z in armature space) of the armature object; refuses a tilted or
+    unevenly scaled one (gravity would no longer lie in the creature's plane)."""
+    _, rotation, scale = ob.matrix_world.decompose()
+    up = rotation @ Vector((0.0, 0.0, 1.0))
+    if up.z < 1.0 - PLACEMENT_TOLERANCE:
+        raise RigError(f"armature {ob.name!r} is tilted: only its rotation about Z is "
+                       "honoured; clear the X and Y rotation (the ground stays level)")
+    if ob.matrix_world.determinant() <= 0.0 or max(scale) - min(scale) > (
+            PLACEMENT_TOLERANCE * max(scale)):
+        raise RigError(f"armature {ob.name!r} has scale {tuple(round(v, 4) for v in scale)}: "
+                       "only a uniform, positive scale is honoured; apply the scale "
+                       "(Ctrl A > Scale) or make it uniform")
+    size = _f(sum(scale) / 3.0)
+    ground_ob = ob.posecontrol.ground_object
+    if ground_ob is None:
+        return size, None
+    top = max((ground_ob.matrix_world @ Vector(corner)).z for corner in ground_ob.bound_box)
+    return size, (top - ob.matrix_world.translation.z) / size
 
 
 def _check_bones(ob) -> None:
@@ -232,20 +350,27 @@ def read_rig(ob) -> Rig:
                            "rename one")
         names[bone.name] = name
 
-    def xz(v: Vector) -> tuple[float, float]:
-        return (_f(v.x), _f(v.z))
+    scale, ground = _placement(ob)
 
-    # Sizes first: automatic gains depend on the masses they carry.
+    def xz(v: Vector) -> tuple[float, float]:
+        return (_f(v.x * scale), _f(v.z * scale))
+
+    # Sizes first: automatic gains depend on the masses they carry. The creature lives at
+    # its size in the scene (the object's scale); custom radii are in the rig's units.
     radius, mass = {}, {}
     for bone in arm.bones:
         s = bone.posecontrol
-        radius[bone.name] = _f(s.radius) if s.radius > 0 else max(RADIUS_FRACTION * bone.length,
-                                                              0.005)
-        r, length = radius[bone.name], bone.length
+        length = bone.length * scale
+        radius[bone.name] = (_f(s.radius * scale) if s.radius > 0
+                             else max(RADIUS_FRACTION * length, 0.005))
+        r = radius[bone.name]
         mass[bone.name] = _f(s.mass) if s.mass > 0 else DENSITY * math.pi * r * r * (
             length + 4.0 * r / 3.0)
     total = sum(mass.values())
-    lowest = min(min(b.head_local.z, b.tail_local.z) - radius[b.name] for b in arm.bones)
+    lowest = min(min(b.head_local.z, b.tail_local.z) * scale - radius[b.name]
+                 for b in arm.bones)
+    if ground is None:  # the rest floor: the rig stands where it was drawn
+        ground = lowest / scale
 
     links, channels = [], []
     for bone in arm.bones:
@@ -253,7 +378,7 @@ def read_rig(ob) -> Rig:
         s = bone.posecontrol
         channel = _channel(pbone, names[bone.name])
         channels.append(channel)
-        low = min(bone.head_local.z, bone.tail_local.z) - radius[bone.name]
+        low = min(bone.head_local.z, bone.tail_local.z) * scale - radius[bone.name]
         contact = {"YES": True, "NO": False}.get(s.ground_contact, low - lowest < GROUND_SLACK)
         fields = dict(name=names[bone.name], parent=names[bone.parent.name] if bone.parent
                       else None, head=xz(bone.head_local), tail=xz(bone.tail_local),
@@ -265,8 +390,8 @@ def read_rig(ob) -> Rig:
             sub = _subtree(bone)
             carried = sum(mass[b.name] for b in sub)
             supported = max(carried, total - carried)
-            lever = max(max((b.head_local - bone.head_local).length,
-                            (b.tail_local - bone.head_local).length) for b in sub)
+            lever = scale * max(max((b.head_local - bone.head_local).length,
+                                    (b.tail_local - bone.head_local).length) for b in sub)
             if s.use_gains:
                 fields.update(kp=_f(s.kp), kd=_f(s.kd), torque_limit=_f(s.torque_limit),
                               armature=_f(s.rotor_inertia))
@@ -290,7 +415,7 @@ def read_rig(ob) -> Rig:
         for link, bone in bone_of.items():
             message = message.replace(f"link {link!r}", f"bone {bone!r}")
         raise RigError(message) from None
-    return Rig(ob.name, creature, tuple(channels))
+    return Rig(ob.name, creature, tuple(channels), scale, ground)
 
 
 def checked_rig(ob, controller) -> Rig:
@@ -322,3 +447,36 @@ def armature_poll_with(items, message: str):
         return True
 
     return poll
+
+
+def describe_bone(ob, bone_name: str) -> list[tuple[str, str]]:
+    """(icon, line) pairs for the Bone panel: the link's hinge axis, joint range and whether
+    it may touch the ground, or why the rig cannot be read."""
+    try:
+        rig = read_rig(ob)
+    except RigError as exc:
+        return [("ERROR", str(exc))]
+    channel = next(c for c in rig.channels if c.bone == bone_name)
+    link = rig.creature.link(channel.link)
+    lines = []
+    if link.parent is None:
+        lines.append(("EMPTY_AXIS", "Root link: moves freely in the x/z plane"))
+    elif channel.hinge_axis:
+        lines.append(("ORIENTATION_LOCAL", f"Hinge: the bone's {channel.hinge_axis} axis "
+                                            "(limit this axis, in Local Space)"))
+    else:
+        lines.append(("ERROR", f"Hinge: no bone axis (roll); {ROLL_FIX}"))
+    if link.parent is not None:
+        lo, hi = (math.degrees(a) for a in link.joint_range)
+        pbone = ob.pose.bones[bone_name]
+        limited = (any(c.type == "LIMIT_ROTATION" and not c.mute for c in pbone.constraints)
+                   or _limited_axes(pbone, "use_ik_limit_"))
+        lines.append(("CON_ROTLIMIT", f"Range: {lo:.0f}° to {hi:.0f}°"
+                      + ("" if limited else " (default: no limit set)")))
+    setting = ob.data.bones[bone_name].posecontrol.ground_contact
+    how = "" if setting != "AUTO" else " (touches it at rest)" if (
+        link.ground_contact_allowed) else " (clear of it at rest)"
+    lines.append(("CHECKMARK" if link.ground_contact_allowed else "ERROR",
+                  ("May touch the ground" if link.ground_contact_allowed
+                   else "Touching the ground is a fall") + how))
+    return lines

@@ -172,7 +172,8 @@ JOBS = Running(Job.label)  # object name -> the synthesis running for it
 
 def apply_result(context, ob, rig: Rig, synthesis: Synthesis):
     """New pose assets for the synthesized states, the controller as a text block, and the
-    bake; the user's pose assets and action are left as they were. Returns the result."""
+    bake; the user's pose assets are left as they were and the action the bake replaces is
+    stashed on a muted NLA track. Returns the result."""
     settings = ob.posecontrol
     number = len(settings.results) + 1
     controller = synthesis.controller
@@ -184,7 +185,8 @@ def apply_result(context, ob, rig: Rig, synthesis: Synthesis):
             f"{ob.name} {state.name} (synthesized {number})"), state.pose)
     action = bake.bake(ob, rig, synthesis.trials.times, synthesis.trials.qpos[0],
                        scene=context.scene, name=f"{ob.name} posecontrol {number}",
-                       horizon=controller.horizon)
+                       horizon=controller.horizon,
+                       options=bake.BakeOptions.read(settings, controller.graph))
     result = settings.results.add()
     result.name = f"Result {number}"
     result.controller, result.action = text, action
@@ -210,7 +212,8 @@ def rebake(context, ob, result):
     rig = checked_rig(ob, controller)
     trials = simulate_controller(controller)
     action = bake.bake(ob, rig, trials.times, trials.qpos[0], scene=context.scene,
-                       name=f"{ob.name} {result.name} rebake", horizon=controller.horizon)
+                       name=f"{ob.name} {result.name} rebake", horizon=controller.horizon,
+                       options=bake.BakeOptions.read(ob.posecontrol, controller.graph))
     result.action = action
     return action
 

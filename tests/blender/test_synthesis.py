@@ -63,7 +63,10 @@ def test_synthesize_in_background_end_to_end(blank):
     assert after.keys() == before.keys() and all(
         np.array_equal(after[k], before[k]) for k in before)
     assert s.states[0].pose is mine  # never overwritten
-    assert user_action.name in bpy.data.actions and user_action.use_fake_user
+    # the user's action is stashed on a muted NLA track, as Blender's own Stash does
+    stashed = [t for t in ob.animation_data.nla_tracks
+               if any(strip.action is user_action for strip in t.strips)]
+    assert len(stashed) == 1 and stashed[0].mute and stashed[0].name == "[Action Stash]"
     assert ob.animation_data.action is result.action is not user_action
     synthesized = [a for a in bpy.data.actions if "(synthesized 1)" in a.name]
     assert len(synthesized) == 4 and all(a.asset_data is not None for a in synthesized)
@@ -141,7 +144,9 @@ def test_bake_of_a_quaternion_rig_matches_mujoco(blank):
         ends = trials.endpoints[0, i * 10]
         for k, link in enumerate(rig.creature.links):
             pb = ob.pose.bones[rig.channel(link.name).bone]
-            np.testing.assert_allclose([pb.tail.x, pb.tail.z], ends[k, 1, [0, 2]], atol=2e-4)
+            # the simulation's ground is the rig's rest floor, ``rig.ground`` in the armature
+            np.testing.assert_allclose([pb.tail.x, pb.tail.z - rig.ground],
+                                       ends[k, 1, [0, 2]], atol=2e-4)
 
 
 def test_bake_writes_keys_in_bulk_quickly(blank):
