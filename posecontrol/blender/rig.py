@@ -97,10 +97,8 @@ class Channel:
 
     @property
     def hinge_axis(self) -> str | None:
-        """The bone axis the link hinges about, as Blender names it ("X", "-Z"), or None."""
-        if self.mode != "EULER":
-            return None
-        return ("-" if self.sign < 0 else "") + "XYZ"[self.axis]
+        """The bone axis the link hinges about ("X" or "Z"), or None when none is."""
+        return "XYZ"[self.axis] if self.mode == "EULER" else None
 
     @property
     def rotation_path(self) -> str:
@@ -462,8 +460,9 @@ def describe_bone(ob, bone_name: str) -> list[tuple[str, str]]:
     if link.parent is None:
         lines.append(("EMPTY_AXIS", "Root link: moves freely in the x/z plane"))
     elif channel.hinge_axis:
-        lines.append(("ORIENTATION_LOCAL", f"Hinge: the bone's {channel.hinge_axis} axis "
-                                            "(limit this axis, in Local Space)"))
+        turn = "" if channel.sign > 0 else ", negated (the axis points to -y)"
+        lines.append(("ORIENTATION_LOCAL", f"Hinge: the bone's {channel.hinge_axis} axis{turn};"
+                                            " limit this axis, in Local Space"))
     else:
         lines.append(("ERROR", f"Hinge: no bone axis (roll); {ROLL_FIX}"))
     if link.parent is not None:

@@ -109,3 +109,113 @@ def test_bad_rigs_name_the_bone_and_the_problem(blank):
         bpy.ops.object.mode_set(mode="OBJECT")
         pb.use_ik_limit_z, pb.ik_min_z, pb.ik_max_z = True, 0.0, 0.0
     assert "'leg.R'" in _bad(range_without_rest)
+
+
+def _roll(ob, bone, z_axis):
+    """Roll ``bone`` so its local Z axis points along ``z_axis``."""
+    bpy.context.view_layer.objects.active = ob
+    bpy.ops.object.mode_set(mode="EDIT")
+    ob.data.edit_bones[bone].align_roll(z_axis)
+    bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def test_a_limit_outside_local_space_is_refused_with_the_fix(blank):
+    ob = draw_rig(HOPPER)
+    _roll(ob, "leg.L", (0, -1, 0))  # local Z along -y: the hinge is Z
+    con = ob.pose.bones["leg.L"].constraints.new("LIMIT_ROTATION")  # World Space, as added
+    con.use_limit_z, con.min_z, con.max_z = True, -0.5, 1.0
+    with pytest.raises(RigError) as err:
+        read_rig(ob)
+    message = str(err.value)
+    assert "'leg.L'" in message and "World Space" in message
+    assert "set its Owner space to Local Space" in message and "limiting Z" in message
+    con.owner_space = "LOCAL"  # the fix the message names
+    assert read_rig(ob).creature.link("leg_L").joint_range == pytest.approx((-1.0, 0.5))
+
+
+def test_a_limit_on_a_non_hinge_axis_is_refused_naming_the_hinge(blank):
+    ob = draw_rig(HOPPER)
+    _roll(ob, "shin.L", (1, 0, 0))  # a bone hanging down: local X along -y, the hinge
+    _roll(ob, "leg.R", (0, -1, 0))  # local Z along -y
+    rig = read_rig(ob)
+    assert rig.channel("shin_L").hinge_axis == "X"
+    assert rig.channel("leg_R").hinge_axis == "Z"
+
+    con = ob.pose.bones["shin.L"].constraints.new("LIMIT_ROTATION")
+    con.owner_space = "LOCAL"
+    con.use_limit_z, con.min_z, con.max_z = True, -0.5, 1.0  # the legs' axis, not the shin's
+    with pytest.raises(RigError) as err:
+        read_rig(ob)
+    message = str(err.value)
+    assert "'shin.L'" in message and "limits Z" in message
+    assert "its hinge is its X axis; limit X instead" in message
+    con.use_limit_z, con.use_limit_x, con.min_x, con.max_x = False, True, -0.5, 1.0
+    assert read_rig(ob).creature.link("shin_L").joint_range == pytest.approx((-1.0, 0.5))
+
+    pb = ob.pose.bones["leg.R"]
+    pb.use_ik_limit_x = True  # IK limits on the wrong axis too
+    with pytest.raises(RigError, match="'leg.R'.*IK limits are on X.*hinge is its Z axis"):
+        read_rig(ob)
+
+
+def test_bone_panel_lines_name_the_hinge_range_and_ground(blank):
+    from posecontrol.blender.rig import describe_bone
+
+    ob = draw_rig(HOPPER)
+    _roll(ob, "leg.L", (0, -1, 0))
+    pb = ob.pose.bones["leg.L"]
+    pb.use_ik_limit_z, pb.ik_min_z, pb.ik_max_z = True, math.radians(-30), math.radians(60)
+    lines = [line for _, line in describe_bone(ob, "leg.L")]
+    assert lines[0].startswith("Hinge: the bone's Z axis, negated")
+    assert lines[1] == "Range: -60° to 30°"
+    assert lines[2] == "Touching the ground is a fall (clear of it at rest)"
+    shin = [line for _, line in describe_bone(ob, "shin.R")]
+    assert "no bone axis" in shin[0] and "roll" in shin[0]  # default roll: no hinge axis
+    assert shin[1] == "Range: -90° to 90° (default: no limit set)"
+    assert shin[2] == "May touch the ground (touches it at rest)"
+    assert describe_bone(ob, "body")[0][1].startswith("Root link")
+    pb.use_ik_limit_x = True  # a broken rig: the panel says why
+    icon, line = describe_bone(ob, "body")[0]
+    assert icon == "ERROR" and "'leg.L'" in line
+
+
+def _halved(bones):
+    return [(n, p, tuple(v / 2 for v in h), tuple(v / 2 for v in t)) for n, p, h, t in bones]
+
+
+def test_a_moved_turned_scaled_rig_is_the_same_creature(blank):
+    at_origin = read_rig(draw_rig(HOPPER, "origin"))
+    ob = draw_rig(_halved(HOPPER), "placed")
+    ob.location = (3.0, -1.0, 0.7)
+    ob.rotation_euler = (0.0, 0.0, 0.6)
+    ob.scale = (2.0, 2.0, 2.0)
+    bpy.context.view_layer.update()
+    placed = read_rig(ob)
+    assert placed.scale == pytest.approx(2.0)
+    # the creature is simulated at its size in the scene: the rig drawn at full size
+    for a, b in zip(at_origin.creature.links, placed.creature.links):
+        assert a.name == b.name and a.parent == b.parent
+        assert a.head == pytest.approx(b.head) and a.tail == pytest.approx(b.tail)
+        assert a.radius == pytest.approx(b.radius) and a.mass == pytest.approx(b.mass)
+        assert a.kp == pytest.approx(b.kp) and a.joint_range == pytest.approx(b.joint_range)
+        assert a.ground_contact_allowed == b.ground_contact_allowed
+    # the ground: the rest floor, in each rig's own units
+    assert placed.ground * 2 == pytest.approx(at_origin.ground)
+
+    ob.rotation_euler = (0.2, 0.0, 0.6)
+    bpy.context.view_layer.update()
+    with pytest.raises(RigError, match="'placed' is tilted"):
+        read_rig(ob)
+    ob.rotation_euler, ob.scale = (0.0, 0.0, 0.6), (2.0, 1.0, 2.0)
+    bpy.context.view_layer.update()
+    with pytest.raises(RigError, match="uniform.*Ctrl A > Scale"):
+        read_rig(ob)
+
+
+def test_a_chosen_ground_object_is_the_ground(blank):
+    ob = draw_rig(_halved(HOPPER), "placed")
+    ob.location, ob.scale = (0.0, 0.0, 0.7), (2.0, 2.0, 2.0)
+    bpy.ops.mesh.primitive_cube_add(size=1.0, location=(0.0, 0.0, 0.1))  # top at z = 0.6
+    ob.posecontrol.ground_object = bpy.context.active_object
+    bpy.context.view_layer.update()
+    assert read_rig(ob).ground == pytest.approx((0.6 - 0.7) / 2)
