@@ -14,11 +14,12 @@ import math
 import sys
 from pathlib import Path
 
-import bpy  # first: bmesh and mathutils come with it
-import bmesh
+import bpy
 from mathutils import Matrix, Vector
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import bmesh  # noqa: E402 (the bpy module puts bmesh on the path)
 
 import posecontrol.blender as extension  # noqa: E402
 from posecontrol.blender.creatures import add_skin  # noqa: E402

@@ -98,6 +98,20 @@ def cycle_window(horizon: float, period: float) -> tuple[float, float] | None:
     return ((turns - 1) * period, turns * period)
 
 
+def cycle_note(settings, graph, horizon: float) -> str:
+    """What Bake as Cycle did, for the report: "" when it is off."""
+    if not settings.use_cycle:
+        return ""
+    period = cycle_period(graph)
+    if period is None:
+        return ("; Bake as Cycle needs a graph that is one cycle through its start: baked "
+                "in full")
+    if cycle_window(horizon, period) is None:
+        return (f"; the horizon is shorter than one period ({period:.2f} s): baked in full, "
+                "not as a cycle")
+    return f"; baked one {period:.2f} s period as a cycle"
+
+
 def sample(times: np.ndarray, qpos: np.ndarray, at: np.ndarray) -> np.ndarray:
     """qpos (nframe, nq) at times ``at`` (s), linear between simulation frames."""
     at = np.clip(at, times[0], times[-1])

@@ -227,7 +227,9 @@ def apply_job(context, job: Job) -> tuple[str, str, str]:
     return "FINISHED", "INFO", (
         f"{result.name}: score {s['score']:.3f}, {s['distance_m']:.2f} m in "
         f"{s['sim_s']:.1f} s{' (fell)' if s['fell'] else ''}, {s['trials']} trials, "
-        f"baked to {result.action.name!r}")
+        f"baked to {result.action.name!r}"
+        + bake.cycle_note(ob.posecontrol, job.synthesis.controller.graph,
+                          job.synthesis.controller.horizon))
 
 
 # -- operators -------------------------------------------------------------------------------

@@ -99,6 +99,8 @@ def test_a_gait_bakes_as_one_cycling_period_from_a_chosen_frame(blank):
     options = bake.BakeOptions.read(s, synthesis.read_request(ob).recipe.graph)
     assert options == bake.BakeOptions(start=37.0, period=pytest.approx(0.4),
                                        set_frame_range=True)
+    graph = synthesis.read_request(ob).recipe.graph
+    assert bake.cycle_note(s, graph, 0.3).startswith("; the horizon is shorter than one period")
 
     assert bpy.ops.posecontrol.synthesize(trials=6) == {"FINISHED"}
     result = s.results[0]
