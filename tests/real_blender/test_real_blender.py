@@ -80,6 +80,15 @@ def test_command_line_synthesizes_writes_a_scene_and_bakes_it_again(installed):
                    summary["armature"], "--out", str(baked), env=env, cwd=home)
     assert baked.is_file()
     assert last_json(bake.stdout)["armature"] == summary["armature"]
+    # the first bake is stashed on a muted NLA track; the new one plays
+    script = ("import bpy, json; ad = bpy.data.objects[ARMATURE].animation_data; "
+              "print(json.dumps({'action': ad.action.name, 'tracks': [[t.name, t.mute, "
+              "[s.action.name for s in t.strips]] for t in ad.nla_tracks]}))")
+    probe = blender("-b", str(baked), "--python-expr",
+                    script.replace("ARMATURE", repr(summary["armature"])), env=env, cwd=home)
+    animation = last_json(probe.stdout)
+    stashed = [t for t in animation["tracks"] if t[0] == "[Action Stash]" and t[1]]
+    assert stashed and animation["action"] not in stashed[0][2], animation
 
 
 def test_gui_shows_progress_cancels_on_esc_and_finishes_a_second_run(installed):
