@@ -78,7 +78,6 @@ class PlacementSettings:
                     "lowest point of its bones at rest)")
 
 
-EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
 ROTATION_PROPS = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
 
 
@@ -139,14 +138,17 @@ class Channel:
             q = Quaternion(axis, values.get(0, 0.0))
         else:
             q = Euler([values.get(i, 0.0) for i in range(3)], mode).to_quaternion()
-        return 2.0 * math.atan2(Vector(q[1:]).dot(Vector(self.hinge)), q[0])
+        return self._about_hinge(q)
 
     def angle_of(self, pbone) -> float:
         """The hinge angle of the pose bone's current rotation, whatever its mode now."""
         mode = pbone.rotation_mode
         if mode == self.rotation_mode and mode not in ROTATION_PROPS and self.mode == "EULER":
             return self.sign * pbone.rotation_euler[self.axis]
-        q = pbone.matrix_basis.to_quaternion()
+        return self._about_hinge(pbone.matrix_basis.to_quaternion())
+
+    def _about_hinge(self, q: Quaternion) -> float:
+        """The angle of ``q`` about the hinge (its twist there; a planar rig has no swing)."""
         return 2.0 * math.atan2(Vector(q[1:]).dot(Vector(self.hinge)), q[0])
 
     def set_angle(self, pbone, angle: float) -> None:
@@ -475,7 +477,7 @@ def describe_bone(ob, bone_name: str) -> list[tuple[str, str]]:
     setting = ob.data.bones[bone_name].posecontrol.ground_contact
     how = "" if setting != "AUTO" else " (touches it at rest)" if (
         link.ground_contact_allowed) else " (clear of it at rest)"
-    lines.append(("CHECKMARK" if link.ground_contact_allowed else "ERROR",
+    lines.append(("CHECKMARK" if link.ground_contact_allowed else "INFO",
                   ("May touch the ground" if link.ground_contact_allowed
                    else "Touching the ground is a fall") + how))
     return lines

@@ -119,6 +119,14 @@ def steps():
     yield 0.5
     screenshot("3-result")
 
+    # the Bone properties' Pose Control Link panel: hinge axis, range, ground contact
+    ob.data.bones.active = ob.data.bones[1]
+    props = next(a for a in window.screen.areas if a.type == "PROPERTIES")
+    props.spaces.active.context = "BONE"
+    note("bone panel", bone=ob.data.bones.active.name)
+    yield 1.0
+    screenshot("4-bone")
+
 
 def iter_fcurves(action):
     for layer in action.layers:
