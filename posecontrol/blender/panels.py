@@ -273,7 +273,7 @@ class BONE_PT_posecontrol(bpy.types.Panel):
         layout.prop(s, "ground_contact")
         col = layout.column(align=True)
         for icon, line in describe_bone(context.object, context.bone.name):
-            for i, part in enumerate(_wrap(line, 52)):
+            for i, part in enumerate(_wrap(line, 34)):  # the Properties editor is narrow
                 col.label(text=part, icon=icon if i == 0 else "BLANK1")
         if context.bone.parent is None:
             return

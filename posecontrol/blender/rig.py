@@ -462,9 +462,9 @@ def describe_bone(ob, bone_name: str) -> list[tuple[str, str]]:
     if link.parent is None:
         lines.append(("EMPTY_AXIS", "Root link: moves freely in the x/z plane"))
     elif channel.hinge_axis:
-        turn = "" if channel.sign > 0 else ", negated (the axis points to -y)"
+        turn = "" if channel.sign > 0 else " (negated)"  # the axis points to -y
         lines.append(("ORIENTATION_LOCAL", f"Hinge: the bone's {channel.hinge_axis} axis{turn};"
-                                            " limit this axis, in Local Space"))
+                                            " limit it in Local Space"))
     else:
         lines.append(("ERROR", f"Hinge: no bone axis (roll); {ROLL_FIX}"))
     if link.parent is not None:

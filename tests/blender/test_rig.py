@@ -166,7 +166,7 @@ def test_bone_panel_lines_name_the_hinge_range_and_ground(blank):
     pb = ob.pose.bones["leg.L"]
     pb.use_ik_limit_z, pb.ik_min_z, pb.ik_max_z = True, math.radians(-30), math.radians(60)
     lines = [line for _, line in describe_bone(ob, "leg.L")]
-    assert lines[0].startswith("Hinge: the bone's Z axis, negated")
+    assert lines[0] == "Hinge: the bone's Z axis (negated); limit it in Local Space"
     assert lines[1] == "Range: -60° to 30°"
     assert lines[2] == "Touching the ground is a fall (clear of it at rest)"
     shin = [line for _, line in describe_bone(ob, "shin.R")]
