@@ -20,7 +20,6 @@ import bpy
 import numpy as np
 from bpy.props import BoolProperty, IntProperty
 from bpy_extras import anim_utils
-from mathutils import Euler
 
 from ..core.graph import GraphError, cycle_order
 from .poselib import channelbag, new_channelbag, new_fcurve, unique_action_name
@@ -130,13 +129,8 @@ def channel_curves(rig: Rig, qpos: np.ndarray) -> dict[tuple[str, int], np.ndarr
         (channel, qpos[:, 3 + j]) for j, channel in enumerate(rig.joint_channels)
     ]
     for channel, series in angles:
-        previous = None  # an Euler decomposition follows the last one (no 2 pi jumps)
-        for angle in series:
-            values = channel.rotation_values(float(angle), previous)
-            if len(values) == 3:
-                previous = Euler([v for _, v in values], channel.rotation_mode)
-            for index, value in values:
-                curves.setdefault((channel.rotation_path, index), []).append(value)
+        for index, values in channel.rotation_series(series).items():
+            curves[(channel.rotation_path, index)] = values
     return {key: np.asarray(values) for key, values in curves.items()}
 
 

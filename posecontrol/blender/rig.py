@@ -24,6 +24,7 @@ import re
 from dataclasses import dataclass, replace
 
 import bpy
+import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, PointerProperty
 from mathutils import Euler, Matrix, Quaternion, Vector
 
@@ -124,6 +125,25 @@ class Channel:
         euler = self.quaternion(angle).to_euler(mode, *(() if compatible is None
                                                          else (compatible,)))
         return list(enumerate(euler))
+
+    def rotation_series(self, angles) -> dict[int, np.ndarray]:
+        """{array index: values} for a series of angles (rad), as ``rotation_values`` gives
+        them one at a time; an Euler decomposition follows the previous frame's."""
+        a = np.asarray(angles, dtype=float)
+        mode = self.rotation_mode
+        if mode == "QUATERNION":
+            s = np.sin(0.5 * a)
+            return {0: np.cos(0.5 * a), **{i + 1: s * self.hinge[i] for i in range(3)}}
+        if mode == "AXIS_ANGLE":
+            return {0: a, **{i + 1: np.full_like(a, self.hinge[i]) for i in range(3)}}
+        if self.mode == "EULER":
+            return {self.axis: self.sign * a}
+        rows, previous = [], None
+        for angle in a:
+            values = [v for _, v in self.rotation_values(float(angle), previous)]
+            previous = Euler(values, mode)
+            rows.append(values)
+        return dict(enumerate(np.asarray(rows).T))
 
     def angle_from_values(self, values: dict[int, float]) -> float:
         """The hinge angle from channel values in the bone's rotation mode (missing ones at
