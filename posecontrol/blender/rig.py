@@ -145,32 +145,6 @@ class Channel:
             rows.append(values)
         return dict(enumerate(np.asarray(rows).T))
 
-    def angle_from_values(self, values: dict[int, float]) -> float:
-        """The hinge angle from channel values in the bone's rotation mode (missing ones at
-        rest). The one place a rotation becomes a hinge angle."""
-        mode = self.rotation_mode
-        if mode not in ROTATION_PROPS and self.mode == "EULER":
-            return self.sign * values.get(self.axis, 0.0)
-        if mode == "QUATERNION":
-            q = Quaternion([values.get(i, 1.0 if i == 0 else 0.0) for i in range(4)])
-        elif mode == "AXIS_ANGLE":
-            axis = Vector([values.get(i + 1, self.hinge[i]) for i in range(3)])
-            q = Quaternion(axis, values.get(0, 0.0))
-        else:
-            q = Euler([values.get(i, 0.0) for i in range(3)], mode).to_quaternion()
-        return self._about_hinge(q)
-
-    def angle_of(self, pbone) -> float:
-        """The hinge angle of the pose bone's current rotation, whatever its mode now."""
-        mode = pbone.rotation_mode
-        if mode == self.rotation_mode and mode not in ROTATION_PROPS and self.mode == "EULER":
-            return self.sign * pbone.rotation_euler[self.axis]
-        return self._about_hinge(pbone.matrix_basis.to_quaternion())
-
-    def _about_hinge(self, q: Quaternion) -> float:
-        """The angle of ``q`` about the hinge (its twist there; a planar rig has no swing)."""
-        return 2.0 * math.atan2(Vector(q[1:]).dot(Vector(self.hinge)), q[0])
-
     def set_angle(self, pbone, angle: float) -> None:
         """Pose the bone at ``angle`` in its own rotation mode."""
         prop = getattr(pbone, self.rotation_path.rsplit(".", 1)[1])

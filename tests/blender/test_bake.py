@@ -17,9 +17,9 @@ def _hopper(name="hopper", bones=HOPPER, *, horizon=0.8):
     ob = draw_rig(bones, name)
     s = ob.posecontrol
     s.horizon, s.threads = horizon, 1
-    for state in "AB":
-        item = s.states.add()
-        item.name, item.duration = state, 0.2
+    for _ in "AB":
+        assert bpy.ops.posecontrol.state_add() == {"FINISHED"}  # the rest pose, twice
+        s.states[-1].duration = 0.2
     return ob
 
 
@@ -48,16 +48,19 @@ def test_bones_keep_their_rotation_mode_and_keys_evaluate_to_the_core(blank):
     rig = read_rig(ob)
     frames = scene.frame_start + np.arange(len(at))
     prop = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
-    for j, channel in enumerate(rig.joint_channels):
+    for channel in rig.joint_channels:
         mode = MODES[channel.bone]
         assert channel.rotation_path.endswith(prop.get(mode, "rotation_euler"))
         curves = _values(action, channel.rotation_path)
         # one Euler channel where the hinge is a bone axis; all of them where it is not
         assert len(curves) == {"QUATERNION": 4, "AXIS_ANGLE": 4}.get(
             mode, 1 if channel.hinge_axis else 3)
-        got = [channel.angle_from_values({i: fc.evaluate(f) for i, fc in curves.items()})
-               for f in frames]
-        np.testing.assert_allclose(got, want[:, 3 + j], atol=1e-5)
+    # the evaluated pose (Blender reading the keys in each mode) is the core's trajectory
+    got = []
+    for f in frames:
+        scene.frame_set(int(f))
+        got.append(poselib.current_pose(ob, rig))
+    np.testing.assert_allclose(got, want[:, 3:], atol=1e-5)
     # and Blender poses the bones so: the evaluated tails are where MuJoCo put them
     for i in (0, len(at) // 2, len(at) - 1):
         scene.frame_set(int(frames[i]))
@@ -117,13 +120,12 @@ def test_a_gait_bakes_as_one_cycling_period_from_a_chosen_frame(blank):
     # goes on: a period later every joint is where it was, the root one stride further
     at = np.array([0.4, 0.4 + 5 / 24, 0.8])  # key times: no interpolation between frames
     want = bake.sample(trials.times, trials.qpos[0], at)
-    for j, channel in enumerate(rig.joint_channels):
-        curves = _values(result.action, channel.rotation_path)
-        for k, (t, angle) in enumerate(zip(at - 0.4, want[:, 3 + j])):
-            later = (0.0, 0.4) if k == 1 else (0.0,)  # mid-period: the same a period on
-            for f in (37 + 24 * (t + dt) for dt in later):
-                got = channel.angle_from_values({i: fc.evaluate(f) for i, fc in curves.items()})
-                assert got == pytest.approx(angle, abs=1e-5), (channel.bone, k, f)
+    for k, (t, angles) in enumerate(zip(at - 0.4, want[:, 3:])):
+        later = (0.0, 0.4) if k == 1 else (0.0,)  # mid-period: the same a period on
+        for f in (37 + 24 * (t + dt) for dt in later):
+            scene.frame_set(int(f), subframe=f - int(f))
+            got = poselib.current_pose(ob, rig)
+            np.testing.assert_allclose(got, angles, atol=1e-5, err_msg=f"frame {f}")
     stride = want[2, 0] - want[0, 0]  # m the root moved forward in the period
 
     def root_x(frame: float) -> float:
