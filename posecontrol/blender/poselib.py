@@ -152,17 +152,10 @@ def current_pose(ob, rig: Rig) -> tuple[float, ...]:
 
 
 def apply_pose(ob, rig: Rig, angles) -> None:
-    """Set the pose bones to ``angles`` (rad), switching each to its hinge channel's mode."""
+    """Set the pose bones to ``angles`` (rad), each in its own rotation mode."""
+    rig = rig.in_rotation_modes(ob)
     for channel, angle in zip(rig.joint_channels, angles):
-        pbone = ob.pose.bones[channel.bone]
-        if channel.mode == "EULER":
-            if pbone.rotation_mode in ("QUATERNION", "AXIS_ANGLE"):
-                pbone.rotation_mode = "XYZ"
-            pbone.rotation_euler[channel.axis] = channel.sign * angle
-        else:
-            pbone.rotation_mode = "QUATERNION"
-            for index, value in channel.rotation_values(angle):
-                pbone.rotation_quaternion[index] = value
+        channel.set_angle(ob.pose.bones[channel.bone], angle)
 
 
 def unique_action_name(base: str) -> str:

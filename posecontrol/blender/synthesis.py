@@ -223,7 +223,8 @@ JOBS = Running(Job.label)  # object name -> the synthesis running for it
 
 def apply_result(context, ob, rig: Rig, synthesis: Synthesis):
     """New pose assets for the synthesized states, the controller as a text block, and the
-    bake; the user's pose assets and action are left as they were. Returns the result."""
+    bake; the user's pose assets are left as they were and the action the bake replaces is
+    stashed on a muted NLA track. Returns the result."""
     settings = ob.posecontrol
     number = len(settings.results) + 1
     controller = synthesis.controller
@@ -236,7 +237,8 @@ def apply_result(context, ob, rig: Rig, synthesis: Synthesis):
     times, qpos, horizon = bake_span(synthesis.trials, controller.horizon,
                                      synthesis.summary.get("divergence"))
     action = bake.bake(ob, rig, times, qpos, scene=context.scene,
-                       name=f"{ob.name} posecontrol {number}", horizon=horizon)
+                       name=f"{ob.name} posecontrol {number}", horizon=horizon,
+                       options=bake.BakeOptions.read(settings, controller.graph))
     result = settings.results.add()
     result.name = f"Result {number}"
     result.controller, result.action = text, action
@@ -328,7 +330,8 @@ def rebake(context, ob, result):
         trials.diverged[0]) else None
     times, qpos, horizon = bake_span(trials, controller.horizon, cause)
     action = bake.bake(ob, rig, times, qpos, scene=context.scene,
-                       name=f"{ob.name} {result.name} rebake", horizon=horizon)
+                       name=f"{ob.name} {result.name} rebake", horizon=horizon,
+                       options=bake.BakeOptions.read(ob.posecontrol, controller.graph))
     result.action = action
     return action
 
@@ -339,7 +342,9 @@ def apply_job(context, job: Job) -> tuple[str, str, str]:
         return "CANCELLED", "INFO", job.cancelled_message()
     result = apply_result(context, ob, job.request.rig, job.synthesis)
     return "FINISHED", "INFO" if result.trusted else "WARNING", (
-        f"{outcome_line(result, job.synthesis.summary)}, baked to {result.action.name!r}")
+        f"{outcome_line(result, job.synthesis.summary)}, baked to {result.action.name!r}"
+        + bake.cycle_note(ob.posecontrol, job.synthesis.controller.graph,
+                          job.synthesis.controller.horizon))
 
 
 # -- operators -------------------------------------------------------------------------------

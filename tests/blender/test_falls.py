@@ -155,10 +155,11 @@ def test_the_creature_box_and_the_bone_panel_show_and_edit_the_fall_rules(blank)
 
     bones = ob.data.bones
     foot = _draw(panels.BONE_PT_posecontrol, ob, bone=bones["shin.L"])
-    assert "At rest it touches the ground: it may" in [text for text, _ in foot.labels]
+    # The Bone panel wraps its lines to the narrow Properties editor.
+    assert "May touch the ground (touches it at rest)" in " ".join(t for t, _ in foot.labels)
     body = _draw(panels.BONE_PT_posecontrol, ob, bone=bones["body"])
-    assert ("At rest it is off the ground: touching it is a fall"
-            in [text for text, _ in body.labels])
+    assert ("Touching the ground is a fall (clear of it at rest)"
+            in " ".join(t for t, _ in body.labels))
     bones["body"].posecontrol.ground_contact = "YES"
     box = _draw(panels.VIEW3D_PT_posecontrol, ob)
     assert ("May touch ground: body, shin.L, shin.R", "NONE") in box.labels
