@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -33,6 +33,10 @@ class SearchSettings:
     cooling: float = 1.0e-3  # final temperature as a fraction of the initial one
     seed: int = 0
     random_spread: float = 1.0  # random poses span this fraction of each joint range about rest
+    # Modify-and-test climbs from this many of the kept controllers, best first, each with an
+    # equal share of local_trials; the best result of all the climbs is returned. 1: only
+    # from the best generated controller.
+    restarts: int = 1
 
     def __post_init__(self):
         if self.method not in METHODS:
@@ -42,8 +46,8 @@ class SearchSettings:
                 raise ValueError(f"search {name} must not be negative")
         if not 0.0 < self.random_spread <= 1.0:
             raise ValueError("search random_spread must be in (0, 1]")
-        if self.keep < 1 or self.batch < 1:
-            raise ValueError("search keep and batch must be at least 1")
+        if self.keep < 1 or self.batch < 1 or self.restarts < 1:
+            raise ValueError("search keep, batch and restarts must be at least 1")
 
     @property
     def proposals_per_step(self) -> int:
@@ -167,10 +171,22 @@ def synthesize(space: ParameterSpace, evaluate: Evaluate, settings: SearchSettin
     kept = pool[: settings.keep]
     origin = kept[0]
 
-    # Phase 2: modify-and-test.
+    # Phase 2: modify-and-test, from each of the first ``restarts`` kept controllers in turn.
+    # One climb from the best random controller ends wherever that start's basin does; the
+    # kept ones are the paper's pool of starts, so climbing from several is what makes the
+    # result stop depending on which random controller happened to score best.
     if settings.local_trials and len(space) and not book.cancelled():
         local = {"anneal": _anneal, "greedy": _anneal, "cma": _cma}[settings.method]
-        local(space, evaluate, settings, rng, origin, kept, book, reject_falls, check)
+        starts = kept[: settings.restarts]
+        shares = np.diff(np.linspace(0, settings.local_trials, len(starts) + 1).round()).astype(int)
+        for begin, share in zip(starts, shares):
+            if book.cancelled() or share < 1:
+                break
+            before = book.best_valid or book.best
+            climb = replace(settings, local_trials=int(share))
+            local(space, evaluate, climb, rng, begin, kept, book, reject_falls, check)
+            if (book.best_valid or book.best) is not before:
+                origin = begin  # the climb that found the result
     phase_trials["modify"] = len(book.scores) - phase_trials["generate"]
     validated = None
     if check is not None:
