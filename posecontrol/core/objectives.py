@@ -68,6 +68,27 @@ def foot_slide(trials: Trials, allowed: np.ndarray, until: np.ndarray | None = N
     return travel.sum(axis=(1, 2))
 
 
+def longest_flight(trials: Trials) -> np.ndarray:
+    """(nbatch,) m: the longest forward travel of the COM while no link touches the ground,
+    from the last frame on the ground before take-off to the first one after landing."""
+    airborne = ~trials.touching.any(axis=-1)  # (nbatch, nframe)
+    x = trials.com[..., 0]
+    out = np.zeros(len(trials))
+    for b in range(len(trials)):
+        edges = np.diff(np.concatenate([[0], airborne[b].astype(np.int8), [0]]))
+        takeoffs, landings = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+        for up, down in zip(takeoffs, landings):
+            before, after = max(up - 1, 0), min(down, x.shape[1] - 1)
+            out[b] = max(out[b], float(x[b, after] - x[b, before]))
+    return out
+
+
+# What a derived recipe's blend check can measure along the blends with its base (the
+# families' values, by the families' names).
+BLEND_MEASURES = {"speed": speed, "distance": distance, "stop_distance": stop_distance,
+                  "leap": longest_flight}
+
+
 def base_centre(trials: Trials, allowed: np.ndarray) -> np.ndarray:
     """(nbatch, nframe, 3): mean of the end points of the links allowed on the ground."""
     return trials.endpoints[:, :, allowed].mean(axis=(2, 3))
@@ -88,15 +109,16 @@ class Objective:
     slide_weight: float = 0.0  # score units per m of feet sliding on the ground
     falls: str = "penalize"  # penalize | reject (local search never accepts a fall) | ignore
     fall_penalty: float = 1.0  # score units for falling at once; less the longer it stood
+    flight_weight: float = 0.0  # score units per m of the longest flight (a leap's size)
 
     def __post_init__(self):
         if self.kind not in KINDS:
             raise ValueError(f"objective kind must be one of {KINDS}, got {self.kind!r}")
         if self.falls not in FALL_RULES:
             raise ValueError(f"objective falls must be one of {FALL_RULES}, got {self.falls!r}")
-        if self.fall_penalty < 0 or self.energy_weight < 0 or self.slide_weight < 0:
-            raise ValueError(
-                "objective fall_penalty, energy_weight and slide_weight must not be negative")
+        if min(self.fall_penalty, self.energy_weight, self.slide_weight, self.flight_weight) < 0:
+            raise ValueError("objective fall_penalty, energy_weight, slide_weight and "
+                             "flight_weight must not be negative")
 
     @property
     def counts_falls(self) -> bool:
@@ -132,9 +154,12 @@ class Objective:
         value = value - self.energy_weight * trials.energy / 1000.0
         if self.slide_weight:
             value = value - self.slide_weight * foot_slide(trials, allowed, until)
+        if self.flight_weight:
+            value = value + self.flight_weight * longest_flight(trials)
         value = np.where(trials.diverged | ~np.isfinite(value), DIVERGED_SCORE, value)
         return value
 
     def to_dict(self) -> dict:
         return {"kind": self.kind, "energy_weight": self.energy_weight, "falls": self.falls,
-                "fall_penalty": self.fall_penalty, "slide_weight": self.slide_weight}
+                "fall_penalty": self.fall_penalty, "slide_weight": self.slide_weight,
+                "flight_weight": self.flight_weight}

@@ -17,7 +17,7 @@ import numpy as np
 from . import graph as graphs
 from .creature import Creature
 from .creatures import BUNDLED, bundled
-from .objectives import Objective
+from .objectives import BLEND_MEASURES, Objective
 from .search import SearchSettings
 
 TOPOLOGIES = ("cyclic", "linear", "unwound")
@@ -55,6 +55,9 @@ class Recipe:
     base: Recipe | None = None
     description: str = ""
     validate_gait: bool = False  # check 2x horizon and half timestep before accepting a result
+    # A family's measure (synthesis.BLEND_MEASURES): accept a result only if its blends with
+    # the base's controller stay up and that measure is monotone along them.
+    blend_check: str = ""
 
 
 _GRAPH_KEYS = {"topology", "states", "period", "durations", "poses", "fixed", "cycles",
@@ -131,8 +134,8 @@ def load(path: str | Path, *, _chain: tuple = ()) -> Recipe:
         raise RecipeError(path, "file", f"not valid TOML: {exc}") from None
     _check_keys(data, {"recipe", "graph", "objective", "search", "start"}, "top level", path)
     head = _table(data, "recipe", path)
-    _check_keys(head, {"name", "creature", "horizon", "base", "description", "validate_gait"},
-                "recipe", path)
+    _check_keys(head, {"name", "creature", "horizon", "base", "description", "validate_gait",
+                       "blend_check"}, "recipe", path)
 
     base = None
     if "base" in head:
@@ -192,7 +195,19 @@ def load(path: str | Path, *, _chain: tuple = ()) -> Recipe:
         base=base,
         description=head.get("description", ""),
         validate_gait=bool(head.get("validate_gait", g.topology == "cyclic")),
+        blend_check=_blend_check(head, base, path),
     )
+
+
+def _blend_check(head: dict, base: Recipe | None, path) -> str:
+    measure = head.get("blend_check", "")
+    if measure and base is None:
+        raise RecipeError(path, "recipe.blend_check",
+                          "checks blends with the base's controller: name a [recipe] base")
+    if measure and measure not in BLEND_MEASURES:
+        raise RecipeError(path, "recipe.blend_check",
+                          f"must be one of {sorted(BLEND_MEASURES)}, got {measure!r}")
+    return measure
 
 
 def _graph(table: dict, creature: Creature, base: Recipe | None, path) -> graphs.PoseGraph:

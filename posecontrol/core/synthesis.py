@@ -16,13 +16,15 @@ import numpy as np
 
 from .creature import Creature, build_model
 from .graph import ParameterSpace, PoseGraph, unwind
-from .objectives import Objective, distance
+from .objectives import BLEND_MEASURES, Objective, distance
 from .recipes import Recipe, Start
 from .search import Candidate, Progress, SearchResult, SearchSettings, synthesize
 from .trials import Simulator, Trials
 
 CONTROLLER_FORMAT = "posecontrol.controller/1"
 HALF_STEP_TOLERANCE = 0.10  # relative distance change allowed when the timestep is halved
+BLEND_SAMPLES = 9  # blends t = 0, 1/8, ..., 1 with the base that the blend check simulates
+BLEND_MONOTONE = 0.9  # |Spearman rho| of the measure along those blends the check asks for
 
 
 @dataclass(frozen=True)
@@ -145,6 +147,32 @@ class Problem:
         }
 
 
+    def blend_check(self, vector: np.ndarray, origin: np.ndarray, measure: str) -> dict:
+        """The family check of a derived recipe: every blend ``origin + t (vector - origin)``
+        sampled at ``BLEND_SAMPLES`` t in [0, 1] stays up, and ``measure`` is monotone in t
+        (|Spearman rho| at least ``BLEND_MONOTONE``), in one rollout call."""
+        from .families import spearman  # families builds on synthesis
+
+        key = (b"blend", measure, np.asarray(vector, dtype=float).tobytes())
+        if key in self._checked:
+            return self._checked[key]
+        started = time.perf_counter()
+        ts = np.linspace(0.0, 1.0, BLEND_SAMPLES)
+        vectors = origin[None, :] + ts[:, None] * (vector - origin)[None, :]
+        trials = self.simulate(vectors)
+        values = BLEND_MEASURES[measure](trials)
+        fell = trials.fell | trials.diverged
+        rho = spearman(ts, values)
+        self.checks_run += len(ts)
+        self._checked[key] = {
+            "blends_fell": int(fell.sum()),
+            "spearman": round(rho, 4),
+            "passed": bool(not fell.any() and abs(rho) >= BLEND_MONOTONE),
+        }
+        self.checks_s += time.perf_counter() - started
+        return self._checked[key]
+
+
 def simulate_controller(controller: Controller, *, horizon: float | None = None,
                         timestep: float | None = None, threads: int = 1) -> Trials:
     problem = Problem(controller.creature, controller.graph, controller.objective,
@@ -190,7 +218,10 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
 
     base_result, graph = None, recipe.graph
     if recipe.base is not None:
-        base_result = run_recipe(recipe.base, threads=threads, progress=progress, cancel=cancel)
+        # A seed given for a derived recipe reseeds its base too: the derived motion is only
+        # as seed-independent as the base it is built on, and must be checkable as such.
+        base_result = run_recipe(recipe.base, seed=seed, threads=threads, progress=progress,
+                                 cancel=cancel)
         graph = rebase(recipe, base_result.controller.graph)
     problem = Problem(recipe.creature, graph, recipe.objective, recipe.horizon, recipe.start,
                       threads=threads)
@@ -199,7 +230,12 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         # rest pose) competes with the random controllers: a creature that can stand has
         # a safe place for modify-and-test to climb from when every random start falls.
         start_vector = problem.space.value
-        check = (lambda x: problem.robustness(x)["passed"]) if recipe.validate_gait else None
+        checks_of = []
+        if recipe.validate_gait:
+            checks_of.append(lambda x: problem.robustness(x))
+        if recipe.blend_check:
+            checks_of.append(lambda x: problem.blend_check(x, start_vector, recipe.blend_check))
+        check = (lambda x: all(c(x)["passed"] for c in checks_of)) if checks_of else None
         base_cancelled = base_result is not None and base_result.search.cancelled
         if base_cancelled:
             # Cancelled while the base ran: the best so far is the base's controller, unwound;
@@ -211,6 +247,8 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         result.cancelled = result.cancelled or base_cancelled
         chosen = result.best
         checks = problem.robustness(chosen.vector) if recipe.validate_gait else None
+        blends = (problem.blend_check(chosen.vector, start_vector, recipe.blend_check)
+                  if recipe.blend_check else None)
         final = problem.simulate(chosen.vector)
         summary = summarize(final, recipe.objective, problem.cm.ground_allowed)
         controller = Controller(recipe.creature, problem.graphs(chosen.vector)[0],
@@ -227,11 +265,14 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
             "start_score": result.start.score if result.start else None,
             "cancelled": result.cancelled,
             "seed": settings.seed,
+            **({"base_seed": base_result.summary["seed"]} if base_result is not None else {}),
             "check_trials": problem.checks_run,
             "check_s": round(problem.checks_s, 3),
             "threads": problem.simulator.threads,
             "timestep": float(problem.cm.model.opt.timestep),
             **({"robustness": checks} if checks is not None else {}),
+            **({"blend_check": {"measure": recipe.blend_check, **blends}}
+               if blends is not None else {}),
             "wall_s": round(time.perf_counter() - started, 3),
         }
         return Synthesis(controller, final, result, summary, base_result)
