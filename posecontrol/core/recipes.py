@@ -9,7 +9,7 @@ unwinds it, and searches only the parameters it marks modifiable.
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -135,7 +135,7 @@ def load(path: str | Path, *, _chain: tuple = ()) -> Recipe:
     _check_keys(data, {"recipe", "graph", "objective", "search", "start"}, "top level", path)
     head = _table(data, "recipe", path)
     _check_keys(head, {"name", "creature", "horizon", "base", "description", "validate_gait",
-                       "blend_check"}, "recipe", path)
+                       "blend_check", "fall_turn"}, "recipe", path)
 
     base = None
     if "base" in head:
@@ -151,6 +151,8 @@ def load(path: str | Path, *, _chain: tuple = ()) -> Recipe:
                               f"must be one of {sorted(BUNDLED)}, got {name!r}")
         creature = bundled(name)
 
+    if "fall_turn" in head:
+        creature = replace(creature, fall_turn=_fall_turn(head["fall_turn"], path))
     horizon = _positive(head.get("horizon", base.horizon if base else 5.0), "recipe.horizon",
                         path)
     g = _graph(_table(data, "graph", path), creature, base, path)
@@ -208,6 +210,14 @@ def _blend_check(head: dict, base: Recipe | None, path) -> str:
         raise RecipeError(path, "recipe.blend_check",
                           f"must be one of {sorted(BLEND_MEASURES)}, got {measure!r}")
     return measure
+
+
+def _fall_turn(value, path) -> float | None:
+    """``fall_turn``: how far (rad) the root may turn from its start before it has fallen,
+    or false for a motion that asks for any turn (a flip)."""
+    if value is False:
+        return None
+    return _positive(value, "recipe.fall_turn", path)
 
 
 def _graph(table: dict, creature: Creature, base: Recipe | None, path) -> graphs.PoseGraph:
