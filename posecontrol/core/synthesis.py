@@ -25,6 +25,7 @@ CONTROLLER_FORMAT = "posecontrol.controller/1"
 HALF_STEP_TOLERANCE = 0.10  # relative distance change allowed when the timestep is halved
 BLEND_SAMPLES = 9  # blends t = 0, 1/8, ..., 1 with the base that the blend check simulates
 BLEND_MONOTONE = 0.9  # |Spearman rho| of the measure along those blends the check asks for
+BLEND_GUARD = (0.25, 0.5, 0.75)  # blends with the base every trial of a blend-checked search also runs
 
 
 @dataclass(frozen=True)
@@ -136,6 +137,19 @@ class Problem:
         trials = self.simulator.run(ctrl, scratch=True)
         fell = trials.fell if self.objective.counts_falls else trials.diverged
         return self.scores(trials), fell
+
+    def evaluate_guarded(self, vectors: np.ndarray, origin: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray]:
+        """``evaluate``, with a controller counted as fallen when one of its ``BLEND_GUARD``
+        blends with ``origin`` falls: a family is only usable if its in-between motions stay
+        up, and a search that never sees them wanders where only its own result stands."""
+        vectors = np.atleast_2d(vectors)
+        ts = np.array(BLEND_GUARD)
+        blends = origin[None, None, :] + ts[None, :, None] * (vectors - origin)[:, None, :]
+        scores, fell = self.evaluate(np.vstack([vectors, blends.reshape(-1, vectors.shape[1])]))
+        n = len(vectors)
+        blend_fell = fell[n:].reshape(n, len(ts)).any(axis=1)
+        return scores[:n], fell[:n] | blend_fell
 
     def robustness(self, vector: np.ndarray) -> dict:
         """Gait checks in one rollout call: upright for twice the horizon, and at half the
@@ -325,7 +339,10 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
             # Cancelled while the base ran: the best so far is the base's controller, unwound;
             # score just that one instead of failing on a search with nothing evaluated.
             settings = replace(settings, random_trials=0, local_trials=0)
-        result = synthesize(problem.space, problem.evaluate, settings, start=start_vector,
+        evaluate = problem.evaluate
+        if recipe.blend_check:
+            evaluate = lambda x: problem.evaluate_guarded(x, start_vector)  # noqa: E731
+        result = synthesize(problem.space, evaluate, settings, start=start_vector,
                             reject_falls=recipe.objective.falls == "reject", check=check,
                             progress=progress, cancel=None if base_cancelled else cancel)
         result.cancelled = result.cancelled or base_cancelled
