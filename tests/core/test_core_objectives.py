@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from posecontrol.core.objectives import (DIVERGED_SCORE, Objective, distance, speed,
-                                         stop_distance, uprightness)
+from posecontrol.core.objectives import (DIVERGED_SCORE, Objective, distance, longest_flight,
+                                         speed, stop_distance, uprightness)
 from posecontrol.core.trials import Trials
 
 DT = 0.01
@@ -223,3 +223,20 @@ def test_foot_slide_counts_travel_on_the_ground_only():
     sliding = Objective("distance", slide_weight=0.5).score(trials, ALLOWED)
     plain = Objective("distance").score(trials, ALLOWED)
     np.testing.assert_allclose(plain - sliding, [0.2, 0.0, 0.0], atol=1e-9)
+
+
+def test_flight_weight_rewards_the_longest_flight():
+    # Two hops at 1 m/s: airborne for 0.2 s, then for 0.4 s; the COM travels 0.2 and 0.4 m
+    # from the last frame on the ground to the first one after landing.
+    trials = make_trials(steady(1.0, nframe=101, x0=0.0))
+    touching = np.ones(101, bool)
+    touching[21:40] = False
+    touching[51:90] = False
+    trials.touching[0, :, 0] = touching
+    np.testing.assert_allclose(longest_flight(trials), [0.4])
+    plain = Objective("distance").score(trials, ALLOWED)
+    leap = Objective("distance", flight_weight=2.0).score(trials, ALLOWED)
+    np.testing.assert_allclose(leap - plain, [0.8])
+    grounded = make_trials(steady(1.0, nframe=101, x0=0.0))
+    grounded.touching[0, :, 0] = True
+    np.testing.assert_allclose(longest_flight(grounded), [0.0])

@@ -182,13 +182,17 @@ def test_the_good_recipe_loads(tmp_path):
         ('local_trials = 4', 'local_trials = "many"', "search.local_trials"),
         ('local_trials = 4', 'local_trials = 4.5', "search.local_trials"),
         ('local_trials = 4', 'local_trials = 4\npaper_exact = 1', "search.paper_exact"),
+        ('local_trials = 4', 'local_trials = 4\nrestarts = 0', "search"),
+        ('horizon = 1.0', 'horizon = 1.0\nblend_check = "leap"', "recipe.blend_check"),
+        ('kind = "distance"', 'kind = "distance"\nflight_weight = -1.0', "objective"),
     ],
     ids=["unknown-recipe-key", "unknown-graph-key", "unknown-objective-key",
          "unknown-search-key", "unknown-table", "bad-topology", "pose-out-of-range",
          "unknown-joint", "zero-period", "zero-duration", "negative-duration",
          "negative-horizon", "unknown-creature", "unwound-without-base", "bad-objective",
          "negative-trials", "missing-base", "trials-not-a-number", "trials-not-an-integer",
-         "flag-not-a-bool"],
+         "flag-not-a-bool", "no-restarts", "blend-check-without-base",
+         "negative-flight-weight"],
 )
 def test_bad_recipe_names_file_and_key(tmp_path, old, new, key):
     assert old in GOOD
@@ -235,3 +239,59 @@ modifiable = ["B@2", "Q@1"]
     assert recipe.base.name == "ok"
     assert [s.name for s in recipe.graph.states if s.modifiable] == ["B@2"]
     assert recipe.graph.start == "A@1"
+
+
+def test_a_derived_recipes_seed_reseeds_its_base_and_its_blends_are_checked(tmp_path):
+    write(tmp_path, GOOD.replace("random_trials = 4", "random_trials = 6"), "base.toml")
+    path = write(tmp_path, """
+[recipe]
+name = "derived"
+base = "base.toml"
+horizon = 1.2
+blend_check = "distance"
+
+[graph]
+topology = "unwound"
+cycles = 2
+modifiable = ["A@2", "B@2"]
+
+[search]
+random_trials = 0
+local_trials = 8
+""", "derived.toml")
+    recipe = recipes.load(path)
+    assert recipe.blend_check == "distance"
+    runs = {seed: run_recipe(recipe, seed=seed, threads=1) for seed in (2, 3)}
+    for seed, result in runs.items():
+        assert result.base.summary["seed"] == seed
+        assert result.summary["seed"] == result.summary["base_seed"] == seed
+        check = result.summary["blend_check"]
+        assert check["measure"] == "distance" and isinstance(check["passed"], bool)
+    assert (runs[2].base.controller.graph.to_dict()
+            != runs[3].base.controller.graph.to_dict())
+    with pytest.raises(RecipeError, match="recipe.blend_check"):
+        recipes.load(write(tmp_path, path.read_text().replace('"distance"', '"height"'),
+                           "derived.toml"))
+
+
+def test_the_blend_check_simulates_the_blends_with_the_base(tmp_path):
+    from posecontrol.core.synthesis import BLEND_SAMPLES, Problem
+
+    recipe = recipes.load(write(tmp_path, GOOD))
+    problem = Problem(recipe.creature, recipe.graph, recipe.objective, 1.0, threads=1)
+    try:
+        origin = problem.space.value
+        far = problem.space.upper.copy()  # every joint at its limit: it falls
+        assert problem.evaluate(far[None])[1][0]
+        check = problem.blend_check(far, origin, "distance")
+        assert check["blends_fell"] >= 1 and not check["passed"]
+        assert problem.checks_run == BLEND_SAMPLES
+        # The guarded evaluation counts a controller as fallen when a blend with the base
+        # falls, and scores it as the plain evaluation does.
+        near = origin + 0.02 * problem.space.span
+        scores, fell = problem.evaluate(np.array([near, far]))
+        guarded_scores, guarded_fell = problem.evaluate_guarded(np.array([near, far]), origin)
+        np.testing.assert_array_equal(scores, guarded_scores)
+        assert guarded_fell[1] and guarded_fell[0] == fell[0]
+    finally:
+        problem.close()

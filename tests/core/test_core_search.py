@@ -106,6 +106,31 @@ def test_modify_and_test_moves_one_parameter_by_one_step():
     assert abs(first[moved[0]]) == pytest.approx(space.step[moved[0]])
 
 
+@pytest.mark.parametrize("method", ["anneal", "cma"])
+def test_restarts_climb_from_each_kept_controller(method):
+    space, evaluate, _ = bowl_problem()
+    seen = []
+
+    def recording(x):
+        seen.append(np.array(x))
+        return evaluate(x)
+
+    settings = SearchSettings(random_trials=20, keep=5, local_trials=120, method=method,
+                              restarts=3, seed=2)
+    result = synthesize(space, recording, settings)
+    assert result.phase_trials == {"generate": 20, "modify": 120}
+    generated = np.concatenate(seen)[:20]
+    kept = generated[np.argsort(-evaluate(generated)[0])[:3]]
+    proposals = np.concatenate(seen)[20:]
+    # Each climb's first proposals lie next to its own start: the three best generated ones.
+    for share, start in zip(range(0, 120, 40), kept):
+        nearest = np.linalg.norm((proposals[share] - kept) / space.span, axis=1).argmin()
+        np.testing.assert_array_equal(kept[nearest], start)
+    assert result.best.score == result.history[:, 0].max()
+    again = synthesize(space, evaluate, settings)
+    np.testing.assert_array_equal(again.history, result.history)
+
+
 def test_falls_rank_below_standing():
     space, evaluate, _ = bowl_problem()
 
