@@ -9,6 +9,7 @@ early trial falls.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,27 +67,6 @@ def foot_slide(trials: Trials, allowed: np.ndarray, until: np.ndarray | None = N
         frames = np.arange(travel.shape[1])
         travel = np.where((frames[None, :] < until[:, None])[..., None], travel, 0.0)
     return travel.sum(axis=(1, 2))
-
-
-def longest_flight(trials: Trials) -> np.ndarray:
-    """(nbatch,) m: the longest forward travel of the COM while no link touches the ground,
-    from the last frame on the ground before take-off to the first one after landing."""
-    airborne = ~trials.touching.any(axis=-1)  # (nbatch, nframe)
-    x = trials.com[..., 0]
-    out = np.zeros(len(trials))
-    for b in range(len(trials)):
-        edges = np.diff(np.concatenate([[0], airborne[b].astype(np.int8), [0]]))
-        takeoffs, landings = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-        for up, down in zip(takeoffs, landings):
-            before, after = max(up - 1, 0), min(down, x.shape[1] - 1)
-            out[b] = max(out[b], float(x[b, after] - x[b, before]))
-    return out
-
-
-# What a derived recipe's blend check can measure along the blends with its base (the
-# families' values, by the families' names).
-BLEND_MEASURES = {"speed": speed, "distance": distance, "stop_distance": stop_distance,
-                  "leap": longest_flight}
 
 
 def base_centre(trials: Trials, allowed: np.ndarray) -> np.ndarray:
@@ -163,3 +143,46 @@ class Objective:
         return {"kind": self.kind, "energy_weight": self.energy_weight, "falls": self.falls,
                 "fall_penalty": self.fall_penalty, "slide_weight": self.slide_weight,
                 "flight_weight": self.flight_weight}
+
+
+# -- measures: what families are solved for and variations compared by ----------------------
+
+def longest_flight(trials: Trials) -> np.ndarray:
+    """(nbatch,) m: the longest forward travel of the COM while no link touches the ground,
+    from the last frame on the ground before take-off to the first one after landing."""
+    airborne = ~trials.touching.any(axis=-1)  # (nbatch, nframe)
+    x = trials.com[..., 0]
+    out = np.zeros(len(trials))
+    for b in range(len(trials)):
+        edges = np.diff(np.concatenate([[0], airborne[b].astype(np.int8), [0]]))
+        takeoffs, landings = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+        for up, down in zip(takeoffs, landings):
+            before, after = max(up - 1, 0), min(down, x.shape[1] - 1)
+            out[b] = max(out[b], float(x[b, after] - x[b, before]))
+    return out
+
+
+MEASURES: dict[str, tuple[Callable[[Trials], np.ndarray], str]] = {
+    "speed": (speed, "m/s"),  # mean forward COM speed over the horizon
+    "distance": (distance, "m"),  # forward COM travel over the horizon
+    "stop_distance": (stop_distance, "m"),  # the paper's x_max + (x_max - x_end)
+    "leap": (longest_flight, "m"),  # the longest flight
+}
+
+
+def _ranks(x: np.ndarray) -> np.ndarray:
+    order = np.argsort(x, kind="stable")
+    ranks = np.empty(len(x))
+    ranks[order] = np.arange(len(x))
+    for value in np.unique(x):  # ties share their mean rank
+        same = x == value
+        ranks[same] = ranks[same].mean()
+    return ranks
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman's rank correlation: how monotone ``b`` is in ``a`` (1 or -1: exactly)."""
+    ra, rb = _ranks(np.asarray(a, float)), _ranks(np.asarray(b, float))
+    ra, rb = ra - ra.mean(), rb - rb.mean()
+    denom = np.sqrt((ra**2).sum() * (rb**2).sum())
+    return float((ra * rb).sum() / denom) if denom > 0 else 0.0

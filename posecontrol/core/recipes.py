@@ -17,7 +17,7 @@ import numpy as np
 from . import graph as graphs
 from .creature import Creature
 from .creatures import BUNDLED, bundled
-from .objectives import BLEND_MEASURES, Objective
+from .objectives import MEASURES, Objective
 from .search import SearchSettings
 
 TOPOLOGIES = ("cyclic", "linear", "unwound")
@@ -55,7 +55,7 @@ class Recipe:
     base: Recipe | None = None
     description: str = ""
     validate_gait: bool = False  # check 2x horizon and half timestep before accepting a result
-    # A family's measure (synthesis.BLEND_MEASURES): accept a result only if its blends with
+    # A family's measure (objectives.MEASURES): accept a result only if its blends with
     # the base's controller stay up and that measure is monotone along them.
     blend_check: str = ""
 
@@ -206,9 +206,9 @@ def _blend_check(head: dict, base: Recipe | None, path) -> str:
     if measure and base is None:
         raise RecipeError(path, "recipe.blend_check",
                           "checks blends with the base's controller: name a [recipe] base")
-    if measure and measure not in BLEND_MEASURES:
+    if measure and measure not in MEASURES:
         raise RecipeError(path, "recipe.blend_check",
-                          f"must be one of {sorted(BLEND_MEASURES)}, got {measure!r}")
+                          f"must be one of {sorted(MEASURES)}, got {measure!r}")
     return measure
 
 
@@ -233,13 +233,15 @@ def _graph(table: dict, creature: Creature, base: Recipe | None, path) -> graphs
                                   "an unwound graph needs [recipe] base = the cyclic recipe")
             cycles = table.get("cycles")
             if not isinstance(cycles, int) or cycles < 1:
-                raise RecipeError(path, "graph.cycles", f"must be a positive integer, got {cycles!r}")
+                raise RecipeError(path, "graph.cycles",
+                                  f"must be a positive integer, got {cycles!r}")
             # The base graph is replaced by the base recipe's synthesized controller at run
             # time; unwinding it here checks the chain and the modifiable names up front.
             return graphs.unwind(base.graph, cycles, list(table.get("modifiable", [])),
                                  then=table.get("then", "cycle"))
         states = table.get("states")
-        if not isinstance(states, list) or not states or not all(isinstance(s, str) for s in states):
+        if not (isinstance(states, list) and states
+                and all(isinstance(s, str) for s in states)):
             raise RecipeError(path, "graph.states", "must be a non-empty list of state names")
         poses = _poses(table.get("poses", {}), creature, "graph.poses", path)
         unknown = sorted(set(poses) - set(states))

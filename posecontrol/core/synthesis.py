@@ -16,16 +16,16 @@ import numpy as np
 
 from .creature import Creature, CreatureModel, build_model
 from .graph import ParameterSpace, PoseGraph, unwind
-from .objectives import BLEND_MEASURES, Objective, distance
+from .objectives import MEASURES, Objective, distance, spearman
 from .recipes import Recipe, Start
-from .search import Candidate, Progress, SearchResult, SearchSettings, synthesize
+from .search import Progress, SearchResult, SearchSettings, synthesize
 from .trials import Simulator, Trials, diagnose_divergence
 
 CONTROLLER_FORMAT = "posecontrol.controller/1"
 HALF_STEP_TOLERANCE = 0.10  # relative distance change allowed when the timestep is halved
 BLEND_SAMPLES = 9  # blends t = 0, 1/8, ..., 1 with the base that the blend check simulates
 BLEND_MONOTONE = 0.9  # |Spearman rho| of the measure along those blends the check asks for
-BLEND_GUARD = (0.25, 0.5, 0.75)  # blends with the base every trial of a blend-checked search also runs
+BLEND_GUARD = (0.25, 0.5, 0.75)  # blends with the base each blend-checked trial also runs
 
 
 @dataclass(frozen=True)
@@ -106,7 +106,7 @@ class Problem:
     """A creature, a graph to vary, an objective and a horizon, as ``evaluate(vectors)``."""
 
     def __init__(self, creature: Creature, graph: PoseGraph, objective: Objective,
-                 horizon: float, start: Start = Start(), *, threads: int | None = None,
+                 horizon: float, start: Start = Start(), *, threads: int | None = None,  # noqa: B008
                  timestep: float | None = None):
         creature = fall_rules_for(creature, objective)
         self.creature, self.graph, self.objective = creature, graph, objective
@@ -196,8 +196,6 @@ class Problem:
         """The family check of a derived recipe: every blend ``origin + t (vector - origin)``
         sampled at ``BLEND_SAMPLES`` t in [0, 1] stays up, and ``measure`` is monotone in t
         (|Spearman rho| at least ``BLEND_MONOTONE``), in one rollout call."""
-        from .families import spearman  # families builds on synthesis
-
         key = (b"blend", measure, np.asarray(vector, dtype=float).tobytes())
         if key in self._checked:
             return self._checked[key]
@@ -205,7 +203,7 @@ class Problem:
         ts = np.linspace(0.0, 1.0, BLEND_SAMPLES)
         vectors = origin[None, :] + ts[:, None] * (vector - origin)[None, :]
         trials = self.simulate(vectors)
-        values = BLEND_MEASURES[measure](trials)
+        values = MEASURES[measure][0](trials)
         fell = trials.fell | trials.diverged
         rho = spearman(ts, values)
         self.checks_run += len(ts)
