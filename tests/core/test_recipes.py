@@ -81,12 +81,25 @@ def test_search_improves_on_the_random_start(path):
     # A derived recipe starts at its base's optimum, where every single step is worse:
     # annealing needs a few more steps to climb out of it than a random start does.
     budget = DERIVED_TRIALS if recipe.base is not None else TRIALS
+    if recipe.blend_check:
+        # A blend-checked search counts a trial as fallen when one of its blends with the
+        # base falls, and on the fragile Luxo hop the first one whose blends all stand comes
+        # after about 400 trials: this one gets the recipe's own budget.
+        budget = None
     result = run_recipe(recipe, trials=budget, threads=2)
+    if budget is None:
+        budget = recipe.search.random_trials + recipe.search.local_trials + (
+            recipe.search.random_trials == 0)
     s = result.search
     # --trials is the whole budget, both phases, the starting controller included.
     assert s.trials == s.phase_trials["generate"] + s.phase_trials["modify"]
     assert s.trials == budget
     assert s.phase_trials["modify"] > 0
+    if recipe.blend_check:
+        # Its start, the base itself, never passes (its blends are all the same motion, so
+        # the measure is not monotone in them): the search ends on one that passes.
+        assert s.validated and result.summary["blend_check"]["passed"]
+        return
     # The search ends better than it started: standing where the start fell, or scoring more.
     assert better(s.best, s.start), (s.best, s.start)
     assert not (s.best.fell and not s.start.fell)
