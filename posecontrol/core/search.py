@@ -10,11 +10,13 @@ seed, so the same inputs give a bit-identical result.
 from __future__ import annotations
 
 import math
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from . import validation as v
 from .graph import ParameterSpace
 
 METHODS = ("anneal", "greedy", "cma")
@@ -39,15 +41,29 @@ class SearchSettings:
     restarts: int = 1
 
     def __post_init__(self):
-        if self.method not in METHODS:
-            raise ValueError(f"search method must be one of {METHODS}, got {self.method!r}")
-        for name in ("random_trials", "local_trials"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"search {name} must not be negative")
-        if not 0.0 < self.random_spread <= 1.0:
-            raise ValueError("search random_spread must be in (0, 1]")
-        if self.keep < 1 or self.batch < 1 or self.restarts < 1:
-            raise ValueError("search keep, batch and restarts must be at least 1")
+        # Keys as a recipe spells them, so the recipe reader can name the file and the key.
+        checked = {
+            "random_trials": v.integer(self.random_trials, "search.random_trials",
+                                       high=v.MAX_TRIALS),
+            "local_trials": v.integer(self.local_trials, "search.local_trials",
+                                      high=v.MAX_TRIALS),
+            "keep": v.integer(self.keep, "search.keep", low=1, high=v.MAX_KEEP),
+            "method": v.string(self.method, "search.method", choices=METHODS),
+            "batch": v.integer(self.batch, "search.batch", low=1, high=v.MAX_BATCH),
+            "paper_exact": v.boolean(self.paper_exact, "search.paper_exact"),
+            # Annealing divides by the temperature, and cooling is raised to fractional
+            # powers: zero or negative values crash or go complex mid-search.
+            "temperature": None if self.temperature is None else v.positive(
+                self.temperature, "search.temperature", high=1.0e9, unit="score units"),
+            "cooling": v.number(self.cooling, "search.cooling", low=0.0, low_open=True,
+                                high=1.0),
+            "seed": v.integer(self.seed, "search.seed", high=v.MAX_SEED),
+            "random_spread": v.number(self.random_spread, "search.random_spread", low=0.0,
+                                      low_open=True, high=1.0),
+            "restarts": v.integer(self.restarts, "search.restarts", low=1, high=v.MAX_KEEP),
+        }
+        for name, value in checked.items():
+            object.__setattr__(self, name, value)
 
     @property
     def proposals_per_step(self) -> int:
@@ -88,7 +104,7 @@ Check = Callable[[np.ndarray], bool]
 class _Bookkeeper:
     def __init__(self, total, progress, cancel, archive_size):
         self.total, self.progress, self.cancel = total, progress, cancel
-        self.scores: list[float] = []
+        self.scores = array("d")  # 8 bytes a trial, however long the search
         self.best: Candidate | None = None
         self.archive: list[Candidate] = []
         self.archive_size = archive_size
@@ -119,7 +135,7 @@ class _Bookkeeper:
         del self.archive[self.archive_size:]
 
     def history(self) -> np.ndarray:
-        scores = np.array(self.scores, dtype=float)
+        scores = np.frombuffer(self.scores, dtype=float).copy()
         return np.stack([scores, np.maximum.accumulate(scores)], axis=1) if scores.size else (
             np.zeros((0, 2)))
 
@@ -152,23 +168,25 @@ def synthesize(space: ParameterSpace, evaluate: Evaluate, settings: SearchSettin
     total = random_count + settings.local_trials + (start is not None)
     book = _Bookkeeper(total, progress, cancel, archive_size)
 
-    # Phase 1: generate-and-test.
-    pool: list[Candidate] = []
-    draws = space.sample(rng, random_count, spread=settings.random_spread)
-    if start is not None:
-        draws = np.vstack([space.clip(np.asarray(start, dtype=float))[None, :], draws])
-    for lo in range(0, len(draws), EVAL_CHUNK):
+    # Phase 1: generate-and-test, drawn and evaluated one chunk at a time so that a large
+    # budget never sits in memory at once (the draws are the same as drawn all together),
+    # keeping only the best ``keep`` (a stable sort, so ties keep the order they came in).
+    kept: list[Candidate] = []
+    first = [space.clip(np.asarray(start, dtype=float))[None, :]] if start is not None else []
+    remaining = random_count
+    while first or remaining:
         if book.cancelled():
             break
-        chunk = draws[lo : lo + EVAL_CHUNK]
+        count = min(EVAL_CHUNK - len(first), remaining)
+        chunk = np.vstack([*first, space.sample(rng, count, spread=settings.random_spread)])
+        first, remaining = [], remaining - count
         scores, fell = evaluate(chunk)
         book.record("generate", chunk, scores, fell)
-        pool += [Candidate(x.copy(), float(s), bool(f)) for x, s, f in zip(chunk, scores, fell)]
+        kept += [Candidate(x.copy(), float(s), bool(f)) for x, s, f in zip(chunk, scores, fell)]
+        kept = sorted(kept, key=rank_key)[: settings.keep]
     phase_trials = {"generate": len(book.scores)}
     if book.best is None:
         raise ValueError("search was cancelled before any controller was evaluated")
-    pool.sort(key=rank_key)
-    kept = pool[: settings.keep]
     origin = kept[0]
 
     # Phase 2: modify-and-test, from each of the first ``restarts`` kept controllers in turn.
