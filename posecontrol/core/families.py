@@ -18,7 +18,7 @@ import numpy as np
 
 from .blend import ControllerSpace
 from .graph import PoseGraph
-from .objectives import MEASURES, Objective
+from .objectives import MEASURES, Objective, spearman
 from .recipes import Recipe
 from .search import SearchSettings, synthesize
 from .synthesis import Controller, Problem, Synthesis, rebase
@@ -71,23 +71,6 @@ class FamilyCurve:
     def to_dict(self) -> dict:
         return {"t": self.t.round(6).tolist(), "values": self.values.round(6).tolist(),
                 "fell": self.fell.tolist()}
-
-
-def _ranks(x: np.ndarray) -> np.ndarray:
-    order = np.argsort(x, kind="stable")
-    ranks = np.empty(len(x))
-    ranks[order] = np.arange(len(x))
-    for value in np.unique(x):  # ties share their mean rank
-        same = x == value
-        ranks[same] = ranks[same].mean()
-    return ranks
-
-
-def spearman(a: np.ndarray, b: np.ndarray) -> float:
-    ra, rb = _ranks(np.asarray(a, float)), _ranks(np.asarray(b, float))
-    ra, rb = ra - ra.mean(), rb - rb.mean()
-    denom = np.sqrt((ra**2).sum() * (rb**2).sum())
-    return float((ra * rb).sum() / denom) if denom > 0 else 0.0
 
 
 @dataclass

@@ -127,11 +127,13 @@ class Objective:
     falls: str = "penalize"  # penalize | reject (local search never accepts a fall) | ignore
     fall_penalty: float = 1.0  # score units for falling at once; less the longer it stood
     cycle_s: float = 0.0  # s, the gait's period: the cycle that cycle_speed judges
+    flight_weight: float = 0.0  # score units per m of the longest flight (a leap's size)
 
     def __post_init__(self):
         v.string(self.kind, "objective.kind", choices=KINDS)
         v.string(self.falls, "objective.falls", choices=FALL_RULES)
-        for name in ("energy_weight", "slide_weight", "fall_penalty", "airborne_weight"):
+        for name in ("energy_weight", "slide_weight", "fall_penalty", "airborne_weight",
+                     "flight_weight"):
             # A weight of inf or nan makes every score non-finite: every trial would tie at
             # DIVERGED_SCORE and the search would learn nothing.
             value = v.number(getattr(self, name), f"objective.{name}", low=0.0,
@@ -187,6 +189,8 @@ class Objective:
             value = value - self.slide_weight * foot_slide(trials, allowed, until)
         if self.airborne_weight:
             value = value - self.airborne_weight * airborne_time(trials, allowed, until)
+        if self.flight_weight:
+            value = value + self.flight_weight * longest_flight(trials)
         value = np.where(trials.diverged | ~np.isfinite(value), DIVERGED_SCORE, value)
         return value
 
@@ -195,7 +199,8 @@ class Objective:
                 "fall_penalty": self.fall_penalty, "slide_weight": self.slide_weight,
                 **({"cycle_s": self.cycle_s} if self.cycle_s else {}),
                 **({"airborne_weight": self.airborne_weight} if self.airborne_weight else {}),
-                **({"target": self.target} if self.target is not None else {})}
+                **({"target": self.target} if self.target is not None else {}),
+                **({"flight_weight": self.flight_weight} if self.flight_weight else {})}
 
 
 # -- measures: what families are solved for and variations compared by ----------------------
@@ -221,6 +226,24 @@ MEASURES: dict[str, tuple[Callable[[Trials], np.ndarray], str]] = {
     "stop_distance": (stop_distance, "m"),  # the paper's x_max + (x_max - x_end)
     "leap": (longest_flight, "m"),  # the longest flight
 }
+
+
+def _ranks(x: np.ndarray) -> np.ndarray:
+    order = np.argsort(x, kind="stable")
+    ranks = np.empty(len(x))
+    ranks[order] = np.arange(len(x))
+    for value in np.unique(x):  # ties share their mean rank
+        same = x == value
+        ranks[same] = ranks[same].mean()
+    return ranks
+
+
+def spearman(a: np.ndarray, b: np.ndarray) -> float:
+    """Spearman's rank correlation: how monotone ``b`` is in ``a`` (1 or -1: exactly)."""
+    ra, rb = _ranks(np.asarray(a, float)), _ranks(np.asarray(b, float))
+    ra, rb = ra - ra.mean(), rb - rb.mean()
+    denom = np.sqrt((ra**2).sum() * (rb**2).sum())
+    return float((ra * rb).sum() / denom) if denom > 0 else 0.0
 
 
 # -- Contact and travel measures for the summary (batch-first, like the ones above) ---------

@@ -19,7 +19,7 @@ from . import graph as graphs
 from . import validation as v
 from .creature import Creature, CreatureError
 from .creatures import BUNDLED, bundled
-from .objectives import Objective
+from .objectives import MEASURES, Objective
 from .search import SearchSettings
 from .validation import FieldError, InputError
 
@@ -85,10 +85,13 @@ class Recipe:
     base: Recipe | None = None
     description: str = ""
     validate_gait: bool = False  # check 2x horizon and half timestep before accepting a result
+    # A family's measure (objectives.MEASURES): accept a result only if its blends with
+    # the base's controller stay up and that measure is monotone along them.
+    blend_check: str = ""
 
 
 _RECIPE_KEYS = {"name", "creature", "horizon", "base", "description", "validate_gait",
-                "fall_turn"}
+                "fall_turn", "blend_check"}
 _GRAPH_KEYS = {  # per topology: a key that does not apply is an error, not ignored
     "cyclic": {"topology", "states", "period", "durations", "poses", "fixed_timing", "mirror"},
     "linear": {"topology", "states", "durations", "poses", "fixed", "fixed_timing"},
@@ -215,7 +218,19 @@ def _build(data: dict, path: Path, chain: tuple) -> Recipe:
         base=base,
         description=v.string(head.get("description", ""), "recipe.description"),
         validate_gait=v.boolean(validate_gait, "recipe.validate_gait"),
+        blend_check=_blend_check(head, base),
     )
+
+
+def _blend_check(head: dict, base: Recipe | None) -> str:
+    measure = head.get("blend_check", "")
+    if measure == "":
+        return ""
+    measure = v.string(measure, "recipe.blend_check", choices=sorted(MEASURES))
+    if base is None:
+        raise FieldError("recipe.blend_check",
+                         "checks blends with the base's controller: name a [recipe] base")
+    return measure
 
 
 def _fall_turn(value) -> float | None:

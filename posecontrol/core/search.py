@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from array import array
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -37,6 +37,10 @@ class SearchSettings:
     random_spread: float = 1.0  # random poses span this fraction of each joint range about rest
     cma_sigma: float = 0.1  # CMA-ES initial step, as a fraction of each parameter's range
     popsize: int = 0  # CMA-ES population; 0: twice the batch (at least 4)
+    # Modify-and-test climbs from this many of the kept controllers, best first, each with an
+    # equal share of local_trials; the best result of all the climbs is returned. 1: only
+    # from the best generated controller.
+    restarts: int = 1
 
     def __post_init__(self):
         # Keys as a recipe spells them, so the recipe reader can name the file and the key.
@@ -61,6 +65,7 @@ class SearchSettings:
             "popsize": v.integer(self.popsize, "search.popsize", high=v.MAX_BATCH),
             "cma_sigma": v.number(self.cma_sigma, "search.cma_sigma", low=0.0, low_open=True,
                                   high=1.0),
+            "restarts": v.integer(self.restarts, "search.restarts", low=1, high=v.MAX_KEEP),
         }
         for name, value in checked.items():
             object.__setattr__(self, name, value)
@@ -189,10 +194,22 @@ def synthesize(space: ParameterSpace, evaluate: Evaluate, settings: SearchSettin
         raise ValueError("search was cancelled before any controller was evaluated")
     origin = kept[0]
 
-    # Phase 2: modify-and-test.
+    # Phase 2: modify-and-test, from each of the first ``restarts`` kept controllers in turn.
+    # One climb from the best random controller ends wherever that start's basin does; the
+    # kept ones are the paper's pool of starts, so climbing from several is what makes the
+    # result stop depending on which random controller happened to score best.
     if settings.local_trials and len(space) and not book.cancelled():
         local = {"anneal": _anneal, "greedy": _anneal, "cma": _cma}[settings.method]
-        local(space, evaluate, settings, rng, origin, kept, book, reject_falls, check)
+        starts = kept[: settings.restarts]
+        shares = np.diff(np.linspace(0, settings.local_trials, len(starts) + 1).round()).astype(int)
+        for begin, share in zip(starts, shares):
+            if book.cancelled() or share < 1:
+                break
+            before = book.best_valid or book.best
+            climb = replace(settings, local_trials=int(share))
+            local(space, evaluate, climb, rng, begin, kept, book, reject_falls, check)
+            if (book.best_valid or book.best) is not before:
+                origin = begin  # the climb that found the result
     phase_trials["modify"] = len(book.scores) - phase_trials["generate"]
     validated = None
     if check is not None:

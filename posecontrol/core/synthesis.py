@@ -19,6 +19,7 @@ from . import validation as v
 from .creature import Creature, CreatureError, CreatureModel, build_model
 from .graph import GraphError, ParameterSpace, PoseGraph, unwind
 from .objectives import (
+    MEASURES,
     Objective,
     body_length,
     contact_slip,
@@ -26,6 +27,7 @@ from .objectives import (
     distance,
     flights,
     penetration,
+    spearman,
 )
 from .recipes import Recipe, Start
 from .search import EVAL_CHUNK, Progress, SearchResult, SearchSettings, synthesize
@@ -34,6 +36,9 @@ from .validation import ControllerError, FieldError
 
 CONTROLLER_FORMAT = "posecontrol.controller/1"
 HALF_STEP_TOLERANCE = 0.10  # relative distance change allowed when the timestep is halved
+BLEND_SAMPLES = 9  # blends t = 0, 1/8, ..., 1 with the base that the blend check simulates
+BLEND_MONOTONE = 0.9  # |Spearman rho| of the measure along those blends the check asks for
+BLEND_GUARD = (0.25, 0.5, 0.75)  # blends with the base each blend-checked trial also runs
 MAX_CONTROLLER_BYTES = 10_000_000  # a controller is a few kB of JSON
 
 
@@ -234,6 +239,19 @@ class Problem:
         scores = self.scores(trials).reshape(count, samples).min(axis=1)
         return scores, fell.reshape(count, samples).any(axis=1)
 
+    def evaluate_guarded(self, vectors: np.ndarray, origin: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray]:
+        """``evaluate``, with a controller counted as fallen when one of its ``BLEND_GUARD``
+        blends with ``origin`` falls: a family is only usable if its in-between motions stay
+        up, and a search that never sees them wanders where only its own result stands."""
+        vectors = np.atleast_2d(vectors)
+        ts = np.array(BLEND_GUARD)
+        blends = origin[None, None, :] + ts[None, :, None] * (vectors - origin)[:, None, :]
+        scores, fell = self.evaluate(np.vstack([vectors, blends.reshape(-1, vectors.shape[1])]))
+        n = len(vectors)
+        blend_fell = fell[n:].reshape(n, len(ts)).any(axis=1)
+        return scores[:n], fell[:n] | blend_fell
+
     def robustness(self, vector: np.ndarray) -> dict:
         """Gait checks in one rollout call: upright for twice the horizon, and at half the
         timestep still upright with a distance within ``HALF_STEP_TOLERANCE``."""
@@ -274,6 +292,29 @@ class Problem:
             "passed": bool(not long.fell[0] and not fine.fell[0] and not diverged
                            and change <= HALF_STEP_TOLERANCE),
         }
+
+    def blend_check(self, vector: np.ndarray, origin: np.ndarray, measure: str) -> dict:
+        """The family check of a derived recipe: every blend ``origin + t (vector - origin)``
+        sampled at ``BLEND_SAMPLES`` t in [0, 1] stays up, and ``measure`` is monotone in t
+        (|Spearman rho| at least ``BLEND_MONOTONE``), in one rollout call."""
+        key = (b"blend", measure, np.asarray(vector, dtype=float).tobytes())
+        if key in self._checked:
+            return self._checked[key]
+        started = time.perf_counter()
+        ts = np.linspace(0.0, 1.0, BLEND_SAMPLES)
+        vectors = origin[None, :] + ts[:, None] * (vector - origin)[None, :]
+        trials = self.simulate(vectors)
+        values = MEASURES[measure][0](trials)
+        fell = trials.fell | trials.diverged
+        rho = spearman(ts, values)
+        self.checks_run += len(ts)
+        self._checked[key] = {
+            "blends_fell": int(fell.sum()),
+            "spearman": round(rho, 4),
+            "passed": bool(not fell.any() and abs(rho) >= BLEND_MONOTONE),
+        }
+        self.checks_s += time.perf_counter() - started
+        return self._checked[key]
 
 
 def _fall_time(trials: Trials) -> float | None:
@@ -393,7 +434,10 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
 
     base_result, graph = None, recipe.graph
     if recipe.base is not None:
-        base_result = run_recipe(recipe.base, threads=threads, progress=progress, cancel=cancel)
+        # A seed given for a derived recipe reseeds its base too: the derived motion is only
+        # as seed-independent as the base it is built on, and must be checkable as such.
+        base_result = run_recipe(recipe.base, seed=seed, threads=threads, progress=progress,
+                                 cancel=cancel)
         graph = rebase(recipe, base_result.controller.graph)
     problem = Problem(recipe.creature, graph, recipe.objective, recipe.horizon, recipe.start,
                       threads=threads)
@@ -404,17 +448,27 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         # rest pose) competes with the random controllers: a creature that can stand has
         # a safe place for modify-and-test to climb from when every random start falls.
         start_vector = problem.space.value
-        check = (lambda x: problem.robustness(x)["passed"]) if recipe.validate_gait else None
+        checks_of = []
+        if recipe.validate_gait:
+            checks_of.append(lambda x: problem.robustness(x))
+        if recipe.blend_check:
+            checks_of.append(lambda x: problem.blend_check(x, start_vector, recipe.blend_check))
+        check = (lambda x: all(c(x)["passed"] for c in checks_of)) if checks_of else None
         base_cancelled = base_result is not None and base_result.search.cancelled
         if base_cancelled:
             # Cancelled while the base ran: the best so far is the base's controller, unwound;
             # score just that one instead of failing on a search with nothing evaluated.
             settings = replace(settings, random_trials=0, local_trials=0)
-        result = synthesize(problem.space, problem.evaluate, settings, start=start_vector,
+        evaluate = problem.evaluate
+        if recipe.blend_check:
+            evaluate = lambda x: problem.evaluate_guarded(x, start_vector)  # noqa: E731
+        result = synthesize(problem.space, evaluate, settings, start=start_vector,
                             reject_falls=recipe.objective.falls == "reject", check=check,
                             progress=progress, cancel=None if base_cancelled else cancel)
         result.cancelled = result.cancelled or base_cancelled
         chosen = result.best
+        blends = (problem.blend_check(chosen.vector, start_vector, recipe.blend_check)
+                  if recipe.blend_check else None)
         # Every gait is checked, gated in search or not, so that a result never hides that
         # it topples a moment after the horizon.
         checks = problem.robustness(chosen.vector) if is_cyclic(graph) else None
@@ -433,6 +487,10 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         if checks is not None and not checks["passed"]:
             warnings.append(f"the best controller fails the gait check: "
                             f"{gait_check_text(checks)}")
+        if blends is not None and not blends["passed"]:
+            warnings.append(f"the best controller fails the blend check: {blends['blends_fell']}"
+                            f" of its blends with the base fall, {recipe.blend_check} against "
+                            f"the blend has Spearman rho {blends['spearman']}")
         summary = {
             "recipe": recipe.name,
             "creature": recipe.creature.name,
@@ -447,10 +505,13 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
             "start_score": result.start.score if result.start else None,
             "cancelled": result.cancelled,
             "seed": settings.seed,
+            **({"base_seed": base_result.summary["seed"]} if base_result is not None else {}),
             "check_trials": problem.checks_run,
             "check_s": round(problem.checks_s, 3),
             "threads": problem.simulator.threads,
             "timestep": float(problem.cm.model.opt.timestep),
+            **({"blend_check": {"measure": recipe.blend_check, **blends}}
+               if blends is not None else {}),
             "wall_s": round(time.perf_counter() - started, 3),
         }
         return Synthesis(controller, final, result, summary, base_result)

@@ -9,6 +9,7 @@ from posecontrol.core.objectives import (
     DIVERGED_SCORE,
     Objective,
     distance,
+    longest_flight,
     speed,
     stop_distance,
     uprightness,
@@ -263,3 +264,20 @@ def test_cycle_speed_counts_only_cycles_before_a_fall():
 def test_cycle_speed_needs_its_cycle():
     with pytest.raises(ValueError, match="cycle_s"):
         Objective("cycle_speed")
+
+
+def test_flight_weight_rewards_the_longest_flight():
+    # Two hops at 1 m/s: airborne for 0.2 s, then for 0.4 s; the COM travels 0.2 and 0.4 m
+    # from the last frame on the ground to the first one after landing.
+    trials = make_trials(steady(1.0, nframe=101, x0=0.0))
+    touching = np.ones(101, bool)
+    touching[21:40] = False
+    touching[51:90] = False
+    trials.touching[0, :, 0] = touching
+    np.testing.assert_allclose(longest_flight(trials), [0.4])
+    plain = Objective("distance").score(trials, ALLOWED)
+    leap = Objective("distance", flight_weight=2.0).score(trials, ALLOWED)
+    np.testing.assert_allclose(leap - plain, [0.8])
+    grounded = make_trials(steady(1.0, nframe=101, x0=0.0))
+    grounded.touching[0, :, 0] = True
+    np.testing.assert_allclose(longest_flight(grounded), [0.0])
