@@ -30,6 +30,9 @@ SIMILARITY = 0.30  # the paper: within +-30 % of the nominal speed
 STEPS = np.geomspace(0.05, 4.0, 14)  # normalized distances tried along each direction
 DIRECTIONS_PER_ROUND = 12
 ROUNDS = 4
+BISECTIONS = 5  # halvings of the log gap between the last similar and first dissimilar step:
+#                 the edge to within 1 % of the reach (the steps are 39 % apart)
+DISTINCT = 0.10  # relative change of the metric an animator tells apart at a glance
 SENSITIVITY_FLOOR = 1e-6  # metric units per parameter unit; below this a parameter is inert
 
 
@@ -83,12 +86,13 @@ class Variation:
     reach: float  # normalized distance stepped out
     value: float  # the similarity metric (m/s for speed)
     fell: bool
+    edge: str = ""  # what ended the exploration: "band", "fell", "range" (never failed)
 
     def summary(self, nominal: np.ndarray, space) -> dict:
         change = (self.vector - nominal) / space.span
         top = np.argsort(-np.abs(change))[:3]
         return {"recipe": self.controller.recipe, "value": round(self.value, 4),
-                "fell": self.fell, "reach": round(self.reach, 4),
+                "fell": self.fell, "reach": round(self.reach, 4), "edge": self.edge,
                 "largest_changes": {space.names[i]: round(float(change[i]), 4) for i in top}}
 
 
@@ -153,6 +157,12 @@ def sensitivity(problem: Problem, nominal: np.ndarray, similarity: Similarity = 
                 ) -> tuple[Sensitivity, int]:
     """Per-axis sensitivity of the metric around ``nominal`` and the normalizing scales.
 
+    The sensitivity of an axis is the larger one-sided change of the metric per unit of the
+    parameter. A central difference would cancel at a nominal that was optimized for the
+    metric (a walk searched for distance, a hop for speed): both neighbours are slower, the
+    difference between them is small, the axis looked inert and its normalized unit spanned
+    the whole range, so the first steps along it already fell.
+
     Returns the sensitivity and the number of trials simulated (2 n + 1, one rollout).
     """
     space = problem.space
@@ -162,19 +172,90 @@ def sensitivity(problem: Problem, nominal: np.ndarray, similarity: Similarity = 
     probes[1 + idx, idx] -= space.step
     probes[1 + n + idx, idx] += space.step
     probes = space.clip(probes)
-    values, fell = measure(problem, probes, similarity.metric)
+    values, _ = measure(problem, probes, similarity.metric)
     v0 = float(values[0])
-    moved = probes[1 + n + idx, idx] - probes[1 + idx, idx]
-    per_unit = np.abs(values[1 + n:] - values[1:1 + n]) / np.where(moved > 0, moved, np.inf)
+    change = np.abs(values[1:] - v0).reshape(2, n)
+    moved = np.abs(probes[np.r_[1 + idx, 1 + n + idx], np.r_[idx, idx]]
+                   - nominal[np.r_[idx, idx]]).reshape(2, n)  # 0 where a range ends
+    per_side = np.where(moved > 0, change / np.where(moved > 0, moved, 1.0), 0.0)
+    per_unit = per_side.max(axis=0)
     band = similarity.tolerance * max(abs(v0), 1e-6)
     scale = np.minimum(band / np.maximum(per_unit, SENSITIVITY_FLOOR), space.span)
     return Sensitivity(space.names, per_unit, scale, v0), len(probes)
 
 
+def _edges(problem: Problem, x0: np.ndarray, rays_dir: np.ndarray, steps: np.ndarray,
+           similarity: Similarity, v0: float, bisections: int):
+    """Step out along each of ``rays_dir`` (ndir, dim; parameter units per normalized unit)
+    until the criterion first fails, then bisect between the last similar and the first
+    dissimilar distance. Returns, per direction, the reach (0 where even the first step
+    fails), the vector and value there, why the exploration ended, and the trials simulated.
+    """
+    space = problem.space
+    ndir = len(rays_dir)
+    rays = space.clip(x0 + steps[None, :, None] * rays_dir[:, None, :])
+    values, fell = measure(problem, rays.reshape(-1, len(space)), similarity.metric)
+    simulations = values.size
+    ok = similarity.accepts(values, fell, v0).reshape(ndir, len(steps))
+    values, fell = values.reshape(ok.shape), fell.reshape(ok.shape)
+    first_fail = np.where(ok.all(axis=1), len(steps), np.argmin(ok, axis=1))
+    reach = np.zeros(ndir)
+    vector = np.repeat(x0[None], ndir, axis=0)
+    value = np.full(ndir, v0)
+    why = np.array(["first step"] * ndir, dtype=object)
+    lo, hi = np.zeros(ndir), np.zeros(ndir)
+    for d in range(ndir):
+        j = first_fail[d]
+        if j == 0:
+            continue
+        reach[d], vector[d], value[d] = steps[j - 1], rays[d, j - 1], values[d, j - 1]
+        if j == len(steps):
+            why[d] = "range"  # similar all the way out: the parameter ranges end it
+            continue
+        lo[d], hi[d] = steps[j - 1], steps[j]
+        why[d] = "fell" if fell[d, j] else "band"
+    live = np.flatnonzero(hi > 0)
+    for _ in range(bisections if len(live) else 0):
+        mid = np.sqrt(lo[live] * hi[live])  # the steps are geometric: bisect in log distance
+        probes = space.clip(x0 + mid[:, None] * rays_dir[live])
+        v, f = measure(problem, probes, similarity.metric)
+        simulations += len(probes)
+        similar = similarity.accepts(v, f, v0)
+        for k, d in enumerate(live):
+            if similar[k]:
+                lo[d] = reach[d] = mid[k]
+                vector[d], value[d] = probes[k], v[k]
+            else:
+                hi[d] = mid[k]
+                why[d] = "fell" if f[k] else "band"
+    return reach, vector, value, why, simulations
+
+
+def _choose(pool: list[Variation], count: int, v0: float) -> list[Variation]:
+    """The ``count`` members that differ most from the nominal, slower and faster ones taken
+    in turn so that both kinds are on the palette when both were found; ordered slow to
+    fast, as an animator reads a palette."""
+    slower = sorted((v for v in pool if v.value < v0), key=lambda v: v.value)
+    faster = sorted((v for v in pool if v.value >= v0), key=lambda v: -v.value)
+    chosen = []
+    while len(chosen) < count and (slower or faster):
+        for side in (slower, faster):
+            if side and len(chosen) < count:
+                chosen.append(side.pop(0))
+    return sorted(chosen, key=lambda v: v.value)
+
+
+def _palette_ready(pool: list[Variation], count: int, v0: float) -> bool:
+    distinct = [v for v in pool if abs(v.value - v0) >= DISTINCT * abs(v0)]
+    return (len(pool) >= count and len(distinct) >= count
+            and any(v.value > v0 for v in distinct) and any(v.value < v0 for v in distinct))
+
+
 def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
             similarity: Similarity = Similarity(), threads: int | None = 1,
             steps: np.ndarray = STEPS, directions_per_round: int = DIRECTIONS_PER_ROUND,
-            rounds: int = ROUNDS, cancel=None, progress=None) -> Palette:
+            rounds: int = ROUNDS, bisections: int = BISECTIONS, cancel=None,
+            progress=None) -> Palette:
     """A palette of ``count`` similar variations of ``nominal``, deterministic by ``seed``.
 
     ``progress(found, count, simulations)``, if given, is called after each round.
@@ -195,38 +276,34 @@ def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
         simulations += 1
         rng = np.random.default_rng(seed)
         steps = np.asarray(steps, dtype=float)
-        found: list[Variation] = []
+        pool: list[Variation] = []
         tried = 0
         for _ in range(rounds):
-            if len(found) >= count or (cancel is not None and cancel.is_set()):
+            if _palette_ready(pool, count, v0) or (cancel is not None and cancel.is_set()):
                 break
-            dirs = rng.standard_normal((directions_per_round, len(space)))
+            half = -(-directions_per_round // 2)
+            dirs = rng.standard_normal((half, len(space)))
             dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+            # Each direction with its opposite: where one side slows the motion the other
+            # usually speeds it up, so a palette around an optimized nominal is not all slower.
+            dirs = np.vstack([dirs, -dirs])[:directions_per_round]
             tried += len(dirs)
-            # (ndir, nstep, dim): every step of every direction in one rollout
-            rays = space.clip(x0 + steps[None, :, None] * (dirs * sens.scale)[:, None, :])
-            values, fell = measure(problem, rays.reshape(-1, len(space)), similarity.metric)
-            simulations += rays.shape[0] * rays.shape[1]
-            ok = similarity.accepts(values, fell, v0).reshape(len(dirs), len(steps))
-            values, fell = values.reshape(ok.shape), fell.reshape(ok.shape)
-            for d in range(len(dirs)):
-                if len(found) >= count:
-                    break
-                first_fail = int(np.argmin(ok[d])) if not ok[d].all() else len(steps)
-                if first_fail == 0:
-                    continue  # not even the smallest step is similar: draw another direction
-                last = first_fail - 1
-                i = len(found) + 1
-                graph = problem.graphs(rays[d, last])[0]
-                ctl = replace(nominal, graph=graph, recipe=f"{nominal.recipe} variation {i}",
-                              seed=seed)
-                found.append(Variation(ctl, rays[d, last].copy(), dirs[d], float(steps[last]),
-                                       float(values[d, last]), bool(fell[d, last])))
+            reach, vectors, values, why, sims = _edges(problem, x0, dirs * sens.scale, steps,
+                                                       similarity, v0, bisections)
+            simulations += sims
+            for d in np.flatnonzero(reach > 0):  # not even the first step similar: dropped
+                graph = problem.graphs(vectors[d])[0]
+                pool.append(Variation(replace(nominal, graph=graph, seed=seed), vectors[d],
+                                      dirs[d], float(reach[d]), float(values[d]), False,
+                                      str(why[d])))
             if progress is not None:
-                progress(len(found), count, simulations)
-        if not found:
+                progress(min(len(pool), count), count, simulations)
+        if not pool:
             raise VariationError(f"no direction out of {tried} stays similar to "
                                  f"{nominal.recipe!r} even at the smallest step")
+        found = _choose(pool, count, v0)
+        for i, v in enumerate(found, 1):
+            v.controller = replace(v.controller, recipe=f"{nominal.recipe} variation {i}")
         return Palette(nominal, x0, v0, found, sens, similarity, seed, simulations, tried,
                        space.names)
     finally:
