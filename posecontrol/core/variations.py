@@ -315,10 +315,16 @@ def search_space(nominal: Controller):
     return nominal.graph.parameter_space(nominal.creature.joint_ranges)
 
 
+EDGE_WORDS = {"band": "leaves the band beyond", "fell": "falls beyond",
+              "range": "similar to the range ends"}
+
+
 def contact_sheet(palette: Palette, path: str | Path, *, interval: float = 0.2,
                   threads: int | None = 1) -> Path:
-    """A 3 x 3 (or smaller) grid: each variation's motion as a strobe of stick figures,
-    titled with its speed, the nominal's strobe in grey behind it for comparison."""
+    """A 3 x 3 (or smaller) grid, slow to fast: each variation's motion as a strobe of stick
+    figures over the same time span and the same stretch of ground, the nominal's in grey
+    behind it, and under the ground a bar for the distance each travelled. Each cell is
+    titled with its speed relative to the nominal's; slower ones are blue, faster ones red."""
     from .blend import ControllerSpace
     from .figures import _pyplot, draw_pose, save
 
@@ -329,26 +335,43 @@ def contact_sheet(palette: Palette, path: str | Path, *, interval: float = 0.2,
     cols = min(3, n)
     rows = int(np.ceil(n / cols))
     dt = float(trials.times[1] - trials.times[0])
-    stride = max(1, int(round(interval / dt)))
+    stride = max(1, round(interval / dt))
     ends = trials.endpoints[:, ::stride]  # (nbatch, nframe', nlinks, 2, 3)
-    xlo, xhi = float(np.nanmin(ends[..., 0])) - 0.1, float(np.nanmax(ends[..., 0])) + 0.1
-    top = float(np.nanmax(ends[..., 2])) + 0.1
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 1.9 * rows), dpi=100,
+    travel = trials.com[:, [0, -1], 0]  # (nbatch, 2): where each starts and ends, m
+    xlo = min(float(np.nanmin(ends[..., 0])), float(travel.min())) - 0.1
+    xhi = max(float(np.nanmax(ends[..., 0])), float(travel.max())) + 0.1
+    top = float(np.nanmax(ends[..., 2])) + 0.05
+    bar = 0.06 * top  # height of the distance bars under the ground, m
+    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 1.5 * rows + 0.4), dpi=100,
                              squeeze=False)
     unit = MEASURES[palette.similarity.metric][1]
+    v0 = palette.nominal_value
+    tol = palette.similarity.tolerance
+    cmap = plt.get_cmap("coolwarm")
     for i, ax in enumerate(axes.ravel()):
         ax.set_axis_off()
         if i >= n:
             continue
-        for b, colour in ((0, "0.8"), (i + 1, "tab:red" if trials.fell[i + 1] else "tab:blue")):
-            for frame in ends[b]:
-                draw_pose(ax, frame, colour, 1.2)
-        ax.axhline(0.0, color="0.3", lw=0.8)
-        ax.set_xlim(xlo, xhi)
-        ax.set_ylim(-0.05, top)
-        ax.set_aspect("equal")
         v = palette.variations[i]
-        ax.set_title(f"{i + 1}: {palette.similarity.metric} {v.value:.3f} {unit}", fontsize=8)
-    fig.suptitle(f"{palette.nominal.recipe}: {n} variations (nominal "
-                 f"{palette.nominal_value:.3f} {unit}, grey), seed {palette.seed}", fontsize=9)
+        ratio = v.value / v0 if v0 else np.nan
+        # Never the pale middle of the map: even a variation close to the nominal's speed
+        # must stand out from the grey nominal behind it.
+        shift = np.clip((ratio - 1.0) / tol, -1.0, 1.0)
+        colour = cmap(0.5 + np.copysign(0.25 + 0.25 * abs(shift), shift))
+        for b, c in ((0, "0.82"), (i + 1, "k" if trials.fell[i + 1] else colour)):
+            for frame in ends[b]:
+                draw_pose(ax, frame, c, 1.1)
+        ax.axhline(0.0, color="0.3", lw=0.8)
+        for row, (b, c) in enumerate(((0, "0.6"), (i + 1, colour))):
+            y = -(row + 1) * 1.4 * bar
+            ax.plot(travel[b], [y, y], color=c, lw=4, solid_capstyle="butt")
+        ax.set_xlim(xlo, xhi)
+        ax.set_ylim(-3.2 * bar, top)
+        ax.set_aspect("equal")
+        ax.set_title(f"{i + 1}: {ratio:.2f}× nominal ({v.value:.2f} {unit}), reach "
+                     f"{v.reach:.2f}, {EDGE_WORDS.get(v.edge, v.edge)}", fontsize=8)
+    metric = palette.similarity.metric
+    fig.suptitle(f"{palette.nominal.recipe}: {n} variations, slow to fast ({metric}; nominal "
+                 f"{v0:.3f} {unit} in grey, band +-{tol:.0%}; bars: distance in "
+                 f"{trials.times[-1]:.1f} s), seed {palette.seed}", fontsize=9)
     return save(fig, path)
