@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from .creature import Creature
-from .trials import Trials
+from .trials import CONTACT_TOLERANCE, Trials
 
 STROBE_INTERVAL = 0.1  # s between drawn poses
 
@@ -81,4 +81,68 @@ def score_curve(history: np.ndarray, path: str | Path, *, title: str = "") -> Pa
     ax.set_ylabel("score")
     ax.set_title(title, fontsize=9)
     ax.legend(loc="lower right", fontsize=8)
+    return save(fig, path)
+
+
+SOIL = "#e8dcc8"  # below the ground line: a pose dipping into it is penetrating
+SLIDE_SPEED = 0.05  # m/s: a ground-allowed end moving faster than this while down slides
+NOT_BALLISTIC = 2.0  # m/s^2: |a_z + g| of the COM in flight beyond this is floating or pulled
+
+
+def strobe_rows(rows, cm, dt: float, path: str | Path, *, title: str = "",
+                interval: float = STROBE_INTERVAL) -> Path:
+    """Motions one above the other as strobes over the same stretch of ground, so that what
+    breaks physics shows: each ``(label, endpoints (nframe, nlinks, 2, 3), com (nframe, 3))``
+    row is drawn over soil, with capsule ends below the ground marked red, ground-allowed
+    ends that slide while down traced orange along the ground, and the centre of mass's path
+    drawn with magenta dots where, in flight, it does not fall at g (a kinematic blend
+    floats or is pulled down through the air). Each row is titled with its ground measures
+    (``kinematic.ground_measures``)."""
+    from .kinematic import G, flight_acceleration, ground_measures
+
+    plt = _pyplot()
+    stride = max(1, round(interval / dt))
+    every = np.concatenate([ends[..., 0].ravel() for _, ends, _ in rows])
+    xlo, xhi = float(np.nanmin(every)) - 0.15, float(np.nanmax(every)) + 0.15
+    top = max(float(np.nanmax(ends[..., 2])) for _, ends, _ in rows) + 0.05
+    deep = 0.15 * top
+    row_height = 1.9  # inches
+    width = min(22.0, max(10.0, 0.6 + row_height * (xhi - xlo) / (top + deep)))
+    fig, axes = plt.subplots(len(rows), 1, figsize=(width, row_height * len(rows) + 0.6),
+                             dpi=110, squeeze=False)
+    cmap = plt.get_cmap("Blues")
+    radii = cm.radii[None, :, None]
+    for ax, (label, ends, com) in zip(axes[:, 0], rows):
+        ax.axhspan(-deep, 0.0, color=SOIL, lw=0)
+        ax.axhline(0.0, color="0.3", lw=1.0)
+        frames = np.arange(0, len(ends), stride)
+        for n, k in enumerate(frames):
+            draw_pose(ax, ends[k], cmap(0.35 + 0.65 * n / max(1, len(frames) - 1)), 1.4)
+        bottom = ends[..., 2] - radii  # (nframe, nlinks, 2): lowest point of each end
+        below = bottom[frames] < -CONTACT_TOLERANCE
+        ax.plot(ends[frames][..., 0][below], bottom[frames][below], "v", color="tab:red",
+                ms=3, ls="none")
+        feet = ends[:, cm.ground_allowed][..., 0]  # (nframe, nfeet, 2) x, m
+        down = bottom[:, cm.ground_allowed] < CONTACT_TOLERANCE
+        moving = np.abs(np.diff(feet, axis=0)) > SLIDE_SPEED * dt
+        for k, f, e in zip(*np.nonzero(down[1:] & down[:-1] & moving)):
+            ax.plot(feet[k:k + 2, f, e], [0.0, 0.0], color="tab:orange", lw=3.5,
+                    solid_capstyle="butt")
+        ax.plot(com[:, 0], com[:, 2], color="tab:purple", lw=0.8, alpha=0.6)
+        az, clear = flight_acceleration(ends, com, cm, dt)
+        off = clear & (np.abs(az + G) > NOT_BALLISTIC)
+        ax.plot(com[off, 0], com[off, 2], ".", color="magenta", ms=3, ls="none")
+        g = ground_measures(ends, cm, dt, com)
+        ax.set_title(f"{label}: deepest {100 * g['penetration_max_m']:.1f} cm below ground "
+                     f"({100 * g['penetrating_frames']:.0f} % of frames), feet slide "
+                     f"{g['foot_slide_m']:.2f} m, in flight |a + g| "
+                     f"{g['flight_gravity_error_mps2']:.1f} m/s²", fontsize=8, loc="left")
+        ax.set_xlim(xlo, xhi)
+        ax.set_ylim(-deep, top)
+        ax.set_aspect("equal")
+        ax.set_yticks([])
+    axes[-1, 0].set_xlabel("x (m)")
+    fig.suptitle(f"{title}{': ' if title else ''}red: below the ground; orange: a "
+                 "ground-allowed end sliding;\npurple: the centre of mass, magenta where in "
+                 f"flight it is not falling at g (|a + g| > {NOT_BALLISTIC:g} m/s²)", fontsize=9)
     return save(fig, path)

@@ -99,9 +99,10 @@ FLIGHT_MARGIN = 3  # frames: skip this many either side of a touch-down or take-
 G = 9.81  # m/s^2
 
 
-def flight_gravity_error(endpoints: np.ndarray, com: np.ndarray, cm: CreatureModel,
-                         dt: float) -> tuple[float, int]:
-    """Mean |a_z + g| (m/s^2) of the COM over frames clear of the ground, and their count."""
+def flight_acceleration(endpoints: np.ndarray, com: np.ndarray, cm: CreatureModel,
+                        dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """The COM's vertical acceleration a_z (m/s^2) per frame, and which frames are clear of
+    the ground by ``FLIGHT_MARGIN`` frames on either side (there a_z can only be -g)."""
     bottom = endpoints[..., 2] - cm.radii[None, :, None]
     air = (bottom > CONTACT_TOLERANCE).all(axis=(1, 2))
     clear = air.copy()
@@ -111,6 +112,13 @@ def flight_gravity_error(endpoints: np.ndarray, com: np.ndarray, cm: CreatureMod
     az = np.zeros(len(com))
     az[1:-1] = (com[2:, 2] - 2 * com[1:-1, 2] + com[:-2, 2]) / dt**2
     clear[[0, -1]] = False
+    return az, clear
+
+
+def flight_gravity_error(endpoints: np.ndarray, com: np.ndarray, cm: CreatureModel,
+                         dt: float) -> tuple[float, int]:
+    """Mean |a_z + g| (m/s^2) of the COM over frames clear of the ground, and their count."""
+    az, clear = flight_acceleration(endpoints, com, cm, dt)
     if not clear.any():
         return 0.0, 0
     return float(np.abs(az[clear] + G).mean()), int(clear.sum())
