@@ -232,16 +232,26 @@ def _edges(problem: Problem, x0: np.ndarray, rays_dir: np.ndarray, steps: np.nda
 
 
 def _choose(pool: list[Variation], count: int, v0: float) -> list[Variation]:
-    """The ``count`` members that differ most from the nominal, slower and faster ones taken
-    in turn so that both kinds are on the palette when both were found; ordered slow to
-    fast, as an animator reads a palette."""
-    slower = sorted((v for v in pool if v.value < v0), key=lambda v: v.value)
-    faster = sorted((v for v in pool if v.value >= v0), key=lambda v: -v.value)
-    chosen = []
-    while len(chosen) < count and (slower or faster):
-        for side in (slower, faster):
-            if side and len(chosen) < count:
-                chosen.append(side.pop(0))
+    """``count`` members, ordered slow to fast as an animator reads a palette: first those an
+    animator tells apart from the nominal (``DISTINCT``), faster and slower ones shared as
+    evenly as were found, each side spread over the speeds it reached (most directions end
+    at the band's edge: the most different alone would be nine near-equal speeds), then the
+    rest by how much they differ."""
+    distinct = [v for v in pool if abs(v.value - v0) >= DISTINCT * abs(v0)]
+    slower = sorted((v for v in distinct if v.value < v0), key=lambda v: v.value)
+    faster = sorted((v for v in distinct if v.value > v0), key=lambda v: -v.value)
+    n_fast = min(len(faster), count // 2)
+    n_slow = min(len(slower), count - n_fast)
+    n_fast = min(len(faster), count - n_slow)
+
+    def spread(side, k):
+        return [side[i] for i in np.unique(np.round(np.linspace(0, len(side) - 1, k)))
+                .astype(int)] if k else []
+
+    chosen = spread(slower, n_slow) + spread(faster, n_fast)
+    rest = sorted((v for v in pool if not any(v is c for c in chosen)),
+                  key=lambda v: -abs(v.value - v0))
+    chosen += rest[:count - len(chosen)]
     return sorted(chosen, key=lambda v: v.value)
 
 
