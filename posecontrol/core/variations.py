@@ -1,19 +1,31 @@
 """Variations: gaits that differ from a nominal one but stay *similar* (section 4, Figure 10).
 
 1. Sensitivity: each searchable parameter is moved one modify-and-test step down and up (all
-   ``2 n`` trials in one rollout); the change of the similarity metric (speed by default) per
-   unit of the parameter is its sensitivity.
+   ``2 n`` trials in one rollout); the larger one-sided change of the similarity metric (speed
+   by default) per unit of the parameter is its sensitivity.
 2. Normalization: a unit along axis i is the change of parameter i that is predicted (to first
    order) to move the metric by the whole tolerance (30 % of the nominal's value), capped at the
    parameter's range. Directions drawn in this normalized space are not dominated by the few
    parameters the motion is most sensitive to.
-3. Exploration: along each random direction the controller steps out ``STEPS`` distances
-   (every direction's steps simulated in one rollout) until the similarity criterion fails:
-   speed within +-tolerance of the nominal's and, by default, not falling. The last similar
-   step is the variation. Directions whose first step already fails are dropped and more are
-   drawn, from the same seeded generator, until the palette is full.
-"""
+3. Exploration: random directions, each drawn with its opposite, are stepped out ``STEPS``
+   distances (every direction's steps in one rollout) until the similarity criterion fails:
+   speed within +-tolerance of the nominal's and, by default, not falling. Bisection between
+   the last similar and the first dissimilar step (all directions in one rollout per halving)
+   then lands at the edge, and the controller there is the direction's variation: at the
+   band's edge, or where a step further falls. Directions whose first step already fails are
+   dropped.
+4. The palette: rounds of directions are drawn, from the same seeded generator, until enough
+   variations differ visibly from the nominal (``DISTINCT``) and both faster and slower ones
+   are among them, or ``rounds`` are spent; the palette then takes faster and slower ones,
+   spread over the speeds found, ordered slow to fast.
 
+Why the first version's variations were all within 5 % of the nominal: it kept the step
+*before* the first failing one (0.05 when step 0.07 failed, with no bisection), and on these
+gaits the first failure is nearly always a fall: a nominal synthesized for distance or speed
+sits on a cliff, falls a few percent of a range away, and the optimized metric is flat to
+first order there (the central difference cancelled, so the normalization overshot into the
+falls).
+"""
 from __future__ import annotations
 
 import json
@@ -87,12 +99,14 @@ class Variation:
     value: float  # the similarity metric (m/s for speed)
     fell: bool
     edge: str = ""  # what ended the exploration: "band", "fell", "range" (never failed)
+    failed_at: float = np.inf  # the nearest normalized distance found dissimilar
 
     def summary(self, nominal: np.ndarray, space) -> dict:
         change = (self.vector - nominal) / space.span
         top = np.argsort(-np.abs(change))[:3]
         return {"recipe": self.controller.recipe, "value": round(self.value, 4),
                 "fell": self.fell, "reach": round(self.reach, 4), "edge": self.edge,
+                "failed_at": round(self.failed_at, 4) if np.isfinite(self.failed_at) else None,
                 "largest_changes": {space.names[i]: round(float(change[i]), 4) for i in top}}
 
 
@@ -189,7 +203,8 @@ def _edges(problem: Problem, x0: np.ndarray, rays_dir: np.ndarray, steps: np.nda
     """Step out along each of ``rays_dir`` (ndir, dim; parameter units per normalized unit)
     until the criterion first fails, then bisect between the last similar and the first
     dissimilar distance. Returns, per direction, the reach (0 where even the first step
-    fails), the vector and value there, why the exploration ended, and the trials simulated.
+    fails), the vector and value there, the nearest distance found dissimilar (inf where
+    none was), why the exploration ended, and the trials simulated.
     """
     space = problem.space
     ndir = len(rays_dir)
@@ -203,10 +218,11 @@ def _edges(problem: Problem, x0: np.ndarray, rays_dir: np.ndarray, steps: np.nda
     vector = np.repeat(x0[None], ndir, axis=0)
     value = np.full(ndir, v0)
     why = np.array(["first step"] * ndir, dtype=object)
-    lo, hi = np.zeros(ndir), np.zeros(ndir)
+    lo, hi = np.zeros(ndir), np.full(ndir, np.inf)
     for d in range(ndir):
         j = first_fail[d]
         if j == 0:
+            hi[d] = steps[0]
             continue
         reach[d], vector[d], value[d] = steps[j - 1], rays[d, j - 1], values[d, j - 1]
         if j == len(steps):
@@ -214,7 +230,7 @@ def _edges(problem: Problem, x0: np.ndarray, rays_dir: np.ndarray, steps: np.nda
             continue
         lo[d], hi[d] = steps[j - 1], steps[j]
         why[d] = "fell" if fell[d, j] else "band"
-    live = np.flatnonzero(hi > 0)
+    live = np.flatnonzero((reach > 0) & np.isfinite(hi))
     for _ in range(bisections if len(live) else 0):
         mid = np.sqrt(lo[live] * hi[live])  # the steps are geometric: bisect in log distance
         probes = space.clip(x0 + mid[:, None] * rays_dir[live])
@@ -228,7 +244,7 @@ def _edges(problem: Problem, x0: np.ndarray, rays_dir: np.ndarray, steps: np.nda
             else:
                 hi[d] = mid[k]
                 why[d] = "fell" if f[k] else "band"
-    return reach, vector, value, why, simulations
+    return reach, vector, value, hi, why, simulations
 
 
 def _choose(pool: list[Variation], count: int, v0: float) -> list[Variation]:
@@ -298,14 +314,14 @@ def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
             # usually speeds it up, so a palette around an optimized nominal is not all slower.
             dirs = np.vstack([dirs, -dirs])[:directions_per_round]
             tried += len(dirs)
-            reach, vectors, values, why, sims = _edges(problem, x0, dirs * sens.scale, steps,
+            reach, vectors, values, failed_at, why, sims = _edges(problem, x0, dirs * sens.scale, steps,
                                                        similarity, v0, bisections)
             simulations += sims
             for d in np.flatnonzero(reach > 0):  # not even the first step similar: dropped
                 graph = problem.graphs(vectors[d])[0]
                 pool.append(Variation(replace(nominal, graph=graph, seed=seed), vectors[d],
                                       dirs[d], float(reach[d]), float(values[d]), False,
-                                      str(why[d])))
+                                      str(why[d]), float(failed_at[d])))
             if progress is not None:
                 progress(min(len(pool), count), count, simulations)
         if not pool:
