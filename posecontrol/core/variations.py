@@ -122,6 +122,7 @@ class Palette:
     simulations: int
     directions_tried: int
     names: tuple[str, ...] = field(default=())
+    explored: tuple[float, ...] = ()  # the metric at every direction's edge, chosen or not
 
     def controllers(self) -> list[Controller]:
         return [v.controller for v in self.variations]
@@ -141,6 +142,9 @@ class Palette:
             "all_similar": bool(all(lo <= v.value <= hi and not v.fell
                                     for v in self.variations)),
             "directions_tried": self.directions_tried,
+            "explored": {"directions": len(self.explored),
+                         "slowest": round(min(self.explored, default=np.nan), 4),
+                         "fastest": round(max(self.explored, default=np.nan), 4)},
             "simulations": self.simulations,
         }
         if space is not None:
@@ -331,7 +335,7 @@ def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
         for i, v in enumerate(found, 1):
             v.controller = replace(v.controller, recipe=f"{nominal.recipe} variation {i}")
         return Palette(nominal, x0, v0, found, sens, similarity, seed, simulations, tried,
-                       space.names)
+                       space.names, tuple(v.value for v in pool))
     finally:
         problem.close()
 
