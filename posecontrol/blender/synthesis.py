@@ -1,0 +1,291 @@
+"""Synthesis (section 3) from Blender: the request, the search in the background, the
+result (pose assets, controller text, bake), and re-baking a stored result.
+
+A synthesis request follows one path: ``read_request`` reads the armature once into plain
+settings (a core ``Recipe``) on the main thread; ``Job.run`` searches on plain data (in a
+worker thread in the UI, blocking in background mode; the machinery is ``background.py``'s)
+and never touches ``bpy``; ``apply_result`` writes the new pose assets, the controller and
+the bake on the main thread.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+import bpy
+from bpy.props import (
+    BoolProperty,
+    CollectionProperty,
+    EnumProperty,
+    FloatProperty,
+    IntProperty,
+    PointerProperty,
+)
+
+from ..core.graph import GraphError
+from ..core.objectives import Objective
+from ..core.progress import ProgressPrinter
+from ..core.recipes import Recipe, Start
+from ..core.search import Progress, SearchSettings
+from ..core.synthesis import Controller, Synthesis, run_recipe, simulate_controller
+from . import bake, poselib
+from .background import BackgroundOperator, Running, Work, poll_idle
+from .graph import graph_from_settings, store_graph
+from .rig import Rig, RigError, armature_poll, armature_poll_with, checked_rig, read_rig
+
+
+class POSECONTROL_PG_result(bpy.types.PropertyGroup):
+    controller: PointerProperty(name="Controller", type=bpy.types.Text,
+                                description="The synthesized controller (JSON)")
+    action: PointerProperty(name="Baked Action", type=bpy.types.Action)
+    score: FloatProperty(name="Score")
+    distance: FloatProperty(name="Distance", unit="LENGTH")
+    fell: BoolProperty(name="Fell")
+    trials: IntProperty(name="Trials")
+    seed: IntProperty(name="Seed")
+
+
+OBJECTIVES = [("distance", "Distance", "Travel as far forward as possible"),
+              ("speed", "Speed", "Highest mean forward speed"),
+              ("stop", "Stop", "Stop as soon as possible"),
+              ("uprightness", "Uprightness", "End upright (getting up)")]
+FALLS = [("penalize", "Penalize", "A fall scores its progress minus a penalty"),
+         ("reject", "Reject", "Local search never accepts a fall"),
+         ("ignore", "Ignore", "Falls do not matter")]
+METHODS = [("anneal", "Annealing", "Simulated annealing (the paper's choice)"),
+           ("greedy", "Greedy", "Accept only improvements"),
+           ("cma", "CMA-ES", "Covariance matrix adaptation")]
+
+
+class SynthesisSettings:
+    """Objective, search and results: the synthesis side of ``ob.posecontrol`` (assembled in
+    ``props``)."""
+
+    # objective
+    objective: EnumProperty(name="Objective", items=OBJECTIVES, default="distance")
+    falls: EnumProperty(name="Falls", items=FALLS, default="penalize")
+    fall_penalty: FloatProperty(name="Fall Penalty", default=1.0, min=0.0)
+    energy_weight: FloatProperty(name="Energy Weight", default=0.0, min=0.0,
+                                 description="Score units per kJ of actuator work")
+    horizon: FloatProperty(name="Horizon", default=5.0, min=0.1, soft_max=30.0,
+                           unit="TIME_ABSOLUTE", description="Simulated seconds per trial")
+    # search
+    random_trials: IntProperty(name="Random Trials", default=100, min=0,
+                               description="Generate-and-test: random controllers tried")
+    keep: IntProperty(name="Keep", default=10, min=1,
+                      description="Best random controllers refined by local search")
+    local_trials: IntProperty(name="Local Trials", default=400, min=0,
+                              description="Modify-and-test trials")
+    method: EnumProperty(name="Method", items=METHODS, default="anneal")
+    batch: IntProperty(name="Batch", default=4, min=1, max=64)
+    seed: IntProperty(name="Seed", default=0, min=0)
+    threads: IntProperty(name="Threads", default=0, min=0, max=64,
+                         description="Simulation threads (0: one per core)")
+    # results
+    results: CollectionProperty(type=POSECONTROL_PG_result)
+    active_result: IntProperty(name="Active Result")
+
+
+result_poll = armature_poll_with(
+    lambda s: s.results, "Synthesize a motion first: variations start from its controller")
+
+
+# -- reading the scene into plain settings (main thread) -----------------------------------
+
+@dataclass(frozen=True)
+class Request:
+    object_name: str
+    rig: Rig
+    recipe: Recipe
+    trials: int | None = None  # total budget override
+    threads: int | None = None
+
+
+def read_request(ob, *, trials: int | None = None) -> Request:
+    """Everything synthesis needs from ``ob``, as plain data; raises RigError/GraphError."""
+    rig = read_rig(ob)
+    s = ob.posecontrol
+    recipe = Recipe(
+        name=ob.name,
+        path=None,
+        creature=rig.creature,
+        graph=graph_from_settings(s, rig),
+        objective=Objective(kind=s.objective, energy_weight=s.energy_weight, falls=s.falls,
+                            fall_penalty=s.fall_penalty),
+        search=SearchSettings(random_trials=s.random_trials, keep=s.keep,
+                              local_trials=s.local_trials, method=s.method, batch=s.batch,
+                              seed=s.seed),
+        horizon=s.horizon,
+        start=Start(pitch=s.start_pitch),
+    )
+    return Request(ob.name, rig, recipe, trials or None, s.threads or None)
+
+
+def store_recipe(ob, recipe) -> None:
+    """The recipe's graph, objective and search on the armature, so a re-run can redo it."""
+    s = ob.posecontrol
+    o, sr = recipe.objective, recipe.search
+    s.objective, s.falls, s.fall_penalty, s.energy_weight = (o.kind, o.falls, o.fall_penalty,
+                                                             o.energy_weight)
+    s.horizon, s.start_pitch = recipe.horizon, recipe.start.pitch
+    s.random_trials, s.keep, s.local_trials = sr.random_trials, sr.keep, sr.local_trials
+    s.method, s.batch, s.seed = sr.method, sr.batch, sr.seed
+    store_graph(s, recipe.graph)
+
+
+# -- the work (any thread; no bpy) ----------------------------------------------------------
+
+class Job(Work):
+    """One synthesis run; ``run`` is the worker's body and never touches bpy. ``echo(p)``
+    also gets every core ``Progress`` (stderr lines where there is no UI)."""
+
+    label = "Synthesis"
+
+    def __init__(self, request: Request, echo=None):
+        super().__init__(request.object_name, self.label, self._search)
+        self.request = request
+        self.echo = echo
+
+    def _search(self, cancel, progress) -> Synthesis:
+        def searched(p: Progress) -> None:
+            progress(p.trials / p.total if p.total else 0.0,
+                     f"{p.phase} trial {p.trials} of {p.total}, best {p.best_score:.3f}")
+            if self.echo is not None:
+                self.echo(p)
+
+        return run_recipe(self.request.recipe, trials=self.request.trials,
+                          threads=self.request.threads, progress=searched, cancel=cancel)
+
+    @property
+    def synthesis(self) -> Synthesis | None:
+        return self.result
+
+    def cancelled_message(self) -> str:
+        return "Synthesis cancelled; nothing was changed"
+
+
+JOBS = Running(Job.label)  # object name -> the synthesis running for it
+
+
+# -- writing the result (main thread) --------------------------------------------------------
+
+def apply_result(context, ob, rig: Rig, synthesis: Synthesis):
+    """New pose assets for the synthesized states, the controller as a text block, and the
+    bake; the user's pose assets and action are left as they were. Returns the result."""
+    settings = ob.posecontrol
+    number = len(settings.results) + 1
+    controller = synthesis.controller
+    text = bpy.data.texts.new(f"{ob.name} controller {number}.json")
+    text.from_string(json.dumps(controller.to_dict(), indent=1))
+    text.use_fake_user = True
+    for state in controller.graph.states:
+        poselib.write_pose(ob, rig, poselib.unique_action_name(
+            f"{ob.name} {state.name} (synthesized {number})"), state.pose)
+    action = bake.bake(ob, rig, synthesis.trials.times, synthesis.trials.qpos[0],
+                       scene=context.scene, name=f"{ob.name} posecontrol {number}",
+                       horizon=controller.horizon)
+    result = settings.results.add()
+    result.name = f"Result {number}"
+    result.controller, result.action = text, action
+    summary = synthesis.summary
+    result.score = summary.get("score", 0.0)
+    result.distance = summary.get("distance_m", 0.0)
+    result.fell = bool(summary.get("fell", False))
+    result.trials = int(summary.get("trials", 0))
+    result.seed = int(summary.get("seed", 0))
+    settings.active_result = len(settings.results) - 1
+    return result
+
+
+def stored_controller(result) -> Controller:
+    if result.controller is None:
+        raise ValueError(f"{result.name} has no controller text")
+    return Controller.from_dict(json.loads(result.controller.as_string()))
+
+
+def rebake(context, ob, result):
+    """Re-simulate a stored controller (bit-identical) and bake it into a new action."""
+    controller = stored_controller(result)
+    rig = checked_rig(ob, controller)
+    trials = simulate_controller(controller)
+    action = bake.bake(ob, rig, trials.times, trials.qpos[0], scene=context.scene,
+                       name=f"{ob.name} {result.name} rebake", horizon=controller.horizon)
+    result.action = action
+    return action
+
+
+def apply_job(context, job: Job) -> tuple[str, str, str]:
+    ob = bpy.data.objects.get(job.request.object_name)
+    if job.synthesis is None or ob is None:
+        return "CANCELLED", "INFO", job.cancelled_message()
+    result = apply_result(context, ob, job.request.rig, job.synthesis)
+    s = job.synthesis.summary
+    return "FINISHED", "INFO", (
+        f"{result.name}: score {s['score']:.3f}, {s['distance_m']:.2f} m in "
+        f"{s['sim_s']:.1f} s{' (fell)' if s['fell'] else ''}, {s['trials']} trials, "
+        f"baked to {result.action.name!r}")
+
+
+# -- operators -------------------------------------------------------------------------------
+
+class Synthesize(BackgroundOperator):
+    """The synthesize operator's work, plain Python: ``trials`` is the operator's property."""
+
+    trials: int
+
+    def prepare(self, context) -> Job | None:
+        try:
+            request = read_request(context.active_object, trials=self.trials or None)
+        except (RigError, GraphError, ValueError) as exc:
+            self.report({"ERROR"}, str(exc))
+            return None
+        return Job(request)
+
+    def run_blocking(self, work: Job) -> None:
+        work.echo = ProgressPrinter(work.key)  # without a UI, progress goes to stderr
+        work.run()
+
+    def apply(self, context, work: Job) -> tuple[str, str, str]:
+        return apply_job(context, work)
+
+
+class POSECONTROL_OT_synthesize(Synthesize, bpy.types.Operator):
+    """Search for the graph's poses and timings that best meet the objective, then bake"""
+
+    bl_idname = "posecontrol.synthesize"
+    bl_label = "Synthesize Motion"
+    bl_options = {"REGISTER", "UNDO"}
+
+    trials: IntProperty(name="Trials", min=0, default=0,
+                        description="Total trial budget (0: the panel's settings)")
+
+    @classmethod
+    def poll(cls, context):
+        return armature_poll(cls, context) and poll_idle(
+            cls, context, Job.label, "A synthesis is already running for this creature")
+
+
+class POSECONTROL_OT_rebake(bpy.types.Operator):
+    """Re-simulate the active result's stored controller and bake it into a new action"""
+
+    bl_idname = "posecontrol.rebake"
+    bl_label = "Re-bake Result"
+    bl_options = {"REGISTER", "UNDO"}
+
+    poll = classmethod(armature_poll_with(lambda s: s.results, "No synthesized result yet"))
+
+    def execute(self, context):
+        ob = context.active_object
+        s = ob.posecontrol
+        try:
+            action = rebake(context, ob, s.results[s.active_result])
+        except (RigError, ValueError) as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"Baked to {action.name!r}")
+        return {"FINISHED"}
+
+
+classes = (POSECONTROL_OT_synthesize, POSECONTROL_OT_rebake)
+register, unregister = bpy.utils.register_classes_factory(classes)
