@@ -244,10 +244,14 @@ def _family_schedule(args, exp) -> int:
 
 def cmd_figure12(args) -> int:
     exp = experiments.load(args.recipe)
-    result = experiments.figure12(exp, threads=args.threads, trials=args.trials)
+    out = Path(args.out) if args.out else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    result = experiments.figure12(exp, threads=args.threads, trials=args.trials,
+                                  picture=out / "figure12.png" if out else None)
     summary = result["summary"]
-    if args.out:
-        out = write_result(Path(args.out), summary=summary, controllers=result["controllers"])
+    if out is not None:
+        out = write_result(out, summary=summary, controllers=result["controllers"])
         summary["out"] = str(out)
     print(json.dumps(summary))
     return 0
@@ -324,7 +328,8 @@ def build_parser(extensions: Iterable[Extension] = ()) -> argparse.ArgumentParse
 
     g = sub.add_parser("figure12", help="Figure 12: controller vs kinematic interpolation")
     g.add_argument("recipe", help="e.g. examples/luxo_figure12.toml")
-    g.add_argument("--out", help="folder for A/B/C/E controllers and summary.json")
+    g.add_argument("--out", help="folder for A/B/C/E controllers, summary.json and "
+                   "figure12.png (A-E as strobes over the ground)")
     _parameterized_budget(g)
     g.set_defaults(func=cmd_figure12)
 

@@ -32,6 +32,7 @@ import numpy as np
 from . import recipes
 from .blend import ControllerSpace
 from .families import Family, nominal_in_derived_graph, optimize_from
+from .figures import strobe_rows
 from .kinematic import compare, ground_measures, interpolate
 from .objectives import MEASURES, Objective
 from .synthesis import Synthesis, run_recipe
@@ -147,9 +148,12 @@ def _pick_variation(palette, pick: str) -> int:
     return int(pick) - 1
 
 
-def figure12(exp: Experiment, *, threads: int | None = 1, trials: int | None = None) -> dict:
+def figure12(exp: Experiment, *, threads: int | None = 1, trials: int | None = None,
+             picture: str | Path | None = None) -> dict:
     """A nominal, B a variation, C their controller midpoint, D the kinematic midpoint,
-    E = C blended with a fast gait; returns their measured values."""
+    E = C blended with a fast gait; returns their measured values and, given ``picture``, draws
+    the five as strobes over the same ground (``figures.strobe_rows``: D's penetration, sliding
+    and floating show) and returns its path as ``picture``."""
     syn = run_recipe(exp.recipe, trials=trials, threads=threads)
     a = syn.controller
     var = exp.variations
@@ -182,8 +186,18 @@ def figure12(exp: Experiment, *, threads: int | None = 1, trials: int | None = N
                        "A": _ground(cm, runs.take(0)), "B": _ground(cm, runs.take(1))},
             "k": k, "fast_mix": mix,
         }
-        return {"summary": out, "controllers": {"A": a, "B": b, "C": c, "E": e, "fast": fast},
-                "trials": runs, "kinematic": d, "palette": palette}
+        result = {"summary": out, "controllers": {"A": a, "B": b, "C": c, "E": e, "fast": fast},
+                  "trials": runs, "kinematic": d, "palette": palette}
+        if picture is not None:
+            rows = [(f"{n} {label}", runs.endpoints[i], runs.com[i]) for i, (n, label) in
+                    enumerate((("A", "nominal"), ("B", f"variation {b_index + 1}"),
+                               ("C", f"controller blend {k:g} A + {1 - k:g} B")))]
+            rows.append((f"D kinematic blend {k:g} A + {1 - k:g} B", d.endpoints, d.com))
+            rows.append((f"E {1 - mix:g} C + {mix:g} fast", runs.endpoints[3], runs.com[3]))
+            result["picture"] = strobe_rows(rows, cm, float(runs.times[1] - runs.times[0]),
+                                           picture, title=f"Figure 12, {exp.recipe.name}")
+            out["picture"] = str(result["picture"])
+        return result
     finally:
         cs.close()
 

@@ -318,8 +318,8 @@ def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
             # usually speeds it up, so a palette around an optimized nominal is not all slower.
             dirs = np.vstack([dirs, -dirs])[:directions_per_round]
             tried += len(dirs)
-            reach, vectors, values, failed_at, why, sims = _edges(problem, x0, dirs * sens.scale, steps,
-                                                       similarity, v0, bisections)
+            reach, vectors, values, failed_at, why, sims = _edges(
+                problem, x0, dirs * sens.scale, steps, similarity, v0, bisections)
             simulations += sims
             for d in np.flatnonzero(reach > 0):  # not even the first step similar: dropped
                 graph = problem.graphs(vectors[d])[0]

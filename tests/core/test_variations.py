@@ -8,12 +8,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from posecontrol.core import recipes
-from posecontrol.core.synthesis import Problem, run_recipe
-from posecontrol.core.variations import (DISTINCT, STEPS, Variation, _choose, contact_sheet,
-                                         explore, measure)
-
-from conftest import EXAMPLES
+from posecontrol.core.synthesis import Problem
+from posecontrol.core.variations import (
+    DISTINCT,
+    STEPS,
+    Variation,
+    _choose,
+    contact_sheet,
+    explore,
+    measure,
+)
 
 # How close to the first dissimilar distance bisection lands: five halvings of the log gap
 # between two steps.
@@ -21,12 +25,9 @@ EDGE_GAP = (STEPS[1] / STEPS[0]) ** (1 / 2**5)
 
 
 @pytest.fixture(scope="module")
-def hop():
-    return run_recipe(recipes.load(EXAMPLES / "luxo_hop.toml"), threads=1).controller
-
-
-@pytest.fixture(scope="module")
 def palette(hop):
+    """Nine variations of the Luxo hop (the shared fixture), from a seed the method was not
+    tuned on."""
     return explore(hop, count=9, seed=3)
 
 
