@@ -128,3 +128,20 @@ def test_cli_family_schedule_prints_the_visits_and_writes_the_trajectory(tmp_pat
     assert "outside what it reaches" in refused["error"] and refused["target"] == 9.0
     assert main(["family", str(tmp_path / "fam.toml"), "--trials", "40",
                  "--schedule", "0:x"]) == 2
+
+
+def test_cli_figure12_out_writes_the_picture_beside_the_controllers(tmp_path, capsys):
+    hop = (EXAMPLES / "luxo_hop.toml").read_text().replace("horizon = 4.0", "horizon = 1.2")
+    (tmp_path / "hop.toml").write_text(hop)
+    (tmp_path / "f12.toml").write_text(
+        '[parameterized]\nkind = "figure12"\nrecipe = "hop.toml"\n'
+        '[optimize]\nobjective = "speed"\nlocal_trials = 6\n')
+    out = tmp_path / "out"
+    code = main(["figure12", str(tmp_path / "f12.toml"), "--trials", "40", "--out", str(out)])
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert code == 0
+    assert summary["figure"] == "12" and summary["picture"] == str(out / "figure12.png")
+    assert (out / "figure12.png").stat().st_size > 20_000
+    assert {p.name for p in out.glob("*.json")} >= {"A.json", "B.json", "C.json", "E.json",
+                                                    "summary.json"}
+    assert json.loads((out / "summary.json").read_text())["picture"] == summary["picture"]
