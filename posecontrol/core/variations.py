@@ -207,8 +207,9 @@ def _edges(problem: Problem, x0: np.ndarray, rays_dir: np.ndarray, steps: np.nda
     """Step out along each of ``rays_dir`` (ndir, dim; parameter units per normalized unit)
     until the criterion first fails, then bisect between the last similar and the first
     dissimilar distance. Returns, per direction, the reach (0 where even the first step
-    fails), the vector and value there, the nearest distance found dissimilar (inf where
-    none was), why the exploration ended, and the trials simulated.
+    fails), the vector, value and fall there (a similar trial falls only where the criterion
+    lets it), the nearest distance found dissimilar (inf where none was), why the
+    exploration ended, and the trials simulated.
     """
     space = problem.space
     ndir = len(rays_dir)
@@ -221,6 +222,7 @@ def _edges(problem: Problem, x0: np.ndarray, rays_dir: np.ndarray, steps: np.nda
     reach = np.zeros(ndir)
     vector = np.repeat(x0[None], ndir, axis=0)
     value = np.full(ndir, v0)
+    fallen = np.zeros(ndir, dtype=bool)
     why = np.array(["first step"] * ndir, dtype=object)
     lo, hi = np.zeros(ndir), np.full(ndir, np.inf)
     for d in range(ndir):
@@ -229,11 +231,12 @@ def _edges(problem: Problem, x0: np.ndarray, rays_dir: np.ndarray, steps: np.nda
             hi[d] = steps[0]
             continue
         reach[d], vector[d], value[d] = steps[j - 1], rays[d, j - 1], values[d, j - 1]
+        fallen[d] = fell[d, j - 1]
         if j == len(steps):
             why[d] = "range"  # similar all the way out: the parameter ranges end it
             continue
         lo[d], hi[d] = steps[j - 1], steps[j]
-        why[d] = "fell" if fell[d, j] else "band"
+        why[d] = "fell" if similarity.upright and fell[d, j] else "band"
     live = np.flatnonzero((reach > 0) & np.isfinite(hi))
     for _ in range(bisections if len(live) else 0):
         mid = np.sqrt(lo[live] * hi[live])  # the steps are geometric: bisect in log distance
@@ -244,11 +247,11 @@ def _edges(problem: Problem, x0: np.ndarray, rays_dir: np.ndarray, steps: np.nda
         for k, d in enumerate(live):
             if similar[k]:
                 lo[d] = reach[d] = mid[k]
-                vector[d], value[d] = probes[k], v[k]
+                vector[d], value[d], fallen[d] = probes[k], v[k], f[k]
             else:
                 hi[d] = mid[k]
-                why[d] = "fell" if f[k] else "band"
-    return reach, vector, value, hi, why, simulations
+                why[d] = "fell" if similarity.upright and f[k] else "band"
+    return reach, vector, value, fallen, hi, why, simulations
 
 
 def _choose(pool: list[Variation], count: int, v0: float) -> list[Variation]:
@@ -318,14 +321,14 @@ def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
             # usually speeds it up, so a palette around an optimized nominal is not all slower.
             dirs = np.vstack([dirs, -dirs])[:directions_per_round]
             tried += len(dirs)
-            reach, vectors, values, failed_at, why, sims = _edges(
+            reach, vectors, values, fell, failed_at, why, sims = _edges(
                 problem, x0, dirs * sens.scale, steps, similarity, v0, bisections)
             simulations += sims
             for d in np.flatnonzero(reach > 0):  # not even the first step similar: dropped
                 graph = problem.graphs(vectors[d])[0]
                 pool.append(Variation(replace(nominal, graph=graph, seed=seed), vectors[d],
-                                      dirs[d], float(reach[d]), float(values[d]), False,
-                                      str(why[d]), float(failed_at[d])))
+                                      dirs[d], float(reach[d]), float(values[d]),
+                                      bool(fell[d]), str(why[d]), float(failed_at[d])))
             if progress is not None:
                 progress(min(len(pool), count), count, simulations)
         if not pool:

@@ -12,6 +12,7 @@ from posecontrol.core.synthesis import Problem
 from posecontrol.core.variations import (
     DISTINCT,
     STEPS,
+    Similarity,
     Variation,
     _choose,
     contact_sheet,
@@ -100,3 +101,17 @@ def test_contact_sheet_is_drawn_for_the_palette(palette, tmp_path):
     small = replace(palette, variations=palette.variations[:2])
     path = contact_sheet(small, tmp_path / "sheet.png")
     assert path.stat().st_size > 10_000
+
+
+def test_without_upright_a_member_may_fall_and_says_so(hop):
+    palette = explore(hop, count=3, seed=4, rounds=1,
+                      similarity=Similarity("speed", 0.3, upright=False))
+    problem = _problem(hop)
+    try:
+        values, fell = measure(problem, np.array([v.vector for v in palette.variations]),
+                               "speed")
+    finally:
+        problem.close()
+    assert [v.fell for v in palette.variations] == list(fell)
+    assert np.allclose([v.value for v in palette.variations], values)
+    assert all(v.edge in ("band", "range") for v in palette.variations)
