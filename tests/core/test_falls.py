@@ -9,7 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import EXAMPLES
+from testkit import EXAMPLES
 
 from posecontrol.core import graph as graphs
 from posecontrol.core import recipes
