@@ -374,7 +374,9 @@ def contact_sheet(palette: Palette, path: str | Path, *, interval: float = 0.2,
     xlo = min(float(np.nanmin(ends[..., 0])), float(travel.min())) - 0.1
     xhi = max(float(np.nanmax(ends[..., 0])), float(travel.max())) + 0.1
     top = float(np.nanmax(ends[..., 2])) + 0.05
-    bar = 0.06 * top  # height of the distance bars under the ground, m
+    # spacing of the distance bars under the ground, m: with equal axes a long, low strip
+    # (the cheetah's) shrinks the height, so keep the bars apart in proportion to the width
+    bar = max(0.06 * top, 0.022 * (xhi - xlo))
     fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 1.5 * rows + 0.4), dpi=100,
                              squeeze=False)
     unit = MEASURES[palette.similarity.metric][1]
