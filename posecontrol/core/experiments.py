@@ -189,11 +189,14 @@ def figure12(exp: Experiment, *, threads: int | None = 1, trials: int | None = N
         result = {"summary": out, "controllers": {"A": a, "B": b, "C": c, "E": e, "fast": fast},
                   "trials": runs, "kinematic": d, "palette": palette}
         if picture is not None:
-            rows = [(f"{n} {label}", runs.endpoints[i], runs.com[i]) for i, (n, label) in
-                    enumerate((("A", "nominal"), ("B", f"variation {b_index + 1}"),
-                               ("C", f"controller blend {k:g} A + {1 - k:g} B")))]
-            rows.append((f"D kinematic blend {k:g} A + {1 - k:g} B", d.endpoints, d.com))
-            rows.append((f"E {1 - mix:g} C + {mix:g} fast", runs.endpoints[3], runs.com[3]))
+            def simulated(i, label):
+                falls = " (falls)" if runs.fell[i] else ""
+                return f"{label}{falls}", runs.endpoints[i], runs.com[i]
+
+            rows = [simulated(0, "A nominal"), simulated(1, f"B variation {b_index + 1}"),
+                    simulated(2, f"C controller blend {k:g} A + {1 - k:g} B"),
+                    (f"D kinematic blend {k:g} A + {1 - k:g} B", d.endpoints, d.com),
+                    simulated(3, f"E {1 - mix:g} C + {mix:g} fast")]
             result["picture"] = strobe_rows(rows, cm, float(runs.times[1] - runs.times[0]),
                                            picture, title=f"Figure 12, {exp.recipe.name}")
             out["picture"] = str(result["picture"])
