@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from .objectives import MEASURES
-from .synthesis import Controller, Problem
+from .synthesis import Controller, Problem, is_cyclic
 
 PALETTE_SIZE = 9  # the paper's Figure 11: a 3 x 3 grid
 SIMILARITY = 0.30  # the paper: within +-30 % of the nominal speed
@@ -100,6 +100,7 @@ class Variation:
     fell: bool
     edge: str = ""  # what ended the exploration: "band", "fell", "range" (never failed)
     failed_at: float = np.inf  # the nearest normalized distance found dissimilar
+    gait_check: dict | None = None  # synthesis.Problem.robustness; None for one-off motions
 
     def summary(self, nominal: np.ndarray, space) -> dict:
         change = (self.vector - nominal) / space.span
@@ -107,6 +108,7 @@ class Variation:
         return {"recipe": self.controller.recipe, "value": round(self.value, 4),
                 "fell": self.fell, "reach": round(self.reach, 4), "edge": self.edge,
                 "failed_at": round(self.failed_at, 4) if np.isfinite(self.failed_at) else None,
+                "gait_check": self.gait_check,
                 "largest_changes": {space.names[i]: round(float(change[i]), 4) for i in top}}
 
 
@@ -142,6 +144,7 @@ class Palette:
             "all_similar": bool(all(lo <= v.value <= hi and not v.fell
                                     for v in self.variations)),
             "directions_tried": self.directions_tried,
+            "gait_check_passed": sum(_passes(v) for v in self.variations),
             "explored": {"directions": len(self.explored),
                          "slowest": round(min(self.explored, default=np.nan), 4),
                          "fastest": round(max(self.explored, default=np.nan), 4)},
@@ -171,15 +174,15 @@ def measure(problem: Problem, vectors: np.ndarray, metric: str):
     return MEASURES[metric][0](trials), trials.fell | trials.diverged
 
 
-def sensitivity(problem: Problem, nominal: np.ndarray, similarity: Similarity = Similarity()
-                ) -> tuple[Sensitivity, int]:
+def sensitivity(problem: Problem, nominal: np.ndarray, similarity: Similarity = Similarity(),
+                *, one_sided: bool = False) -> tuple[Sensitivity, int]:
     """Per-axis sensitivity of the metric around ``nominal`` and the normalizing scales.
 
-    The sensitivity of an axis is the larger one-sided change of the metric per unit of the
-    parameter. A central difference would cancel at a nominal that was optimized for the
-    metric (a walk searched for distance, a hop for speed): both neighbours are slower, the
-    difference between them is small, the axis looked inert and its normalized unit spanned
-    the whole range, so the first steps along it already fell.
+    By default the central difference per unit of the parameter. ``one_sided`` takes the
+    larger one-sided change instead, as exploration does: a central difference cancels at a
+    nominal that was optimized for the metric (a walk searched for distance, a hop for
+    speed), where both neighbours are slower; such an axis looked inert, its normalized unit
+    spanned the whole range, and the first steps along it already fell.
 
     Returns the sensitivity and the number of trials simulated (2 n + 1, one rollout).
     """
@@ -196,7 +199,12 @@ def sensitivity(problem: Problem, nominal: np.ndarray, similarity: Similarity = 
     moved = np.abs(probes[np.r_[1 + idx, 1 + n + idx], np.r_[idx, idx]]
                    - nominal[np.r_[idx, idx]]).reshape(2, n)  # 0 where a range ends
     per_side = np.where(moved > 0, change / np.where(moved > 0, moved, 1.0), 0.0)
-    per_unit = per_side.max(axis=0)
+    if one_sided:
+        per_unit = per_side.max(axis=0)
+    else:
+        across = probes[1 + n + idx, idx] - probes[1 + idx, idx]
+        per_unit = (np.abs(values[1 + n:] - values[1:1 + n])
+                    / np.where(across > 0, across, np.inf))
     band = similarity.tolerance * max(abs(v0), 1e-6)
     scale = np.minimum(band / np.maximum(per_unit, SENSITIVITY_FLOOR), space.span)
     return Sensitivity(space.names, per_unit, scale, v0), len(probes)
@@ -254,34 +262,47 @@ def _edges(problem: Problem, x0: np.ndarray, rays_dir: np.ndarray, steps: np.nda
     return reach, vector, value, fallen, hi, why, simulations
 
 
+def _passes(v: Variation) -> bool:
+    return v.gait_check is None or bool(v.gait_check["passed"])
+
+
 def _choose(pool: list[Variation], count: int, v0: float) -> list[Variation]:
-    """``count`` members, ordered slow to fast as an animator reads a palette: first those an
-    animator tells apart from the nominal (``DISTINCT``), faster and slower ones shared as
-    evenly as were found, each side spread over the speeds it reached (most directions end
-    at the band's edge: the most different alone would be nine near-equal speeds), then the
-    rest by how much they differ."""
+    """``count`` members, ordered slow to fast as an animator reads a palette: those an
+    animator tells apart from the nominal (``DISTINCT``) first, the ones among them that pass
+    the gait check before the ones that do not (at the edge of a fall many stand for the
+    horizon only, or only at this timestep; the contact sheet flags them), faster and slower
+    ones shared as evenly as were found, each side spread over the speeds it reached (most
+    directions end at the band's edge: the most different alone would be nine near-equal
+    speeds); then the others, passing ones first, by how much they differ."""
     distinct = [v for v in pool if abs(v.value - v0) >= DISTINCT * abs(v0)]
-    slower = sorted((v for v in distinct if v.value < v0), key=lambda v: v.value)
-    faster = sorted((v for v in distinct if v.value > v0), key=lambda v: -v.value)
+    chosen = _spread([v for v in distinct if _passes(v)], count, v0)
+    chosen += _spread([v for v in distinct if not _passes(v)], count - len(chosen), v0)
+    rest = sorted((v for v in pool if not any(v is c for c in chosen)),
+                  key=lambda v: (not _passes(v), -abs(v.value - v0)))
+    chosen += rest[:count - len(chosen)]
+    return sorted(chosen, key=lambda v: v.value)
+
+
+def _spread(members: list[Variation], count: int, v0: float) -> list[Variation]:
+    """Up to ``count`` of ``members``, faster and slower ones shared as evenly as they come,
+    each side picked evenly over its sorted speeds (its extreme included)."""
+    slower = sorted((v for v in members if v.value < v0), key=lambda v: v.value)
+    faster = sorted((v for v in members if v.value > v0), key=lambda v: -v.value)
     n_fast = min(len(faster), count // 2)
     n_slow = min(len(slower), count - n_fast)
     n_fast = min(len(faster), count - n_slow)
 
     def spread(side, k):
         return [side[i] for i in np.unique(np.round(np.linspace(0, len(side) - 1, k)))
-                .astype(int)] if k else []
+                .astype(int)] if k > 0 else []
 
-    chosen = spread(slower, n_slow) + spread(faster, n_fast)
-    rest = sorted((v for v in pool if not any(v is c for c in chosen)),
-                  key=lambda v: -abs(v.value - v0))
-    chosen += rest[:count - len(chosen)]
-    return sorted(chosen, key=lambda v: v.value)
+    return spread(slower, n_slow) + spread(faster, n_fast)
 
 
 def _palette_ready(pool: list[Variation], count: int, v0: float) -> bool:
-    distinct = [v for v in pool if abs(v.value - v0) >= DISTINCT * abs(v0)]
-    return (len(pool) >= count and len(distinct) >= count
-            and any(v.value > v0 for v in distinct) and any(v.value < v0 for v in distinct))
+    distinct = [v for v in pool if _passes(v) and abs(v.value - v0) >= DISTINCT * abs(v0)]
+    return (len(distinct) >= count and any(v.value > v0 for v in distinct)
+            and any(v.value < v0 for v in distinct))
 
 
 def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
@@ -305,12 +326,13 @@ def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
                 f"the nominal controller {nominal.recipe!r} falls within its {nominal.horizon} s "
                 "horizon: variations similar to it cannot also stand (set upright=False to "
                 "compare speeds only)")
-        sens, simulations = sensitivity(problem, x0, similarity)
+        sens, simulations = sensitivity(problem, x0, similarity, one_sided=True)
         simulations += 1
         rng = np.random.default_rng(seed)
         steps = np.asarray(steps, dtype=float)
         pool: list[Variation] = []
         tried = 0
+        cyclic = is_cyclic(nominal.graph)
         for _ in range(rounds):
             if _palette_ready(pool, count, v0) or (cancel is not None and cancel.is_set()):
                 break
@@ -326,9 +348,11 @@ def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
             simulations += sims
             for d in np.flatnonzero(reach > 0):  # not even the first step similar: dropped
                 graph = problem.graphs(vectors[d])[0]
+                check = problem.robustness(vectors[d]) if cyclic else None
+                simulations += 2 if cyclic else 0
                 pool.append(Variation(replace(nominal, graph=graph, seed=seed), vectors[d],
                                       dirs[d], float(reach[d]), float(values[d]),
-                                      bool(fell[d]), str(why[d]), float(failed_at[d])))
+                                      bool(fell[d]), str(why[d]), float(failed_at[d]), check))
             if progress is not None:
                 progress(min(len(pool), count), count, simulations)
         if not pool:
@@ -404,7 +428,9 @@ def contact_sheet(palette: Palette, path: str | Path, *, interval: float = 0.2,
         ax.set_ylim(-3.2 * bar, top)
         ax.set_aspect("equal")
         ax.set_title(f"{i + 1}: {ratio:.2f}× nominal ({v.value:.2f} {unit}), reach "
-                     f"{v.reach:.2f}, {EDGE_WORDS.get(v.edge, v.edge)}", fontsize=8)
+                     f"{v.reach:.2f}, {EDGE_WORDS.get(v.edge, v.edge)}"
+                     f"{'' if _passes(v) else '; FAILS the gait check'}", fontsize=8,
+                     color="k" if _passes(v) else "tab:red")
     metric = palette.similarity.metric
     fig.suptitle(f"{palette.nominal.recipe}: {n} variations, slow to fast ({metric}; nominal "
                  f"{v0:.3f} {unit} in grey, band +-{tol:.0%}; bars: distance in "
