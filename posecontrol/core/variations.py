@@ -401,7 +401,7 @@ def contact_sheet(palette: Palette, path: str | Path, *, interval: float = 0.2,
     # spacing of the distance bars under the ground, m: with equal axes a long, low strip
     # (the cheetah's) shrinks the height, so keep the bars apart in proportion to the width
     bar = max(0.06 * top, 0.022 * (xhi - xlo))
-    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 1.5 * rows + 0.4), dpi=100,
+    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 2.0 * rows + 0.4), dpi=100,
                              squeeze=False)
     unit = MEASURES[palette.similarity.metric][1]
     v0 = palette.nominal_value
@@ -427,9 +427,9 @@ def contact_sheet(palette: Palette, path: str | Path, *, interval: float = 0.2,
         ax.set_xlim(xlo, xhi)
         ax.set_ylim(-3.2 * bar, top)
         ax.set_aspect("equal")
-        ax.set_title(f"{i + 1}: {ratio:.2f}× nominal ({v.value:.2f} {unit}), reach "
+        ax.set_title(f"{i + 1}: {ratio:.2f}× nominal ({v.value:.2f} {unit})\nreach "
                      f"{v.reach:.2f}, {EDGE_WORDS.get(v.edge, v.edge)}"
-                     f"{'' if _passes(v) else '; FAILS the gait check'}", fontsize=8,
+                     f"{'' if _passes(v) else '; fails the gait check'}", fontsize=8,
                      color="k" if _passes(v) else "tab:red")
     metric = palette.similarity.metric
     fig.suptitle(f"{palette.nominal.recipe}: {n} variations, slow to fast ({metric}; nominal "
