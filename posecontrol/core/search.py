@@ -35,6 +35,7 @@ class SearchSettings:
     cooling: float = 1.0e-3  # final temperature as a fraction of the initial one
     seed: int = 0
     random_spread: float = 1.0  # random poses span this fraction of each joint range about rest
+    cma_sigma: float = 0.1  # CMA-ES initial step, as a fraction of each parameter's range
 
     def __post_init__(self):
         # Keys as a recipe spells them, so the recipe reader can name the file and the key.
@@ -56,6 +57,8 @@ class SearchSettings:
             "seed": v.integer(self.seed, "search.seed", high=v.MAX_SEED),
             "random_spread": v.number(self.random_spread, "search.random_spread", low=0.0,
                                       low_open=True, high=1.0),
+            "cma_sigma": v.number(self.cma_sigma, "search.cma_sigma", low=0.0, low_open=True,
+                                  high=1.0),
         }
         for name, value in checked.items():
             object.__setattr__(self, name, value)
@@ -276,10 +279,14 @@ def _cma(space, evaluate, settings, rng, origin, kept, book, reject_falls, check
     from_unit = lambda u: space.clip(space.lower + u * span)  # noqa: E731
     popsize = max(4, settings.proposals_per_step * 2)
     es = cma.CMAEvolutionStrategy(
-        to_unit(origin.vector), 0.1,
+        to_unit(origin.vector), settings.cma_sigma,
         {"bounds": [0.0, 1.0], "popsize": popsize, "seed": int(settings.seed) + 1,
          "verbose": -9, "maxfevals": settings.local_trials},
     )
+    if check is not None and not origin.fell and check(origin.vector):
+        # As in annealing: a start that passes is kept, so the search never returns a
+        # passing controller worse than the one it started from.
+        book.validated(origin)
     done = 0
     while done < settings.local_trials and not book.cancelled():
         count = min(popsize, settings.local_trials - done)
