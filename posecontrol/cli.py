@@ -529,6 +529,8 @@ def cmd_figure12(args) -> int:
     if out is not None:
         with result_folder(out, force=args.force) as staging:
             summary["out"] = str(out)
+            experiments.figure12_picture(result, staging / "figure12.png")
+            summary["picture"] = str(out / "figure12.png")
             write_result(staging, summary=summary, controllers=result["controllers"])
     return finish(summary, out=out)
 
@@ -622,7 +624,8 @@ def build_parser(extensions: Iterable[Extension] = ()) -> argparse.ArgumentParse
 
     g = sub.add_parser("figure12", help="Figure 12: controller vs kinematic interpolation")
     g.add_argument("recipe", help="e.g. examples/luxo_figure12.toml")
-    g.add_argument("--out", help="folder for A/B/C/E controllers and summary.json")
+    g.add_argument("--out", help="folder for A/B/C/E controllers, summary.json and "
+                   "figure12.png (A-E as strobes over the ground)")
     _parameterized_budget(g)
     g.set_defaults(func=cmd_figure12)
 

@@ -31,7 +31,9 @@ import numpy as np
 
 from . import recipes
 from .blend import ControllerSpace
+from .creature import build_model
 from .families import Family, nominal_in_derived_graph, optimize_from
+from .figures import strobe_rows
 from .kinematic import compare, ground_measures, interpolate
 from .objectives import MEASURES, Objective
 from .synthesis import Synthesis, run_recipe
@@ -149,9 +151,12 @@ def _pick_variation(palette, pick: str) -> int:
     return int(pick) - 1
 
 
-def figure12(exp: Experiment, *, threads: int | None = 1, trials: int | None = None) -> dict:
+def figure12(exp: Experiment, *, threads: int | None = 1, trials: int | None = None,
+             picture: str | Path | None = None) -> dict:
     """A nominal, B a variation, C their controller midpoint, D the kinematic midpoint,
-    E = C blended with a fast gait; returns their measured values."""
+    E = C blended with a fast gait; returns their measured values and, given ``picture``, draws
+    the five as strobes over the same ground (``figures.strobe_rows``: D's penetration, sliding
+    and floating show) and returns its path as ``picture``."""
     syn = run_recipe(exp.recipe, trials=trials, threads=threads)
     a = syn.controller
     var = exp.variations
@@ -184,10 +189,33 @@ def figure12(exp: Experiment, *, threads: int | None = 1, trials: int | None = N
                        "A": _ground(cm, runs.take(0)), "B": _ground(cm, runs.take(1))},
             "k": k, "fast_mix": mix,
         }
-        return {"summary": out, "controllers": {"A": a, "B": b, "C": c, "E": e, "fast": fast},
-                "trials": runs, "kinematic": d, "palette": palette}
+        result = {"summary": out, "controllers": {"A": a, "B": b, "C": c, "E": e, "fast": fast},
+                  "trials": runs, "kinematic": d, "palette": palette}
+        if picture is not None:
+            result["picture"] = figure12_picture(result, picture)
+            out["picture"] = str(result["picture"])
+        return result
     finally:
         cs.close()
+
+
+def figure12_picture(result: dict, path: str | Path) -> Path:
+    """``figure12``'s A-E as strobes over the same ground (``figures.strobe_rows``), so that
+    the kinematic blend D's penetration, sliding and floating show beside C."""
+    runs, d, s = result["trials"], result["kinematic"], result["summary"]
+    k, mix = s["k"], s["fast_mix"]
+
+    def simulated(i, label):
+        falls = " (falls)" if runs.fell[i] else ""
+        return f"{label}{falls}", runs.endpoints[i], runs.com[i]
+
+    rows = [simulated(0, "A nominal"), simulated(1, f"B variation {s['variation']}"),
+            simulated(2, f"C controller blend {k:g} A + {1 - k:g} B"),
+            (f"D kinematic blend {k:g} A + {1 - k:g} B", d.endpoints, d.com),
+            simulated(3, f"E {1 - mix:g} C + {mix:g} fast")]
+    cm = build_model(result["controllers"]["A"].creature)
+    return strobe_rows(rows, cm, float(runs.times[1] - runs.times[0]), path,
+                       title=f"Figure 12, {s['recipe']}")
 
 
 def _ground(cm, trials) -> dict:

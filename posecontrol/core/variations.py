@@ -1,19 +1,31 @@
 """Variations: gaits that differ from a nominal one but stay *similar* (section 4, Figure 10).
 
 1. Sensitivity: each searchable parameter is moved one modify-and-test step down and up (all
-   ``2 n`` trials in one rollout); the change of the similarity metric (speed by default) per
-   unit of the parameter is its sensitivity.
+   ``2 n`` trials in one rollout); the larger one-sided change of the similarity metric (speed
+   by default) per unit of the parameter is its sensitivity.
 2. Normalization: a unit along axis i is the change of parameter i that is predicted (to first
    order) to move the metric by the whole tolerance (30 % of the nominal's value), capped at the
    parameter's range. Directions drawn in this normalized space are not dominated by the few
    parameters the motion is most sensitive to.
-3. Exploration: along each random direction the controller steps out ``STEPS`` distances
-   (every direction's steps simulated in one rollout) until the similarity criterion fails:
-   speed within +-tolerance of the nominal's and, by default, not falling. The last similar
-   step is the variation. Directions whose first step already fails are dropped and more are
-   drawn, from the same seeded generator, until the palette is full.
-"""
+3. Exploration: random directions, each drawn with its opposite, are stepped out ``STEPS``
+   distances (every direction's steps in one rollout) until the similarity criterion fails:
+   speed within +-tolerance of the nominal's and, by default, not falling. Bisection between
+   the last similar and the first dissimilar step (all directions in one rollout per halving)
+   then lands at the edge, and the controller there is the direction's variation: at the
+   band's edge, or where a step further falls. Directions whose first step already fails are
+   dropped.
+4. The palette: rounds of directions are drawn, from the same seeded generator, until enough
+   variations differ visibly from the nominal (``DISTINCT``) and both faster and slower ones
+   are among them, or ``rounds`` are spent; the palette then takes faster and slower ones,
+   spread over the speeds found, ordered slow to fast.
 
+Why the first version's variations were all within 5 % of the nominal: it kept the step
+*before* the first failing one (0.05 when step 0.07 failed, with no bisection), and on these
+gaits the first failure is nearly always a fall: a nominal synthesized for distance or speed
+sits on a cliff, falls a few percent of a range away, and the optimized metric is flat to
+first order there (the central difference cancelled, so the normalization overshot into the
+falls).
+"""
 from __future__ import annotations
 
 import json
@@ -23,13 +35,16 @@ from pathlib import Path
 import numpy as np
 
 from .objectives import MEASURES
-from .synthesis import Controller, Problem
+from .synthesis import Controller, Problem, is_cyclic
 
 PALETTE_SIZE = 9  # the paper's Figure 11: a 3 x 3 grid
 SIMILARITY = 0.30  # the paper: within +-30 % of the nominal speed
 STEPS = np.geomspace(0.05, 4.0, 14)  # normalized distances tried along each direction
 DIRECTIONS_PER_ROUND = 12
 ROUNDS = 4
+BISECTIONS = 5  # halvings of the log gap between the last similar and first dissimilar step:
+#                 the edge to within 1 % of the reach (the steps are 39 % apart)
+DISTINCT = 0.10  # relative change of the metric an animator tells apart at a glance
 SENSITIVITY_FLOOR = 1e-6  # metric units per parameter unit; below this a parameter is inert
 
 
@@ -83,12 +98,17 @@ class Variation:
     reach: float  # normalized distance stepped out
     value: float  # the similarity metric (m/s for speed)
     fell: bool
+    edge: str = ""  # what ended the exploration: "band", "fell", "range" (never failed)
+    failed_at: float = np.inf  # the nearest normalized distance found dissimilar
+    gait_check: dict | None = None  # synthesis.Problem.robustness; None for one-off motions
 
     def summary(self, nominal: np.ndarray, space) -> dict:
         change = (self.vector - nominal) / space.span
         top = np.argsort(-np.abs(change))[:3]
         return {"recipe": self.controller.recipe, "value": round(self.value, 4),
-                "fell": self.fell, "reach": round(self.reach, 4),
+                "fell": self.fell, "reach": round(self.reach, 4), "edge": self.edge,
+                "failed_at": round(self.failed_at, 4) if np.isfinite(self.failed_at) else None,
+                "gait_check": self.gait_check,
                 "largest_changes": {space.names[i]: round(float(change[i]), 4) for i in top}}
 
 
@@ -104,6 +124,7 @@ class Palette:
     simulations: int
     directions_tried: int
     names: tuple[str, ...] = field(default=())
+    explored: tuple[float, ...] = ()  # the metric at every direction's edge, chosen or not
 
     def controllers(self) -> list[Controller]:
         return [v.controller for v in self.variations]
@@ -123,6 +144,10 @@ class Palette:
             "all_similar": bool(all(lo <= v.value <= hi and not v.fell
                                     for v in self.variations)),
             "directions_tried": self.directions_tried,
+            "gait_check_passed": sum(_passes(v) for v in self.variations),
+            "explored": {"directions": len(self.explored),
+                         "slowest": round(min(self.explored, default=np.nan), 4),
+                         "fastest": round(max(self.explored, default=np.nan), 4)},
             "simulations": self.simulations,
         }
         if space is not None:
@@ -149,9 +174,15 @@ def measure(problem: Problem, vectors: np.ndarray, metric: str):
     return MEASURES[metric][0](trials), trials.fell | trials.diverged
 
 
-def sensitivity(problem: Problem, nominal: np.ndarray, similarity: Similarity = Similarity()
-                ) -> tuple[Sensitivity, int]:
+def sensitivity(problem: Problem, nominal: np.ndarray, similarity: Similarity = Similarity(),
+                *, one_sided: bool = False) -> tuple[Sensitivity, int]:
     """Per-axis sensitivity of the metric around ``nominal`` and the normalizing scales.
+
+    By default the central difference per unit of the parameter. ``one_sided`` takes the
+    larger one-sided change instead, as exploration does: a central difference cancels at a
+    nominal that was optimized for the metric (a walk searched for distance, a hop for
+    speed), where both neighbours are slower; such an axis looked inert, its normalized unit
+    spanned the whole range, and the first steps along it already fell.
 
     Returns the sensitivity and the number of trials simulated (2 n + 1, one rollout).
     """
@@ -162,19 +193,123 @@ def sensitivity(problem: Problem, nominal: np.ndarray, similarity: Similarity = 
     probes[1 + idx, idx] -= space.step
     probes[1 + n + idx, idx] += space.step
     probes = space.clip(probes)
-    values, fell = measure(problem, probes, similarity.metric)
+    values, _ = measure(problem, probes, similarity.metric)
     v0 = float(values[0])
-    moved = probes[1 + n + idx, idx] - probes[1 + idx, idx]
-    per_unit = np.abs(values[1 + n:] - values[1:1 + n]) / np.where(moved > 0, moved, np.inf)
+    change = np.abs(values[1:] - v0).reshape(2, n)
+    moved = np.abs(probes[np.r_[1 + idx, 1 + n + idx], np.r_[idx, idx]]
+                   - nominal[np.r_[idx, idx]]).reshape(2, n)  # 0 where a range ends
+    per_side = np.where(moved > 0, change / np.where(moved > 0, moved, 1.0), 0.0)
+    if one_sided:
+        per_unit = per_side.max(axis=0)
+    else:
+        across = probes[1 + n + idx, idx] - probes[1 + idx, idx]
+        per_unit = (np.abs(values[1 + n:] - values[1:1 + n])
+                    / np.where(across > 0, across, np.inf))
     band = similarity.tolerance * max(abs(v0), 1e-6)
     scale = np.minimum(band / np.maximum(per_unit, SENSITIVITY_FLOOR), space.span)
     return Sensitivity(space.names, per_unit, scale, v0), len(probes)
 
 
+def _edges(problem: Problem, x0: np.ndarray, rays_dir: np.ndarray, steps: np.ndarray,
+           similarity: Similarity, v0: float, bisections: int):
+    """Step out along each of ``rays_dir`` (ndir, dim; parameter units per normalized unit)
+    until the criterion first fails, then bisect between the last similar and the first
+    dissimilar distance. Returns, per direction, the reach (0 where even the first step
+    fails), the vector, value and fall there (a similar trial falls only where the criterion
+    lets it), the nearest distance found dissimilar (inf where none was), why the
+    exploration ended, and the trials simulated.
+    """
+    space = problem.space
+    ndir = len(rays_dir)
+    rays = space.clip(x0 + steps[None, :, None] * rays_dir[:, None, :])
+    values, fell = measure(problem, rays.reshape(-1, len(space)), similarity.metric)
+    simulations = values.size
+    ok = similarity.accepts(values, fell, v0).reshape(ndir, len(steps))
+    values, fell = values.reshape(ok.shape), fell.reshape(ok.shape)
+    first_fail = np.where(ok.all(axis=1), len(steps), np.argmin(ok, axis=1))
+    reach = np.zeros(ndir)
+    vector = np.repeat(x0[None], ndir, axis=0)
+    value = np.full(ndir, v0)
+    fallen = np.zeros(ndir, dtype=bool)
+    why = np.array(["first step"] * ndir, dtype=object)
+    lo, hi = np.zeros(ndir), np.full(ndir, np.inf)
+    for d in range(ndir):
+        j = first_fail[d]
+        if j == 0:
+            hi[d] = steps[0]
+            continue
+        reach[d], vector[d], value[d] = steps[j - 1], rays[d, j - 1], values[d, j - 1]
+        fallen[d] = fell[d, j - 1]
+        if j == len(steps):
+            why[d] = "range"  # similar all the way out: the parameter ranges end it
+            continue
+        lo[d], hi[d] = steps[j - 1], steps[j]
+        why[d] = "fell" if similarity.upright and fell[d, j] else "band"
+    live = np.flatnonzero((reach > 0) & np.isfinite(hi))
+    for _ in range(bisections if len(live) else 0):
+        mid = np.sqrt(lo[live] * hi[live])  # the steps are geometric: bisect in log distance
+        probes = space.clip(x0 + mid[:, None] * rays_dir[live])
+        v, f = measure(problem, probes, similarity.metric)
+        simulations += len(probes)
+        similar = similarity.accepts(v, f, v0)
+        for k, d in enumerate(live):
+            if similar[k]:
+                lo[d] = reach[d] = mid[k]
+                vector[d], value[d], fallen[d] = probes[k], v[k], f[k]
+            else:
+                hi[d] = mid[k]
+                why[d] = "fell" if similarity.upright and f[k] else "band"
+    return reach, vector, value, fallen, hi, why, simulations
+
+
+def _passes(v: Variation) -> bool:
+    return v.gait_check is None or bool(v.gait_check["passed"])
+
+
+def _choose(pool: list[Variation], count: int, v0: float) -> list[Variation]:
+    """``count`` members, ordered slow to fast as an animator reads a palette: those an
+    animator tells apart from the nominal (``DISTINCT``) first, the ones among them that pass
+    the gait check before the ones that do not (at the edge of a fall many stand for the
+    horizon only, or only at this timestep; the contact sheet flags them), faster and slower
+    ones shared as evenly as were found, each side spread over the speeds it reached (most
+    directions end at the band's edge: the most different alone would be nine near-equal
+    speeds); then the others, passing ones first, by how much they differ."""
+    distinct = [v for v in pool if abs(v.value - v0) >= DISTINCT * abs(v0)]
+    chosen = _spread([v for v in distinct if _passes(v)], count, v0)
+    chosen += _spread([v for v in distinct if not _passes(v)], count - len(chosen), v0)
+    rest = sorted((v for v in pool if not any(v is c for c in chosen)),
+                  key=lambda v: (not _passes(v), -abs(v.value - v0)))
+    chosen += rest[:count - len(chosen)]
+    return sorted(chosen, key=lambda v: v.value)
+
+
+def _spread(members: list[Variation], count: int, v0: float) -> list[Variation]:
+    """Up to ``count`` of ``members``, faster and slower ones shared as evenly as they come,
+    each side picked evenly over its sorted speeds (its extreme included)."""
+    slower = sorted((v for v in members if v.value < v0), key=lambda v: v.value)
+    faster = sorted((v for v in members if v.value > v0), key=lambda v: -v.value)
+    n_fast = min(len(faster), count // 2)
+    n_slow = min(len(slower), count - n_fast)
+    n_fast = min(len(faster), count - n_slow)
+
+    def spread(side, k):
+        return [side[i] for i in np.unique(np.round(np.linspace(0, len(side) - 1, k)))
+                .astype(int)] if k > 0 else []
+
+    return spread(slower, n_slow) + spread(faster, n_fast)
+
+
+def _palette_ready(pool: list[Variation], count: int, v0: float) -> bool:
+    distinct = [v for v in pool if _passes(v) and abs(v.value - v0) >= DISTINCT * abs(v0)]
+    return (len(distinct) >= count and any(v.value > v0 for v in distinct)
+            and any(v.value < v0 for v in distinct))
+
+
 def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
             similarity: Similarity = Similarity(), threads: int | None = 1,
             steps: np.ndarray = STEPS, directions_per_round: int = DIRECTIONS_PER_ROUND,
-            rounds: int = ROUNDS, cancel=None, progress=None) -> Palette:
+            rounds: int = ROUNDS, bisections: int = BISECTIONS, cancel=None,
+            progress=None) -> Palette:
     """A palette of ``count`` similar variations of ``nominal``, deterministic by ``seed``.
 
     ``progress(found, count, simulations)``, if given, is called after each round.
@@ -191,44 +326,43 @@ def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
                 f"the nominal controller {nominal.recipe!r} falls within its {nominal.horizon} s "
                 "horizon: variations similar to it cannot also stand (set upright=False to "
                 "compare speeds only)")
-        sens, simulations = sensitivity(problem, x0, similarity)
+        sens, simulations = sensitivity(problem, x0, similarity, one_sided=True)
         simulations += 1
         rng = np.random.default_rng(seed)
         steps = np.asarray(steps, dtype=float)
-        found: list[Variation] = []
+        pool: list[Variation] = []
         tried = 0
+        cyclic = is_cyclic(nominal.graph)
         for _ in range(rounds):
-            if len(found) >= count or (cancel is not None and cancel.is_set()):
+            if _palette_ready(pool, count, v0) or (cancel is not None and cancel.is_set()):
                 break
-            dirs = rng.standard_normal((directions_per_round, len(space)))
+            half = -(-directions_per_round // 2)
+            dirs = rng.standard_normal((half, len(space)))
             dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+            # Each direction with its opposite: where one side slows the motion the other
+            # usually speeds it up, so a palette around an optimized nominal is not all slower.
+            dirs = np.vstack([dirs, -dirs])[:directions_per_round]
             tried += len(dirs)
-            # (ndir, nstep, dim): every step of every direction in one rollout
-            rays = space.clip(x0 + steps[None, :, None] * (dirs * sens.scale)[:, None, :])
-            values, fell = measure(problem, rays.reshape(-1, len(space)), similarity.metric)
-            simulations += rays.shape[0] * rays.shape[1]
-            ok = similarity.accepts(values, fell, v0).reshape(len(dirs), len(steps))
-            values, fell = values.reshape(ok.shape), fell.reshape(ok.shape)
-            for d in range(len(dirs)):
-                if len(found) >= count:
-                    break
-                first_fail = int(np.argmin(ok[d])) if not ok[d].all() else len(steps)
-                if first_fail == 0:
-                    continue  # not even the smallest step is similar: draw another direction
-                last = first_fail - 1
-                i = len(found) + 1
-                graph = problem.graphs(rays[d, last])[0]
-                ctl = replace(nominal, graph=graph, recipe=f"{nominal.recipe} variation {i}",
-                              seed=seed)
-                found.append(Variation(ctl, rays[d, last].copy(), dirs[d], float(steps[last]),
-                                       float(values[d, last]), bool(fell[d, last])))
+            reach, vectors, values, fell, failed_at, why, sims = _edges(
+                problem, x0, dirs * sens.scale, steps, similarity, v0, bisections)
+            simulations += sims
+            for d in np.flatnonzero(reach > 0):  # not even the first step similar: dropped
+                graph = problem.graphs(vectors[d])[0]
+                check = problem.robustness(vectors[d]) if cyclic else None
+                simulations += 2 if cyclic else 0
+                pool.append(Variation(replace(nominal, graph=graph, seed=seed), vectors[d],
+                                      dirs[d], float(reach[d]), float(values[d]),
+                                      bool(fell[d]), str(why[d]), float(failed_at[d]), check))
             if progress is not None:
-                progress(len(found), count, simulations)
-        if not found:
+                progress(min(len(pool), count), count, simulations)
+        if not pool:
             raise VariationError(f"no direction out of {tried} stays similar to "
                                  f"{nominal.recipe!r} even at the smallest step")
+        found = _choose(pool, count, v0)
+        for i, v in enumerate(found, 1):
+            v.controller = replace(v.controller, recipe=f"{nominal.recipe} variation {i}")
         return Palette(nominal, x0, v0, found, sens, similarity, seed, simulations, tried,
-                       space.names)
+                       space.names, tuple(v.value for v in pool))
     finally:
         problem.close()
 
@@ -238,10 +372,16 @@ def search_space(nominal: Controller):
     return nominal.graph.parameter_space(nominal.creature.joint_ranges)
 
 
+EDGE_WORDS = {"band": "leaves the band beyond", "fell": "falls beyond",
+              "range": "similar to the range ends"}
+
+
 def contact_sheet(palette: Palette, path: str | Path, *, interval: float = 0.2,
                   threads: int | None = 1) -> Path:
-    """A 3 x 3 (or smaller) grid: each variation's motion as a strobe of stick figures,
-    titled with its speed, the nominal's strobe in grey behind it for comparison."""
+    """A 3 x 3 (or smaller) grid, slow to fast: each variation's motion as a strobe of stick
+    figures over the same time span and the same stretch of ground, the nominal's in grey
+    behind it, and under the ground a bar for the distance each travelled. Each cell is
+    titled with its speed relative to the nominal's; slower ones are blue, faster ones red."""
     from .blend import ControllerSpace
     from .figures import _pyplot, draw_pose, save
 
@@ -252,26 +392,47 @@ def contact_sheet(palette: Palette, path: str | Path, *, interval: float = 0.2,
     cols = min(3, n)
     rows = int(np.ceil(n / cols))
     dt = float(trials.times[1] - trials.times[0])
-    stride = max(1, int(round(interval / dt)))
+    stride = max(1, round(interval / dt))
     ends = trials.endpoints[:, ::stride]  # (nbatch, nframe', nlinks, 2, 3)
-    xlo, xhi = float(np.nanmin(ends[..., 0])) - 0.1, float(np.nanmax(ends[..., 0])) + 0.1
-    top = float(np.nanmax(ends[..., 2])) + 0.1
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 1.9 * rows), dpi=100,
+    travel = trials.com[:, [0, -1], 0]  # (nbatch, 2): where each starts and ends, m
+    xlo = min(float(np.nanmin(ends[..., 0])), float(travel.min())) - 0.1
+    xhi = max(float(np.nanmax(ends[..., 0])), float(travel.max())) + 0.1
+    top = float(np.nanmax(ends[..., 2])) + 0.05
+    # spacing of the distance bars under the ground, m: with equal axes a long, low strip
+    # (the cheetah's) shrinks the height, so keep the bars apart in proportion to the width
+    bar = max(0.06 * top, 0.022 * (xhi - xlo))
+    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 2.0 * rows + 0.4), dpi=100,
                              squeeze=False)
     unit = MEASURES[palette.similarity.metric][1]
+    v0 = palette.nominal_value
+    tol = palette.similarity.tolerance
+    cmap = plt.get_cmap("coolwarm")
     for i, ax in enumerate(axes.ravel()):
         ax.set_axis_off()
         if i >= n:
             continue
-        for b, colour in ((0, "0.8"), (i + 1, "tab:red" if trials.fell[i + 1] else "tab:blue")):
-            for frame in ends[b]:
-                draw_pose(ax, frame, colour, 1.2)
-        ax.axhline(0.0, color="0.3", lw=0.8)
-        ax.set_xlim(xlo, xhi)
-        ax.set_ylim(-0.05, top)
-        ax.set_aspect("equal")
         v = palette.variations[i]
-        ax.set_title(f"{i + 1}: {palette.similarity.metric} {v.value:.3f} {unit}", fontsize=8)
-    fig.suptitle(f"{palette.nominal.recipe}: {n} variations (nominal "
-                 f"{palette.nominal_value:.3f} {unit}, grey), seed {palette.seed}", fontsize=9)
+        ratio = v.value / v0 if v0 else np.nan
+        # Never the pale middle of the map: even a variation close to the nominal's speed
+        # must stand out from the grey nominal behind it.
+        shift = np.clip((ratio - 1.0) / tol, -1.0, 1.0)
+        colour = cmap(0.5 + np.copysign(0.25 + 0.25 * abs(shift), shift))
+        for b, c in ((0, "0.82"), (i + 1, "k" if trials.fell[i + 1] else colour)):
+            for frame in ends[b]:
+                draw_pose(ax, frame, c, 1.1)
+        ax.axhline(0.0, color="0.3", lw=0.8)
+        for row, (b, c) in enumerate(((0, "0.6"), (i + 1, colour))):
+            y = -(row + 1) * 1.4 * bar
+            ax.plot(travel[b], [y, y], color=c, lw=4, solid_capstyle="butt")
+        ax.set_xlim(xlo, xhi)
+        ax.set_ylim(-3.2 * bar, top)
+        ax.set_aspect("equal")
+        ax.set_title(f"{i + 1}: {ratio:.2f}× nominal ({v.value:.2f} {unit})\nreach "
+                     f"{v.reach:.2f}, {EDGE_WORDS.get(v.edge, v.edge)}"
+                     f"{'' if _passes(v) else '; fails the gait check'}", fontsize=8,
+                     color="k" if _passes(v) else "tab:red")
+    metric = palette.similarity.metric
+    fig.suptitle(f"{palette.nominal.recipe}: {n} variations, slow to fast ({metric}; nominal "
+                 f"{v0:.3f} {unit} in grey, band +-{tol:.0%}; bars: distance in "
+                 f"{trials.times[-1]:.1f} s), seed {palette.seed}", fontsize=9)
     return save(fig, path)
