@@ -24,14 +24,21 @@ from posecontrol.core.synthesis import gait_check_text, run_recipe  # noqa: E402
 START, END = "<!-- results:start -->", "<!-- results:end -->"
 
 
-def synthesis_recipes() -> list[Path]:
-    """Recipes that synthesize (parameterization files have a [parameterized] table)."""
-    paths = []
+OFFLINE_TRIALS = 10_000  # a recipe with a larger budget is an offline search (an hour or more)
+
+
+def synthesis_recipes() -> tuple[list[Path], list[Path]]:
+    """(recipes the table runs, offline searches it only names); parameterization files
+    (with a [parameterized] table) are neither."""
+    paths, offline = [], []
     for path in sorted((ROOT / "examples").glob("*.toml")):
         with path.open("rb") as f:
-            if "parameterized" not in tomllib.load(f):
-                paths.append(path)
-    return paths
+            if "parameterized" in tomllib.load(f):
+                continue
+        search = recipes.load(path).search
+        budget = search.random_trials + search.local_trials
+        (offline if budget > OFFLINE_TRIALS else paths).append(path)
+    return paths, offline
 
 
 def row(path: Path) -> str:
@@ -42,16 +49,19 @@ def row(path: Path) -> str:
                                          f"no ({gait_check_text(checks)})")
     if s["diverged"]:
         return (f"| {s['recipe']} | {s['creature']} | diverged: {s['divergence']['what']} "
-                f"| | | | {robust} | {s['trials']} | |")
+                f"| | | | {robust} | | | {s['trials']} | |")
     own = s["wall_s"] - (result.base.summary["wall_s"] if result.base else 0.0)
     print(f"{s['recipe']}: {s}", file=sys.stderr)
     return (f"| {s['recipe']} | {s['creature']} | {s['score']:.3f} | {s['distance_m']:.2f} | "
             f"{s['speed_mps']:.2f} | {'yes' if s['fell'] else 'no'} | {robust} | "
+            f"{1000 * s['penetration_max_m']:.1f} | {s['slip_m']:.2f} | "
             f"{s['trials']} | {own:.1f} |")
 
 
 def table() -> str:
-    rows = [row(p) for p in synthesis_recipes()]
+    paths, offline = synthesis_recipes()
+    rows = [row(p) for p in paths]
+    skipped = ", ".join(f"`{p.stem}`" for p in offline)
     when = time.strftime("%Y-%m-%d")
     return "\n".join([
         f"Measured by `make results` on {when}: {os.cpu_count()} cores, Python "
@@ -59,11 +69,14 @@ def table() -> str:
         "fell within the horizon (a recovery, which starts fallen, fell if it did not get up "
         "and stay up); *robust*: the gait check, upright for twice the horizon and within 10 % "
         "distance at half the timestep (every recipe whose graph cycles; in brackets why not). "
-        "Wall time excludes a derived recipe's base synthesis.",
+        "*sink*: the deepest any link went below the ground; *slip*: how far links in contact "
+        "skidded, summed. Wall time excludes a derived recipe's base synthesis."
+        + (f" Offline searches, not run here (over {OFFLINE_TRIALS:,} trials): {skipped}."
+           if offline else ""),
         "",
-        "| recipe | creature | score | distance (m) | speed (m/s) | fell | robust | trials "
-        "| wall (s) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| recipe | creature | score | distance (m) | speed (m/s) | fell | robust | sink (mm) "
+        "| slip (m) | trials | wall (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
     ])
 
