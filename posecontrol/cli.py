@@ -661,7 +661,9 @@ def interruptible(cancellable: bool):
     try:
         yield cancel
     finally:
-        signal.signal(signal.SIGINT, previous)
+        # None: a handler installed from C (a Blender binary's), which Python cannot put back;
+        # the default is what it does for a command line, end the process.
+        signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
 
 
 INPUT_ERRORS = (recipes.RecipeError, ValueError, OSError)  # the user's input, not our bug
