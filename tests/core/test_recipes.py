@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from testkit import EXAMPLES
+from testkit import EXAMPLES, GOOD_RECIPE
 
 from posecontrol.core import recipes
 from posecontrol.core.recipes import RecipeError
@@ -151,27 +151,7 @@ def test_derived_recipe_changes_only_its_modifiable_part(path):
 
 # -- bad recipes ---------------------------------------------------------------------------
 
-GOOD = """
-[recipe]
-name = "ok"
-creature = "luxo"
-horizon = 1.0
-
-[graph]
-topology = "cyclic"
-states = ["A", "B", "C"]
-period = 0.6
-
-[graph.poses.A]
-lower_arm = 0.3
-
-[objective]
-kind = "distance"
-
-[search]
-random_trials = 4
-local_trials = 4
-"""
+GOOD = GOOD_RECIPE
 
 
 def write(tmp_path: Path, text: str, name: str = "bad.toml") -> Path:

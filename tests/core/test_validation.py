@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from testkit import GOOD_RECIPE
 
 from posecontrol.core import cost, recipes
 from posecontrol.core import validation as v
@@ -27,27 +28,7 @@ from posecontrol.core.synthesis import Controller, run_recipe, simulate_controll
 from posecontrol.core.trials import Simulator
 from posecontrol.core.validation import ControllerError, FieldError, FlagError
 
-GOOD = """
-[recipe]
-name = "ok"
-creature = "luxo"
-horizon = 1.0
-
-[graph]
-topology = "cyclic"
-states = ["A", "B", "C"]
-period = 0.6
-
-[graph.poses.A]
-lower_arm = 0.3
-
-[objective]
-kind = "distance"
-
-[search]
-random_trials = 4
-local_trials = 4
-"""
+GOOD = GOOD_RECIPE
 
 DERIVED = """
 [recipe]
