@@ -18,7 +18,48 @@ fi
 
 root=${POSECONTROL_BLENDER_ROOT:-/var/cache/posecontrol/sid}
 launcher="$root.blender"
-if [[ -x "$launcher" && -x "$root/usr/bin/blender" ]]; then
+# The launcher runs Blender (or, as `$launcher --run CMD...`, any chroot command such as
+# xvfb-run) inside the chroot, with this machine's /tmp, /work, the caller's working directory
+# and the directories named in POSECONTROL_BLENDER_BINDS (colon-separated: a checkout that lives
+# elsewhere, say) bound at the same paths, so file arguments mean the same inside and out.
+# Written on every call, so a launcher cached by an older version of this script is replaced.
+write_launcher() {
+  cat >"$launcher.new" <<EOF
+#!/usr/bin/env bash
+set -euo pipefail
+root="$root"
+binds=(/proc /sys /dev /tmp)
+[[ -d /work ]] && binds+=(/work)
+here=\$(pwd -P)
+extra=()
+IFS=: read -r -a extra <<<"\${POSECONTROL_BLENDER_BINDS:-}"
+for b in "\$here" "\${extra[@]}"; do
+  [[ -n "\$b" && -d "\$b" ]] || continue
+  b=\$(cd "\$b" && pwd -P)
+  case "\$b" in /tmp|/tmp/*|/work|/work/*) ;; *) binds+=("\$b") ;; esac
+done
+done_binds=()
+cleanup() { for ((i = \${#done_binds[@]} - 1; i >= 0; i--)); do
+  umount -R "\${done_binds[i]}" 2>/dev/null || umount -l "\${done_binds[i]}" 2>/dev/null || true
+done; }
+trap cleanup EXIT
+for b in "\${binds[@]}"; do
+  mkdir -p "\$root\$b"
+  if mountpoint -q "\$root\$b"; then continue; fi
+  if [[ \$b == /proc ]]; then mount -t proc proc "\$root/proc"; else mount --rbind "\$b" "\$root\$b"; fi
+  done_binds+=("\$root\$b")
+done
+if [[ "\${1:-}" == --run ]]; then shift; cmd=("\$@"); else cmd=(blender "\$@"); fi
+env -i HOME=/root PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin \\
+  LANG=C.UTF-8 \${BLENDER_USER_RESOURCES:+BLENDER_USER_RESOURCES="\$BLENDER_USER_RESOURCES"} \\
+  \${DISPLAY:+DISPLAY="\$DISPLAY"} \\
+  chroot "\$root" /bin/bash -c 'cd "\$1" && shift && exec "\$@"' _ "\$here" "\${cmd[@]}"
+EOF
+  chmod +x "$launcher.new"
+  mv -f "$launcher.new" "$launcher"
+}
+if [[ -x "$root/usr/bin/blender" ]]; then
+  write_launcher
   echo "$launcher"
   exit 0
 fi
@@ -83,34 +124,6 @@ packages=(blender python3-cattr python3-numpy xvfb xauth libgl1-mesa-dri libgl1 
 cleanup_mounts
 mounted=()
 
-# The launcher runs Blender (or, as `$launcher --run CMD...`, any chroot command such as
-# xvfb-run) inside the chroot, with this machine's /tmp, /work and the caller's working
-# directory bound at the same paths, so file arguments mean the same inside and out.
-cat >"$launcher" <<EOF
-#!/usr/bin/env bash
-set -euo pipefail
-root="$root"
-binds=(/proc /sys /dev /tmp)
-[[ -d /work ]] && binds+=(/work)
-here=\$(pwd -P)
-case "\$here" in /tmp|/tmp/*|/work|/work/*) ;; *) binds+=("\$here") ;; esac
-done_binds=()
-cleanup() { for ((i = \${#done_binds[@]} - 1; i >= 0; i--)); do
-  umount -R "\${done_binds[i]}" 2>/dev/null || umount -l "\${done_binds[i]}" 2>/dev/null || true
-done; }
-trap cleanup EXIT
-for b in "\${binds[@]}"; do
-  mkdir -p "\$root\$b"
-  if mountpoint -q "\$root\$b"; then continue; fi
-  if [[ \$b == /proc ]]; then mount -t proc proc "\$root/proc"; else mount --rbind "\$b" "\$root\$b"; fi
-  done_binds+=("\$root\$b")
-done
-if [[ "\${1:-}" == --run ]]; then shift; cmd=("\$@"); else cmd=(blender "\$@"); fi
-env -i HOME=/root PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin \
-  LANG=C.UTF-8 \${BLENDER_USER_RESOURCES:+BLENDER_USER_RESOURCES="\$BLENDER_USER_RESOURCES"} \
-  \${DISPLAY:+DISPLAY="\$DISPLAY"} \
-  chroot "\$root" /bin/bash -c 'cd "\$1" && shift && exec "\$@"' _ "\$here" "\${cmd[@]}"
-EOF
-chmod +x "$launcher"
+write_launcher
 step "ready: $("$launcher" --version 2>/dev/null | head -1)"
 echo "$launcher"

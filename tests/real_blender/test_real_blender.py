@@ -37,7 +37,9 @@ def blender(*args, env, cwd, timeout=600, check=True):
 def installed(tmp_path_factory):
     """A fresh user config with the extension installed from its zip, splash screen off."""
     home = tmp_path_factory.mktemp("blender")
-    env = {**os.environ, "BLENDER_USER_RESOURCES": str(home / "user")}
+    # The checkout may live outside the launcher's default binds (a CI clone under /check).
+    env = {**os.environ, "BLENDER_USER_RESOURCES": str(home / "user"),
+           "POSECONTROL_BLENDER_BINDS": str(ROOT)}
     probe = blender("-b", "--python-expr",
                     "import sys; print('PYTHON', '%d.%d' % sys.version_info[:2])",
                     env=env, cwd=home)
