@@ -132,23 +132,11 @@ def _poses(raw, creature: Creature, key: str, state_key: str | None = None) -> d
 
 
 def _read(path: Path) -> dict:
-    if path.is_dir():
-        raise RecipeError(path, "file", "is a folder; name a recipe file (.toml) in it")
-    try:
-        size = path.stat().st_size
-        if size > MAX_RECIPE_BYTES:
-            raise RecipeError(path, "file", f"is {size / 1e6:.1f} MB; a recipe is a short TOML "
-                                            f"text file (at most {MAX_RECIPE_BYTES // 1000} kB)")
-        with path.open("rb") as f:
-            return tomllib.load(f)
-    except FileNotFoundError:
-        raise RecipeError(path, "file", "no such recipe file") from None
-    except UnicodeDecodeError:
-        raise RecipeError(path, "file", "not a text file (not UTF-8 TOML)") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise RecipeError(path, "file", f"not valid TOML: {exc}") from None
-    except OSError as exc:
-        raise RecipeError(path, "file", f"cannot be read: {exc.strerror or exc}") from None
+    return v.read_file(
+        path, lambda data: tomllib.loads(data.decode("utf-8")), error=RecipeError,
+        kind="recipe", language="TOML", decode_errors=(tomllib.TOMLDecodeError,),
+        max_bytes=MAX_RECIPE_BYTES, folder_hint="name a recipe file (.toml) in it",
+        size_hint=f"a recipe is a short TOML text file (at most {MAX_RECIPE_BYTES // 1000} kB)")
 
 
 def load(path: str | Path, *, _chain: tuple = ()) -> Recipe:

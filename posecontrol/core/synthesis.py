@@ -143,24 +143,12 @@ class Controller:
     def load(cls, path: str | Path) -> Controller:
         """Read a controller.json; raises ``ControllerError`` naming the file and the key."""
         path = Path(path)
-        if path.is_dir():
-            raise ControllerError(path, "file", "is a folder; name its controller.json")
-        try:
-            size = path.stat().st_size
-            if size > MAX_CONTROLLER_BYTES:
-                raise ControllerError(path, "file", f"is {size / 1e6:.1f} MB; a controller is "
-                                                    "a small JSON file")
-            text = path.read_text(encoding="utf-8")
-            # NaN and Infinity parse here and are refused below, where the key is known.
-            data = json.loads(text)
-        except FileNotFoundError:
-            raise ControllerError(path, "file", "no such controller file") from None
-        except UnicodeDecodeError:
-            raise ControllerError(path, "file", "not a text file (not UTF-8 JSON)") from None
-        except json.JSONDecodeError as exc:
-            raise ControllerError(path, "file", f"not valid JSON: {exc}") from None
-        except OSError as exc:
-            raise ControllerError(path, "file", f"cannot be read: {exc.strerror or exc}") from None
+        # NaN and Infinity parse here and are refused in from_dict, where the key is known.
+        data = v.read_file(
+            path, lambda data: json.loads(data.decode("utf-8")), error=ControllerError,
+            kind="controller", language="JSON", decode_errors=(json.JSONDecodeError,),
+            max_bytes=MAX_CONTROLLER_BYTES, folder_hint="name its controller.json",
+            size_hint="a controller is a small JSON file")
         return cls.from_dict(data, source=path)
 
 

@@ -13,7 +13,8 @@ the same things with the same words.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
+from pathlib import Path
 
 # Sane maximums: far above any experiment of the paper, well below what hangs or exhausts
 # the machine. The cost estimate (``cost.py``) is the real bound on work; these catch typos.
@@ -60,6 +61,28 @@ class FlagError(ValueError):
     def __init__(self, flag: str, problem: str):
         self.flag, self.problem = flag, problem
         super().__init__(f"{flag}: {problem}")
+
+
+def read_file(path: Path, parse: Callable[[bytes], object], *, error: type[InputError],
+              kind: str, language: str, decode_errors: tuple[type[Exception], ...],
+              max_bytes: int, folder_hint: str, size_hint: str):
+    """``parse`` of the file's bytes, every way of failing to read it turned into ``error``
+    with key ``file``: missing, a folder, too big, not UTF-8, not valid ``language``."""
+    if path.is_dir():
+        raise error(path, "file", f"is a folder; {folder_hint}")
+    try:
+        size = path.stat().st_size
+        if size > max_bytes:
+            raise error(path, "file", f"is {size / 1e6:.1f} MB; {size_hint}")
+        return parse(path.read_bytes())
+    except FileNotFoundError:
+        raise error(path, "file", f"no such {kind} file") from None
+    except UnicodeDecodeError:
+        raise error(path, "file", f"not a text file (not UTF-8 {language})") from None
+    except decode_errors as exc:
+        raise error(path, "file", f"not valid {language}: {exc}") from None
+    except OSError as exc:
+        raise error(path, "file", f"cannot be read: {exc.strerror or exc}") from None
 
 
 def _is_number(value) -> bool:
