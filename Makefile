@@ -4,11 +4,16 @@ PY313 := $(shell tools/find-python.sh 3.13)
 PY311 := $(shell tools/find-python.sh 3.11)
 VENV := .venv
 VENV311 := .venv311
+VENV_EXTRAS := .venv-extras
 PYTHON := $(VENV)/bin/python
 PYTHON311 := $(VENV311)/bin/python
+PYTHON_EXTRAS := $(VENV_EXTRAS)/bin/python
+# The tests that need the optional extras (requirements-extras.txt); they skip without them.
+EXTRAS_TESTS := tests/core/test_warp_backend.py
 DEMO_OUT ?= out/demo
 
-.PHONY: demo test lint test-core test-311 test-blender bench results venv venv311 clean package
+.PHONY: demo test lint test-core test-311 test-blender test-extras bench results venv venv311 \
+	venv-extras clean package
 
 venv: $(VENV)/.installed
 $(VENV)/.installed: requirements.txt requirements-blender53.txt
@@ -22,6 +27,16 @@ $(VENV311)/.installed: requirements.txt requirements-blender45.txt
 	test -x $(PYTHON311) || $(PY311) -m venv $(VENV311)
 	$(PYTHON311) -m pip install -q --upgrade pip
 	$(PYTHON311) -m pip install -q -r requirements.txt -r requirements-blender45.txt
+	touch $@
+
+# The optional extras (MuJoCo Warp for --backend warp) in a virtual environment of their own,
+# on Python 3.13 with the core's pins, so that `make test` never needs them.
+venv-extras: $(VENV_EXTRAS)/.installed
+$(VENV_EXTRAS)/.installed: requirements.txt requirements-blender53.txt requirements-extras.txt
+	test -x $(PYTHON_EXTRAS) || $(PY313) -m venv $(VENV_EXTRAS)
+	$(PYTHON_EXTRAS) -m pip install -q --upgrade pip
+	$(PYTHON_EXTRAS) -m pip install -q -r requirements.txt -r requirements-blender53.txt \
+	  -r requirements-extras.txt
 	touch $@
 
 # Synthesize the bundled walker's gait, bake it into a Blender scene, render the clip.
@@ -40,6 +55,10 @@ lint: venv
 test-core: venv
 	$(PYTHON) -m pytest -q tests/core
 
+# The tests of the extras, with the extras installed (CI runs this after `make test`).
+test-extras: venv-extras
+	$(PYTHON_EXTRAS) -m pytest -q -rs $(EXTRAS_TESTS)
+
 # The extension in a real Blender binary: BLENDER=/path/to/blender, or Debian's Blender
 # provisioned into a chroot (exit 3 from the script: not possible here, said why, skipped).
 test-blender: venv
@@ -48,8 +67,11 @@ test-blender: venv
 	  exit $$status; }; \
 	POSECONTROL_BLENDER=$$blender $(PYTHON) -m pytest -q tests/real_blender
 
+# Trials per second on each backend: MuJoCo Warp's side only where .venv-extras exists.
 bench: venv
 	$(PYTHON) -m benchmarks.bench_synthesis
+	@if [ -x $(PYTHON_EXTRAS) ]; then $(PYTHON_EXTRAS) -m benchmarks.bench_backends; \
+	else $(PYTHON) -m benchmarks.bench_backends; fi
 
 results: venv
 	$(PYTHON) tools/results_table.py README.md
@@ -60,4 +82,4 @@ package: venv
 	$(PYTHON) tools/package.py --dist dist
 
 clean:
-	rm -rf $(VENV) $(VENV311) dist out
+	rm -rf $(VENV) $(VENV311) $(VENV_EXTRAS) dist out

@@ -137,8 +137,11 @@ BUDGET_HELP = {
     "seed": "override the recipe's seed",
     "trials": "total trial budget (both phases)",
     "threads": "simulation threads (default: one per core)",
+    "backend": "where the search's trials run: mujoco (default) or warp (MuJoCo Warp, on a "
+               "GPU where there is one); the best controller is re-simulated on mujoco",
 }
-BUDGET_CHECKS = {"seed": v.flag_seed, "trials": v.flag_trials, "threads": v.flag_threads}
+BUDGET_CHECKS = {"seed": v.flag_seed, "trials": v.flag_trials, "threads": v.flag_threads,
+                 "backend": v.flag_backend}
 
 
 def add_budget_options(parser, *names: str, threads_default: int | None = None,
@@ -150,6 +153,8 @@ def add_budget_options(parser, *names: str, threads_default: int | None = None,
               "help": help.get(name, BUDGET_HELP[name])}
         if name == "threads" and threads_default is not None:
             kw["default"] = threads_default
+        if name == "backend":
+            kw["default"] = "mujoco"
         parser.add_argument(f"--{name}", **kw)
 
 
@@ -336,7 +341,8 @@ def cmd_run(args) -> int:
     out = check_out(args.out, force=args.force)
     mark = WARNINGS.count
     result = run_recipe(recipe, seed=args.seed, trials=args.trials, threads=args.threads,
-                        progress=ProgressPrinter(recipe.name), cancel=args.cancel)
+                        progress=ProgressPrinter(recipe.name), cancel=args.cancel,
+                        backend=args.backend)
     summary = result.summary
     with result_folder(out, force=args.force) as staging:
         write_result(staging, controllers={"controller": result.controller},
@@ -558,7 +564,7 @@ def build_parser(extensions: Iterable[Extension] = ()) -> argparse.ArgumentParse
     run = sub.add_parser("run", help="synthesize a recipe's controller")
     run.add_argument("recipe", help="recipe file (TOML), e.g. examples/walker_walk.toml")
     run.add_argument("--out", required=True, help="folder for the controller and results")
-    add_budget_options(run, "seed", "trials", "threads")
+    add_budget_options(run, "seed", "trials", "threads", "backend")
     run.add_argument("--filmstrip", action="store_true",
                      help="draw filmstrip.png and score.png")
     run.set_defaults(func=cmd_run, after_run=[],  # hook(args, recipe, synthesis, out) -> dict

@@ -31,7 +31,7 @@ from .objectives import (
 )
 from .recipes import Recipe, Start
 from .search import EVAL_CHUNK, Progress, SearchResult, SearchSettings, synthesize
-from .trials import Simulator, Trials, diagnose_divergence
+from .trials import Simulator, Trials, backend_simulator, diagnose_divergence
 from .validation import ControllerError, FieldError
 
 CONTROLLER_FORMAT = "posecontrol.controller/1"
@@ -192,14 +192,24 @@ class Problem:
 
     def __init__(self, creature: Creature, graph: PoseGraph, objective: Objective,
                  horizon: float, start: Start = Start(), *, threads: int | None = None,  # noqa: B008
-                 timestep: float | None = None):
+                 timestep: float | None = None, backend: str = "mujoco"):
         creature = fall_rules_for(creature, objective)
         self.creature, self.graph, self.objective = creature, graph, objective
         self.horizon, self.start = horizon, start
         self.cm = build_model(creature, timestep)
         self.space: ParameterSpace = graph.parameter_space(creature.joint_ranges)
         init = self.cm.initial_state(start.joint_vector(creature), start.pitch)
+        # The reference: final trajectories, gait and blend checks. The search's trials run
+        # on ``backend`` (``evaluate``), which may be MuJoCo Warp.
         self.simulator = Simulator(self.cm, threads=threads, initial_state=init)
+        self.trial_simulator = self.simulator
+        if backend != "mujoco":
+            try:
+                self.trial_simulator = backend_simulator(backend, self.cm, threads=threads,
+                                                         initial_state=init)
+            except BaseException:
+                self.simulator.close()
+                raise
         # (samples, nstate): the starts each controller is scored from (the first: the exact
         # start only, unless the recipe spreads them to score robustly).
         self._starts = np.array([self.cm.initial_state(start.joint_vector(creature), p)
@@ -211,6 +221,8 @@ class Problem:
 
     def close(self) -> None:
         self.simulator.close()
+        if self.trial_simulator is not self.simulator:
+            self.trial_simulator.close()
 
     def graphs(self, vectors: np.ndarray) -> list[PoseGraph]:
         return [self.graph.with_vector(self.space, x) for x in np.atleast_2d(vectors)]
@@ -226,15 +238,15 @@ class Problem:
         ctrl = self.simulator.controls(self.graphs(vectors), self.horizon)
         if self._starts is not None:
             return self._evaluate_from_starts(ctrl)
-        trials = self.simulator.run(ctrl, scratch=True)
+        trials = self.trial_simulator.run(ctrl, scratch=True)
         fell = trials.fell if self.objective.counts_falls else trials.diverged
         return self.scores(trials), fell
 
     def _evaluate_from_starts(self, ctrl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Each controller from every start: its worst score; it fell if it fell from any."""
         samples, count = len(self._starts), len(ctrl)
-        trials = self.simulator.run(np.repeat(ctrl, samples, axis=0),
-                                    np.tile(self._starts, (count, 1)), scratch=True)
+        trials = self.trial_simulator.run(np.repeat(ctrl, samples, axis=0),
+                                          np.tile(self._starts, (count, 1)), scratch=True)
         fell = trials.fell if self.objective.counts_falls else trials.diverged
         scores = self.scores(trials).reshape(count, samples).min(axis=1)
         return scores, fell.reshape(count, samples).any(axis=1)
@@ -425,8 +437,12 @@ class Synthesis:
 
 def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = None,
                threads: int | None = None, progress: Callable[[Progress], None] | None = None,
-               cancel=None) -> Synthesis:
-    """Synthesize the recipe's controller; a derived recipe first synthesizes its base."""
+               cancel=None, backend: str = "mujoco") -> Synthesis:
+    """Synthesize the recipe's controller; a derived recipe first synthesizes its base.
+
+    ``backend`` runs the search's trials ("mujoco", or "warp": MuJoCo Warp); whatever ran
+    them, the chosen controller is simulated and checked on C MuJoCo, and that is the
+    result (``summary["backend_check"]`` compares the two scores)."""
     started = time.perf_counter()
     settings = recipe.search if seed is None else replace(recipe.search, seed=seed)
     if trials is not None:
@@ -437,10 +453,10 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         # A seed given for a derived recipe reseeds its base too: the derived motion is only
         # as seed-independent as the base it is built on, and must be checkable as such.
         base_result = run_recipe(recipe.base, seed=seed, threads=threads, progress=progress,
-                                 cancel=cancel)
+                                 cancel=cancel, backend=backend)
         graph = rebase(recipe, base_result.controller.graph)
     problem = Problem(recipe.creature, graph, recipe.objective, recipe.horizon, recipe.start,
-                      threads=threads)
+                      threads=threads, backend=backend)
     try:
         cost.check_synthesis(problem.cm, settings, recipe.horizon, problem.simulator.dt,
                              chunk=EVAL_CHUNK, checked=recipe.validate_gait, name=recipe.name)
@@ -487,6 +503,12 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         if checks is not None and not checks["passed"]:
             warnings.append(f"the best controller fails the gait check: "
                             f"{gait_check_text(checks)}")
+        backend_check = _backend_check(problem, chosen, summary["score"], final)
+        if backend_check is not None and backend_check["reference_fell"] != chosen.fell:
+            warnings.append(
+                f"the best controller {'stayed up' if not chosen.fell else 'fell'} on "
+                f"{backend_check['backend']} but {'falls' if not chosen.fell else 'stays up'} "
+                f"on the C MuJoCo reference, which is the result")
         if blends is not None and not blends["passed"]:
             warnings.append(f"the best controller fails the blend check: {blends['blends_fell']}"
                             f" of its blends with the base fall, {recipe.blend_check} against "
@@ -509,6 +531,8 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
             "check_trials": problem.checks_run,
             "check_s": round(problem.checks_s, 3),
             "threads": problem.simulator.threads,
+            "backend": problem.trial_simulator.backend,
+            **({"backend_check": backend_check} if backend_check is not None else {}),
             "timestep": float(problem.cm.model.opt.timestep),
             **({"blend_check": {"measure": recipe.blend_check, **blends}}
                if blends is not None else {}),
@@ -517,6 +541,32 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         return Synthesis(controller, final, result, summary, base_result)
     finally:
         problem.close()
+
+
+def _backend_check(problem: Problem, chosen, reference: float | None,
+                   final: Trials) -> dict | None:
+    """How the search's backend scored the chosen controller against the C MuJoCo
+    reference that re-simulated it (float32 trials part from float64 ones over time);
+    None when the search ran on the reference itself."""
+    sim = problem.trial_simulator
+    if sim is problem.simulator:
+        return None
+    # "fell" as the search counted it: a fall, or for objectives that only penalize falls,
+    # a blow-up.
+    fell = final.fell if problem.objective.counts_falls else final.diverged
+    return {
+        "backend": sim.backend,
+        "device": getattr(sim, "device_name", None),
+        "rechecked_on": "mujoco",
+        "note": f"the search ran on {sim.backend}; the trajectory, score and checks of the "
+                f"best controller are C MuJoCo's",
+        "search_score": float(chosen.score),
+        "reference_score": reference,
+        "score_difference": (None if reference is None or not np.isfinite(chosen.score)
+                             else round(float(reference) - float(chosen.score), 6)),
+        "search_fell": bool(chosen.fell),
+        "reference_fell": bool(fell[0]),
+    }
 
 
 def rebase(recipe: Recipe, base_graph: PoseGraph) -> PoseGraph:

@@ -165,6 +165,8 @@ def default_threads() -> int:
 class Simulator:
     """Runs batches of pose-control graphs on one creature; owns a persistent thread pool."""
 
+    backend = "mujoco"
+
     def __init__(self, creature_model: CreatureModel, *, threads: int | None = None,
                  initial_state: np.ndarray | None = None):
         self.cm = creature_model
@@ -331,6 +333,23 @@ class Simulator:
                       com=com, torque=torque, touching=touching, fell=fell,
                       fall_frame=fall_frame, diverged=diverged, energy=energy,
                       clock=states[..., 0])
+
+
+BACKENDS = ("mujoco", "warp")  # C MuJoCo (the reference), MuJoCo Warp (warp_trials.py)
+
+
+def backend_simulator(backend: str, creature_model: CreatureModel, *,
+                      threads: int | None = None,
+                      initial_state: np.ndarray | None = None) -> Simulator:
+    """A simulator that runs trials on ``backend``. "warp" needs the extras
+    (requirements-extras.txt): without them an ImportError says what to install."""
+    if backend == "mujoco":
+        return Simulator(creature_model, threads=threads, initial_state=initial_state)
+    if backend == "warp":
+        from .warp_trials import WarpSimulator  # loads warp (seconds): only when asked for
+
+        return WarpSimulator(creature_model, threads=threads, initial_state=initial_state)
+    raise ValueError(f"unknown trial backend {backend!r}; choose one of {', '.join(BACKENDS)}")
 
 
 def diagnose_divergence(trials: Trials, creature_model: CreatureModel,

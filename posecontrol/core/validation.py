@@ -206,3 +206,22 @@ def flag_trials(value, flag: str = "--trials") -> int:
 
 def flag_seed(value, flag: str = "--seed") -> int:
     return _flag(lambda v: integer(v, flag, low=0, high=MAX_SEED), flag, value, int)
+
+
+TRIAL_BACKENDS = {"mujoco": (), "warp": ("mujoco_warp", "warp")}  # name: modules it needs
+EXTRAS_INSTALL = "pip install -r requirements-extras.txt (make venv-extras)"
+
+
+def flag_backend(value, flag: str = "--backend") -> str:
+    """A trial backend by name, refused before any work when its packages are missing."""
+    import importlib.util
+
+    name = str(value).strip()
+    if name not in TRIAL_BACKENDS:
+        raise FlagError(flag, f"must be one of {', '.join(TRIAL_BACKENDS)}, got {value!r}")
+    missing = [m for m in TRIAL_BACKENDS[name] if importlib.util.find_spec(m) is None]
+    if missing:
+        raise FlagError(flag, f"{name} needs the packages mujoco-warp and warp-lang, which are "
+                              f"not installed here (no module {', '.join(missing)}): "
+                              f"{EXTRAS_INSTALL}")
+    return name
