@@ -509,6 +509,9 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
                 f"the best controller {'stayed up' if not chosen.fell else 'fell'} on "
                 f"{backend_check['backend']} but {'falls' if not chosen.fell else 'stays up'} "
                 f"on the C MuJoCo reference, which is the result")
+        if backend_check is not None and backend_check["device"] == "cpu":
+            warnings.append("the search ran on MuJoCo Warp's CPU device (no CUDA GPU here), "
+                            "far slower than the mujoco backend: it pays only on a GPU")
         if blends is not None and not blends["passed"]:
             warnings.append(f"the best controller fails the blend check: {blends['blends_fell']}"
                             f" of its blends with the base fall, {recipe.blend_check} against "
