@@ -16,6 +16,7 @@ import numpy as np
 
 from . import cost
 from . import validation as v
+from .backends import backend_simulator
 from .creature import Creature, CreatureError, CreatureModel, build_model
 from .graph import GraphError, ParameterSpace, PoseGraph, unwind
 from .objectives import (
@@ -31,7 +32,7 @@ from .objectives import (
 )
 from .recipes import Recipe, Start
 from .search import EVAL_CHUNK, Progress, SearchResult, SearchSettings, synthesize
-from .trials import Simulator, Trials, backend_simulator, diagnose_divergence
+from .trials import Simulator, Trials, diagnose_divergence
 from .validation import ControllerError, FieldError
 
 CONTROLLER_FORMAT = "posecontrol.controller/1"

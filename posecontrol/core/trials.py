@@ -335,23 +335,6 @@ class Simulator:
                       clock=states[..., 0])
 
 
-BACKENDS = ("mujoco", "warp")  # C MuJoCo (the reference), MuJoCo Warp (warp_trials.py)
-
-
-def backend_simulator(backend: str, creature_model: CreatureModel, *,
-                      threads: int | None = None,
-                      initial_state: np.ndarray | None = None) -> Simulator:
-    """A simulator that runs trials on ``backend``. "warp" needs the extras
-    (requirements-extras.txt): without them an ImportError says what to install."""
-    if backend == "mujoco":
-        return Simulator(creature_model, threads=threads, initial_state=initial_state)
-    if backend == "warp":
-        from .warp_trials import WarpSimulator  # loads warp (seconds): only when asked for
-
-        return WarpSimulator(creature_model, threads=threads, initial_state=initial_state)
-    raise ValueError(f"unknown trial backend {backend!r}; choose one of {', '.join(BACKENDS)}")
-
-
 def diagnose_divergence(trials: Trials, creature_model: CreatureModel,
                         index: int = 0) -> dict | None:
     """Where trial ``index`` blew up and the likely cause, as plain data; None if it did not.

@@ -89,11 +89,12 @@ def default_device() -> str:
 
 def contact_capacity(model) -> tuple[int, int]:
     """(contacts, constraint rows) one world can need: a capsule on a plane touches it at
-    two points at most, each a pyramid of 2 (condim - 1) rows, and each limited joint adds
-    a row; sized so that no world can overflow."""
+    two points at most, each a pyramid of 2 (condim - 1) rows (one row if frictionless),
+    and each limited joint adds a row; sized so that no world can overflow."""
     colliding = int(np.count_nonzero((model.geom_contype != 0) | (model.geom_conaffinity != 0)))
     contacts = 2 * colliding
-    rows = contacts * 2 * (int(model.geom_condim.max()) - 1) + int(model.jnt_limited.sum())
+    per_contact = max(1, 2 * (int(model.geom_condim.max()) - 1))
+    rows = contacts * per_contact + int(model.jnt_limited.sum())
     return contacts, rows
 
 

@@ -20,11 +20,12 @@ from testkit import EXAMPLES, REPO
 
 from posecontrol.core import recipes
 from posecontrol.core import validation as v
+from posecontrol.core.backends import backend_simulator
 from posecontrol.core.creature import build_model
 from posecontrol.core.creatures import walker
 from posecontrol.core.graph import cyclic
 from posecontrol.core.synthesis import run_recipe, simulate_controller
-from posecontrol.core.trials import Simulator, backend_simulator
+from posecontrol.core.trials import Simulator
 
 needs_warp = pytest.mark.skipif(
     not all(__import__("importlib.util").util.find_spec(m) for m in ("warp", "mujoco_warp")),
@@ -143,7 +144,7 @@ for m in pkgutil.iter_modules(core.__path__, "posecontrol.core."):
     importlib.import_module(m.name)
 from posecontrol.core.creature import build_model
 from posecontrol.core.creatures import walker
-from posecontrol.core.trials import backend_simulator
+from posecontrol.core.backends import backend_simulator
 cm = build_model(walker())
 with backend_simulator("mujoco", cm, threads=1) as sim:
     assert not sim.run(np.zeros((1, 26, cm.model.nu))).fell[0]
