@@ -165,6 +165,8 @@ def default_threads() -> int:
 class Simulator:
     """Runs batches of pose-control graphs on one creature; owns a persistent thread pool."""
 
+    backend = "mujoco"
+
     def __init__(self, creature_model: CreatureModel, *, threads: int | None = None,
                  initial_state: np.ndarray | None = None):
         self.cm = creature_model
