@@ -95,7 +95,7 @@ def test_bad_input_is_one_clear_line_naming_it(argv, code, named, bad_files, con
     def no_search(*args, **kwargs):
         pytest.fail("the search ran before the input was refused")
 
-    monkeypatch.setattr(cli, "run_recipe", no_search)
+    monkeypatch.setattr(cli.commands, "run_recipe", no_search)
     argv = [str(controller_json) if a == "CTL" else a for a in argv]
     assert cli.main(argv) == code
     captured = capsys.readouterr()
@@ -136,7 +136,7 @@ def test_an_unexpected_error_is_one_line_pointing_to_debug(tmp_path, monkeypatch
     def broken(*args, **kwargs):
         raise ZeroDivisionError("the search broke")
 
-    monkeypatch.setattr(cli, "run_recipe", broken)
+    monkeypatch.setattr(cli.commands, "run_recipe", broken)
     argv = ["run", HOP, "--out", str(tmp_path / "o")]
     assert cli.main(argv) == 1
     err = capsys.readouterr().err
@@ -182,14 +182,15 @@ def test_exit_codes_are_in_the_help():
 SCRIPT = """
 import sys, time
 from posecontrol import cli
+from posecontrol.cli import results
 if "--slow-write" in sys.argv:  # a slow disk: time to press Ctrl-C between files
     sys.argv.remove("--slow-write")
-    write = cli.write_trajectory
+    write = results.write_trajectory
     def slow(*args):
         print("writing", file=sys.stderr, flush=True)
         time.sleep(2.0)
         write(*args)
-    cli.write_trajectory = slow
+    results.write_trajectory = slow
 sys.exit(cli.main(sys.argv[1:]))
 """
 

@@ -68,13 +68,27 @@ def test_core_imports_only_core(name):
     assert not outside, f"{name} imports {sorted(outside)}"
 
 
-def test_command_line_imports_no_blender_module():
-    blender = {t for t in GRAPH["posecontrol.cli"] if t.startswith("posecontrol.blender")}
-    assert not blender, f"posecontrol.cli imports {sorted(blender)}"
+def _is_command_line(name: str) -> bool:
+    return name == "posecontrol.cli" or name.startswith("posecontrol.cli.")
+
+
+COMMAND_LINE = sorted(n for n in MODULES if _is_command_line(n))
+
+
+def test_the_command_line_is_a_package_of_modules():
+    assert {"posecontrol.cli", "posecontrol.cli.flags", "posecontrol.cli.results"} <= set(
+        COMMAND_LINE)
+
+
+@pytest.mark.parametrize("name", COMMAND_LINE)
+def test_command_line_imports_no_blender_module(name):
+    blender = {t for t in GRAPH[name] if t.startswith("posecontrol.blender")}
+    assert not blender, f"{name} imports {sorted(blender)}"
 
 
 def test_only_blenders_command_line_entry_imports_the_command_line():
-    importers = {n for n, targets in GRAPH.items() if "posecontrol.cli" in targets}
+    importers = {n for n, targets in GRAPH.items()
+                 if not _is_command_line(n) and any(map(_is_command_line, targets))}
     assert importers <= {"posecontrol.__main__", "posecontrol.blender.cli"}, importers
 
 
