@@ -28,6 +28,7 @@ from collections.abc import Iterable
 from ..core import recipes
 from ..core import validation as v
 from ..core.objectives import MEASURES
+from . import sweep
 from .commands import (
     cmd_family,
     cmd_figure12,
@@ -172,7 +173,8 @@ def build_parser(extensions: Iterable[Extension] = ()) -> argparse.ArgumentParse
     _parameterized_budget(g)
     g.set_defaults(func=cmd_figure12)
 
-    for command in (run, sim, var, f, g):
+    sweep.configure(sub)
+    for command in (run, sim, var, f, g, sub.choices["sweep"]):
         command.add_argument("--force", action="store_true", help=FORCE_HELP)
     for configure in extensions:
         configure(sub)

@@ -36,20 +36,26 @@ from .results import (
 )
 
 
+def write_run(staging: Path, result, *, filmstrip: bool = False) -> dict:
+    """A synthesis result's files (all but summary.json, which comes last) into the staging
+    folder of ``result_folder``; returns the summary to complete and write."""
+    summary = result.summary
+    write_result(staging, controllers={"controller": result.controller},
+                 trajectory=(result.trials, result.controller), history=result.search.history)
+    if filmstrip:
+        summary["figures"] = draw_figures(staging, result.trials, result.controller,
+                                          result.search.history)
+    return summary
+
+
 def cmd_run(args) -> int:
     recipe = recipes.load(args.recipe)
     out = check_out(args.out, force=args.force)
     mark = WARNINGS.count
     result = run_recipe(recipe, seed=args.seed, trials=args.trials, threads=args.threads,
                         progress=ProgressPrinter(recipe.name), cancel=args.cancel)
-    summary = result.summary
     with result_folder(out, force=args.force) as staging:
-        write_result(staging, controllers={"controller": result.controller},
-                     trajectory=(result.trials, result.controller),
-                     history=result.search.history)
-        if args.filmstrip:
-            summary["figures"] = draw_figures(staging, result.trials, result.controller,
-                                          result.search.history)
+        summary = write_run(staging, result, filmstrip=args.filmstrip)
         failed = None
         for hook in args.after_run:
             try:
@@ -135,8 +141,25 @@ def _nominal(source: str, *, seed, trials, threads, cancel=None) -> Controller:
                       threads=threads, cancel=cancel).controller
 
 
+def write_palette(staging: Path, out: Path, palette, nominal: Controller, *, threads,
+                  extra: dict) -> dict:
+    """A palette's files, its contact sheet and palette.json (last) into the staging folder
+    of ``result_folder`` for ``out``; returns the summary to print (without the
+    sensitivity table palette.json keeps)."""
+    from ..core.variations import contact_sheet, search_space
+
+    summary = palette.save(staging, search_space(nominal))
+    summary["contact_sheet"] = str(contact_sheet(palette, staging / "contact_sheet.png",
+                                                 threads=threads))
+    summary.update(extra)
+    summary = relocated({**summary, "out": str(out)}, staging, out)
+    (staging / "palette.json").write_text(dumps(summary, indent=1))
+    summary.pop("sensitivity")
+    return summary
+
+
 def cmd_variations(args) -> int:
-    from ..core.variations import Similarity, contact_sheet, explore, search_space
+    from ..core.variations import Similarity, explore
 
     out = check_out(args.out, force=args.force)
     mark = WARNINGS.count
@@ -146,13 +169,9 @@ def cmd_variations(args) -> int:
                       similarity=Similarity(args.metric, args.tolerance,
                                             upright=not args.allow_falls), cancel=args.cancel)
     with result_folder(out, force=args.force) as staging:
-        summary = palette.save(staging, search_space(nominal))
-        summary["contact_sheet"] = str(contact_sheet(palette, staging / "contact_sheet.png",
-                                                     threads=args.threads))
-        summary.update(mujoco_warnings(mark), cancelled=args.cancel.is_set())
-        summary = relocated({**summary, "out": str(out)}, staging, out)
-        (staging / "palette.json").write_text(dumps(summary, indent=1))
-    summary.pop("sensitivity")
+        summary = write_palette(staging, out, palette, nominal, threads=args.threads,
+                                extra={**mujoco_warnings(mark),
+                                       "cancelled": args.cancel.is_set()})
     return finish(summary, out=out, cancelled=summary["cancelled"])
 
 

@@ -25,15 +25,17 @@ from .flags import EXIT_CANCELLED, EXIT_DIVERGED
 RESULT_FILES = ("summary.json", "palette.json")  # a folder holding one is a result
 
 
-def check_out(out: str | Path, *, force: bool = False, flag: str = "--out") -> Path:
+def check_out(out: str | Path, *, force: bool = False, flag: str = "--out",
+              markers: tuple[str, ...] = RESULT_FILES) -> Path:
     """``out`` as a folder the command may fill, checked before any work: a new or empty
-    folder, or (with ``force``) a folder holding an earlier result, which is replaced whole.
-    A file, or a folder of other things, is refused: nothing the user had is overwritten."""
+    folder, or (with ``force``) a folder holding an earlier result (one of the ``markers``
+    files), which is replaced whole. A file, or a folder of other things, is refused:
+    nothing the user had is overwritten."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise FlagError(flag, f"{out} is a file, not a folder")
     if out.is_dir() and any(out.iterdir()):
-        if not any((out / name).is_file() for name in RESULT_FILES):
+        if not any((out / name).is_file() for name in markers):
             raise FlagError(flag, f"{out} holds files that are not a posecontrol result; "
                                   f"name a new or empty folder")
         if not force:
@@ -64,7 +66,7 @@ def result_folder(out: Path, *, force: bool = False):
     try:
         yield staging
         check_out(out, force=force)  # nothing else took the place while the work ran
-        with _sigint_held():
+        with sigint_held():
             old = None
             if place.exists():
                 old = Path(tempfile.mkdtemp(prefix=f".{place.name}.", suffix=".old",
@@ -78,7 +80,7 @@ def result_folder(out: Path, *, force: bool = False):
 
 
 @contextlib.contextmanager
-def _sigint_held():
+def sigint_held():
     """Ctrl-C waits until the block ends: the two renames of a swap are not torn apart."""
     mask = getattr(signal, "pthread_sigmask", None)
     if mask is None or threading.current_thread() is not threading.main_thread():

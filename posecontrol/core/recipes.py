@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
@@ -151,18 +152,36 @@ def _read(path: Path) -> dict:
         raise RecipeError(path, "file", f"cannot be read: {exc.strerror or exc}") from None
 
 
-def load(path: str | Path, *, _chain: tuple = ()) -> Recipe:
-    """The recipe at ``path``, every field checked; raises ``RecipeError`` naming the key."""
+def load(path: str | Path, *, overrides: Mapping[str, object] | None = None,
+         _chain: tuple = ()) -> Recipe:
+    """The recipe at ``path``, every field checked; raises ``RecipeError`` naming the key.
+    ``overrides`` sets keys before the check, by dotted name (``{"search.popsize": 16}``),
+    in this recipe only (a base keeps its own)."""
     path = Path(path)
     if path.resolve() in _chain:
         raise RecipeError(path, "recipe.base", "recipes derive from each other in a loop")
     data = _read(path)
     try:
+        for key, value in (overrides or {}).items():
+            _override(data, key, value)
         return _build(data, path, _chain)
     except FieldError as exc:
         raise RecipeError(path, exc.key, exc.problem) from None
     except (graphs.GraphError, CreatureError) as exc:
         raise RecipeError(path, "graph", str(exc)) from None
+
+
+def _override(data: dict, key: str, value) -> None:
+    """``data`` with the key at dotted ``key`` set to ``value``, tables made on the way."""
+    *tables, name = key.split(".")
+    if not tables or not all(tables) or not name:
+        raise FieldError(key, "an override names a section and a key, e.g. search.popsize")
+    for i, table in enumerate(tables):
+        inner = data.setdefault(table, {})
+        if not isinstance(inner, dict):
+            raise FieldError(".".join(tables[:i + 1]), "is a value, not a table of keys")
+        data = inner
+    data[name] = value
 
 
 def _build(data: dict, path: Path, chain: tuple) -> Recipe:
