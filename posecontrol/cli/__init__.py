@@ -28,7 +28,7 @@ from collections.abc import Iterable
 from ..core import recipes
 from ..core import validation as v
 from ..core.objectives import MEASURES
-from . import sweep
+from . import bakeall, sweep
 from .commands import (
     cmd_family,
     cmd_figure12,
@@ -174,6 +174,7 @@ def build_parser(extensions: Iterable[Extension] = ()) -> argparse.ArgumentParse
     g.set_defaults(func=cmd_figure12)
 
     sweep.configure(sub)
+    bakeall.configure(sub)
     for command in (run, sim, var, f, g, sub.choices["sweep"]):
         command.add_argument("--force", action="store_true", help=FORCE_HELP)
     for configure in extensions:
