@@ -4,11 +4,13 @@ PY313 := $(shell tools/find-python.sh 3.13)
 PY311 := $(shell tools/find-python.sh 3.11)
 VENV := .venv
 VENV311 := .venv311
+VENV_EXTRAS := .venv-extras
 PYTHON := $(VENV)/bin/python
 PYTHON311 := $(VENV311)/bin/python
 DEMO_OUT ?= out/demo
 
-.PHONY: demo test lint test-core test-311 test-blender bench results venv venv311 clean package
+.PHONY: demo test lint test-core test-311 test-blender test-extras bench results venv venv311 \
+	venv-extras clean package
 
 venv: $(VENV)/.installed
 $(VENV)/.installed: requirements.txt requirements-blender53.txt
@@ -22,6 +24,16 @@ $(VENV311)/.installed: requirements.txt requirements-blender45.txt
 	test -x $(PYTHON311) || $(PY311) -m venv $(VENV311)
 	$(PYTHON311) -m pip install -q --upgrade pip
 	$(PYTHON311) -m pip install -q -r requirements.txt -r requirements-blender45.txt
+	touch $@
+
+# The extras (Ray; the Warp backend) beside bpy 5.3, in a venv of their own; `pip install`
+# of this checkout with its [ray] extra, as a user installs it.
+venv-extras: $(VENV_EXTRAS)/.installed
+$(VENV_EXTRAS)/.installed: requirements.txt requirements-blender53.txt requirements-extras.txt
+	test -x $(VENV_EXTRAS)/bin/python || $(PY313) -m venv $(VENV_EXTRAS)
+	$(VENV_EXTRAS)/bin/python -m pip install -q --upgrade pip
+	$(VENV_EXTRAS)/bin/python -m pip install -q -r requirements.txt -r requirements-blender53.txt \
+	  -r requirements-extras.txt
 	touch $@
 
 # Synthesize the bundled walker's gait, bake it into a Blender scene, render the clip.
@@ -48,6 +60,11 @@ test-blender: venv
 	  exit $$status; }; \
 	POSECONTROL_BLENDER=$$blender $(PYTHON) -m pytest -q tests/real_blender
 
+# Ray sweeps on a 2-node cluster, bake-all on Ray, the installed `posecontrol` command.
+test-extras: venv-extras
+	$(VENV_EXTRAS)/bin/python -m pip install -q ".[ray]"  # this checkout, rebuilt every time
+	$(VENV_EXTRAS)/bin/python -m pytest -q tests/extras
+
 bench: venv
 	$(PYTHON) -m benchmarks.bench_synthesis
 
@@ -60,4 +77,4 @@ package: venv
 	$(PYTHON) tools/package.py --dist dist
 
 clean:
-	rm -rf $(VENV) $(VENV311) dist out
+	rm -rf $(VENV) $(VENV311) $(VENV_EXTRAS) dist out build *.egg-info

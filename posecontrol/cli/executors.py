@@ -176,10 +176,16 @@ def _environment(env: dict):
                 os.environ[key] = value
 
 
-def _on_ray(fn: Callable, item):
+def _on_ray(index: int, fn: Callable, item) -> Done | Failed:
+    """A task on a Ray worker; its error comes back as text, as from a pool worker (an
+    exception class with its own constructor arguments does not survive Ray's pickling)."""
     import ray
 
-    return fn(item), ray.get_runtime_context().get_node_id()
+    node = ray.get_runtime_context().get_node_id()
+    try:
+        return Done(index, fn(item), node)
+    except Exception as exc:  # noqa: BLE001 (a failing task fails alone)
+        return _failure(index, exc, node)
 
 
 class RayPool:
@@ -212,21 +218,16 @@ class RayPool:
     def run(self, fn: Callable, items: Iterable) -> Iterator[Done | Failed]:
         ray = self.ray
         options = {"num_cpus": self.cpus, "max_retries": 0, "scheduling_strategy": "SPREAD"}
-        pending = {self._remote.options(**options).remote(fn, item): index
+        pending = {self._remote.options(**options).remote(index, fn, item): index
                    for index, item in enumerate(items)}
         try:
             while pending:
                 ready, _ = ray.wait(list(pending), num_returns=1)
                 index = pending.pop(ready[0])
                 try:
-                    value, node = ray.get(ready[0])
-                except ray.exceptions.RayTaskError as exc:
-                    cause = exc.cause if isinstance(exc.cause, BaseException) else exc
-                    yield _failure(index, cause, "ray")
+                    yield ray.get(ready[0])
                 except ray.exceptions.RayError as exc:  # the worker or its node died
                     yield _failure(index, exc, "ray")
-                else:
-                    yield Done(index, value, node)
         finally:
             for ref in pending:  # a KeyboardInterrupt in each task still running
                 with contextlib.suppress(Exception):
