@@ -3,6 +3,7 @@ table, the same controllers in this process and on a pool, a failing task alone,
 
 import contextlib
 import csv
+import importlib.util
 import json
 import os
 import signal
@@ -177,3 +178,17 @@ def test_ctrl_c_stops_every_task_and_keeps_what_finished(tmp_path):
     kept = sorted(p.name for p in (tmp_path / "out").iterdir())
     assert kept == sorted([t for t, s in rows.items() if s == "done"]
                           + ["sweep.csv", "sweep.json"]), kept  # no half-written folder
+
+
+@pytest.mark.parametrize("path", sorted((EXAMPLES / "sweeps").glob("*.toml")), ids=lambda p: p.name)
+def test_the_example_sweeps_load(path):
+    sweep = sweeps.load(path)
+    assert sweep.tasks and len({t.id for t in sweep.tasks}) == len(sweep.tasks)
+
+
+@pytest.mark.skipif(importlib.util.find_spec("ray") is not None, reason="Ray is installed")
+def test_ray_where_it_is_not_installed_is_refused_saying_how_to_get_it(tmp_path, capsys):
+    path = spec(tmp_path, '[sweep]\nrecipes = ["HOP"]\n')
+    assert cli.main(["sweep", str(path), "--out", str(tmp_path / "out"), "--ray"]) == 2
+    assert "pip install 'posecontrol[ray]'" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 from multiprocessing.connection import wait
 from pathlib import Path
 
+from .flags import Refused
+
 # The math libraries' own thread pools: a task's parallelism is its simulation threads, so
 # N workers of T threads each use N x T cores and no more.
 SINGLE_THREADED_MATH = {name: "1" for name in (
@@ -202,8 +204,8 @@ class RayPool:
         try:
             import ray
         except ImportError:
-            raise RuntimeError("--ray needs Ray: pip install 'posecontrol[ray]' (or "
-                               "ray==2.60.0)") from None
+            raise Refused("--ray needs Ray: pip install 'posecontrol[ray]' (or "
+                          "ray==2.60.0)") from None
         self.ray, self.address, self.cpus = ray, address, cpus
         self.env = {**SINGLE_THREADED_MATH, **(env or {})}
         self._started = not ray.is_initialized()
