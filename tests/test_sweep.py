@@ -23,7 +23,8 @@ HOP = (EXAMPLES / "luxo_hop.toml").as_posix()
 
 def spec(tmp_path, text: str, name: str = "hop.toml") -> Path:
     path = tmp_path / name
-    path.write_text(text.replace("HOP", HOP))
+    path.write_text(text.replace("HOP", HOP).replace("../luxo_leap_medium.toml", (
+        EXAMPLES / "luxo_leap_medium.toml").as_posix()))
     return path
 
 
@@ -49,6 +50,12 @@ def table(out: Path) -> list[dict]:
      "[variations.metric]", "must be one of"),
     ('[sweep]\nrecipes = ["HOP"]\nseeds = [[1]]', "[sweep.seeds[0]]", "must be an integer"),
     ("[sweep\n", "[file]", "not valid TOML"),
+    ('[sweep]\nrecipes = ["HOP"]\n[family]\nvalue = 1', "[family]",
+     'needs command = "family"'),
+    ('[sweep]\nrecipes = ["HOP"]\ncommand = "family"\n[family]\nvalue = ["mid", "x"]',
+     "[family.value[1]]", "must be a number"),
+    ('[sweep]\nrecipes = ["../luxo_leap_medium.toml"]\ncommand = "family"\n[overrides]\n'
+     '"search.batch" = 2', "[overrides]", "is a family recipe"),
 ])
 def test_a_bad_sweep_file_is_refused_naming_the_key(tmp_path, capsys, body, key, problem):
     path = spec(tmp_path, body)
@@ -192,3 +199,22 @@ def test_ray_where_it_is_not_installed_is_refused_saying_how_to_get_it(tmp_path,
     assert cli.main(["sweep", str(path), "--out", str(tmp_path / "out"), "--ray"]) == 2
     assert "pip install 'posecontrol[ray]'" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_a_family_sweep_writes_each_familys_ends_and_its_blend(tmp_path, capsys):
+    path = spec(tmp_path, '[sweep]\nrecipes = ["HOP"]\nseeds = [1]\ntrials = 20\n'
+                          'command = "family"\n[family]\nclosest = true\n')
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(path), "--out", str(out), "--workers", "1"]) == 0
+    capsys.readouterr()
+    [row] = table(out)
+    assert row["task"] == "luxo_hop_family-seed1" and row["status"] == "done"
+    folder = out / row["task"]
+    assert {p.name for p in folder.iterdir()} == {"nominal.json", "optimized.json",
+                                                  "controller.json", "summary.json"}
+    summary = json.loads((folder / "summary.json").read_text())
+    lo, hi = summary["reachable"]
+    assert row["reachable"] == f"{lo:g}..{hi:g}" and lo <= row["reached"] <= hi
+    middle = (summary["nominal_value"] + summary["optimized_value"]) / 2  # 4 places each
+    assert summary["request"]["target"] == pytest.approx(middle, abs=1e-4)
+    assert json.loads((folder / "nominal.json").read_text())["seed"] == 1

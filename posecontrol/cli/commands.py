@@ -191,11 +191,7 @@ def cmd_family(args) -> int:
     if experiments.is_experiment(args.recipe):
         exp = experiments.load(args.recipe)
     else:  # a synthesis recipe: derived ones give both ends, plain ones get a speed family
-        recipe = recipes.load(args.recipe)
-        exp = experiments.Experiment(
-            f"{recipe.name}_family", Path(args.recipe), "family", recipe,
-            args.measure or ("distance" if recipe.base is not None else "speed"),
-            optimize={} if recipe.base is not None else {"objective": "speed"})
+        exp = experiments.of_recipe(recipes.load(args.recipe), args.measure)
     if args.measure:
         exp = replace(exp, measure=args.measure)
     if args.schedule:
@@ -209,11 +205,18 @@ def cmd_family(args) -> int:
         return _range_refused(exp, exc)
     if out is not None:
         with result_folder(out, force=args.force) as staging:
-            summary["out"] = str(out)
-            write_result(staging, summary=summary,
-                         controllers={"nominal": fam.nominal, "optimized": fam.optimized,
-                                      "controller": solution.controller})
+            summary = write_family(staging, out, fam, solution, summary)
     return finish(summary, out=out)
+
+
+def write_family(staging: Path, out: Path, fam, solution, summary: dict) -> dict:
+    """A family's two ends, the solution's controller and summary.json into the staging
+    folder of ``result_folder`` for ``out``."""
+    summary = {**summary, "out": str(out)}
+    write_result(staging, summary=summary,
+                 controllers={"nominal": fam.nominal, "optimized": fam.optimized,
+                              "controller": solution.controller})
+    return summary
 
 
 def _family_schedule(args, exp, out: Path | None) -> int:

@@ -16,10 +16,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from ..core import sweeps
+from ..core import experiments, sweeps
 from ..core.synthesis import run_recipe
 from ..core.trials import WARNINGS
-from .commands import write_palette, write_run
+from .commands import write_family, write_palette, write_run
 from .executors import Done, LocalPool, RayPool, Serial, cores
 from .flags import (
     EXIT_CANCELLED,
@@ -42,6 +42,8 @@ def run_task(job: tuple[sweeps.Task, str, int]) -> dict:
     started, mark = time.perf_counter(), WARNINGS.count
     with tempfile.TemporaryDirectory(prefix="posecontrol-task-") as tmp:
         staging = Path(tmp)
+        if task.command == "family":
+            return _family(task, staging, out, threads, started, mark)
         result = run_recipe(task.recipe, seed=task.seed, trials=task.trials, threads=threads)
         if task.command == "variations":
             summary = _palette(task, result.controller, staging, out, threads, mark)
@@ -50,10 +52,25 @@ def run_task(job: tuple[sweeps.Task, str, int]) -> dict:
             summary.update(mujoco_warnings(mark))
             summary = relocated({**summary, "out": out}, staging, Path(out))
             (staging / "summary.json").write_text(dumps(summary, indent=1))
-        files = {str(p.relative_to(staging)): p.read_bytes()
-                 for p in sorted(staging.rglob("*")) if p.is_file()}
+        return _packed(staging, summary, started)
+
+
+def _packed(staging: Path, summary: dict, started: float) -> dict:
+    files = {str(p.relative_to(staging)): p.read_bytes()
+             for p in sorted(staging.rglob("*")) if p.is_file()}
     return {"summary": summary, "files": files,
             "task_s": round(time.perf_counter() - started, 2), "pid": os.getpid()}
+
+
+def _family(task, staging: Path, out: str, threads: int, started: float, mark: int) -> dict:
+    options, exp = task.family, task.experiment
+    value = exp.value if options["value"] is None else options["value"]
+    fam, solution, summary = experiments.run_family(
+        exp, value, tolerance=options["tolerance"], strict=not options["closest"],
+        threads=threads, trials=task.trials)
+    summary = write_family(staging, Path(out), fam, solution,
+                           {**summary, **mujoco_warnings(mark)})
+    return _packed(staging, summary, started)
 
 
 def _palette(task, nominal, staging: Path, out: str, threads: int, mark: int) -> dict:
@@ -72,6 +89,16 @@ def _palette(task, nominal, staging: Path, out: str, threads: int, mark: int) ->
 
 def _measures(summary: dict) -> dict:
     """The columns a reader compares across tasks."""
+    if "request" in summary:  # a family
+        fell = (summary.get("curve") or {}).get("fell") or []
+        request, order = summary["request"], summary.get("monotonicity") or {}
+        return {"nominal_value": summary["nominal_value"],
+                "optimized_value": summary["optimized_value"],
+                "reachable": "..".join(f"{x:g}" for x in summary["reachable"]),
+                "spearman": order.get("spearman"),
+                "samples_fell": f"{sum(fell)} of {len(fell)}",
+                "target": request["target"], "reached": request["value"],
+                "within_tolerance": request["within_tolerance"]}
     if "nominal_value" in summary:  # a palette
         nominal = summary["nominal_value"]
         ratios = sorted(x / nominal for x in summary["values"]) if nominal else []
@@ -80,10 +107,15 @@ def _measures(summary: dict) -> dict:
                 "off_10pct": sum(abs(r - 1) >= 0.1 for r in ratios),
                 "all_similar": summary.get("all_similar")}
     check = summary.get("gait_check") or {}
+    cycles = summary.get("cycle_advance_m") or []
     return {"score": summary.get("score"), "distance_m": summary.get("distance_m"),
             "speed_mps": summary.get("speed_mps"), "fell": summary.get("fell"),
             "diverged": summary.get("diverged"),
             "gait_check": check.get("passed") if check else None,
+            # the first cycle starts from standing: the shortest of the others
+            "shortest_cycle_m": min(cycles[1:]) if len(cycles) > 1 else None,
+            "body_length_m": summary.get("body_length_m"), "slip_m": summary.get("slip_m"),
+            "penetration_max_m": summary.get("penetration_max_m"),
             "trials_run": summary.get("trials"), "wall_s": summary.get("wall_s")}
 
 

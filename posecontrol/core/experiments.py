@@ -90,6 +90,24 @@ def load(path: str | Path) -> Experiment:
                       head.get("description", ""))
 
 
+def of_recipe(recipe: recipes.Recipe, measure: str | None = None) -> Experiment:
+    """The family a synthesis recipe gives: a derived one's base and own result as its two
+    ends (measured by distance unless ``measure``), a plain one's controller and the
+    fastest found from it (a speed family)."""
+    derived = recipe.base is not None
+    return Experiment(f"{recipe.name}_family", recipe.path, "family", recipe,
+                      measure or ("distance" if derived else "speed"),
+                      optimize={} if derived else {"objective": "speed"})
+
+
+def reseeded(recipe: recipes.Recipe, seed: int) -> recipes.Recipe:
+    """``recipe`` searched from ``seed``, its base too (as ``run_recipe(seed=...)`` does)."""
+    from dataclasses import replace
+
+    base = None if recipe.base is None else reseeded(recipe.base, seed)
+    return replace(recipe, search=replace(recipe.search, seed=seed), base=base)
+
+
 def load_recipe(path: str | Path) -> recipes.Recipe:
     """The synthesis recipe a file names: an experiment's, or the file itself."""
     return load(path).recipe if is_experiment(path) else recipes.load(path)

@@ -7,7 +7,8 @@ name = "cheetah_seeds"            # default: the file's name
 recipes = ["../cheetah_bound.toml"]  # relative to this file
 seeds = [1, 2, 3, 4, 5]           # default: each recipe's own seed
 trials = 1600                     # total budget per task, as --trials; a list sweeps it
-command = "run"                   # or "variations": a palette of each run's controller
+command = "run"                   # "variations": a palette of each run's controller;
+                                  # "family": the blend of each recipe's family at a value
 filmstrip = false                 # run: draw filmstrip.png and score.png per task
 
 [overrides]                       # recipe keys by dotted name; a list is swept
@@ -19,6 +20,12 @@ palette_seed = 5
 metric = "speed"
 tolerance = 0.3
 allow_falls = false
+
+[family]                          # command = "family": recipes are family recipes
+value = "mid"                     # (examples/*_family.toml, ...) or synthesis recipes, as
+measure = "speed"                 # `posecontrol family` takes them; a list of values is
+tolerance = 0.01                  # swept; closest = true takes the nearest blend where the
+closest = false                   # value is out of reach (else that task fails)
 ```
 
 Every task's recipe is read and checked when the sweep is loaded, so a typo in the last
@@ -31,19 +38,20 @@ import itertools
 import re
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from . import recipes
+from . import experiments, recipes
 from . import validation as v
 from .objectives import MEASURES
 from .validation import FieldError, InputError
 
-COMMANDS = ("run", "variations")
+COMMANDS = ("run", "variations", "family")
 MAX_TASKS = 100_000  # a typo (seeds = 10^6 values) should not look like a sweep
 _SWEEP_KEYS = {"name", "recipes", "seeds", "trials", "command", "filmstrip"}
 VARIATION_DEFAULTS = {"count": 9, "palette_seed": 0, "metric": "speed", "tolerance": 0.30,
                       "allow_falls": False}
+FAMILY_KEYS = {"value", "measure", "tolerance", "closest"}
 
 
 class SweepError(InputError):
@@ -63,12 +71,17 @@ class Task:
     overrides: dict = field(default_factory=dict)  # recipe keys set for this task
     variations: dict = field(default_factory=dict)  # command = "variations": its options
     filmstrip: bool = False
+    # command = "family": the family (its recipe reseeded) and its options
+    experiment: experiments.Experiment | None = None
+    family: dict = field(default_factory=dict)
 
     def columns(self) -> dict:
         """What distinguishes this task, for the sweep's table."""
+        value = {"value": self.family["value"]} if self.family else {}
         return {"task": self.id, "command": self.command, "recipe": self.recipe.name,
                 "seed": self.recipe.search.seed if self.seed is None else self.seed,
-                "trials": self.trials, **{k: _plain(x) for k, x in self.overrides.items()}}
+                "trials": self.trials, **value,
+                **{k: _plain(x) for k, x in self.overrides.items()}}
 
 
 @dataclass(frozen=True)
@@ -120,7 +133,7 @@ def _swept(value, key: str, check) -> tuple[list, bool]:
 
 
 def _build(data: dict, path: Path) -> Sweep:
-    v.known_keys(data, {"sweep", "overrides", "variations"}, "top level")
+    v.known_keys(data, {"sweep", "overrides", "variations", "family"}, "top level")
     head = v.table(v.required(data, "sweep"), "sweep")
     v.known_keys(head, _SWEEP_KEYS, "sweep")
     name = v.string(head.get("name", path.stem), "sweep.name")
@@ -135,6 +148,7 @@ def _build(data: dict, path: Path) -> Sweep:
     if filmstrip and command != "run":
         raise FieldError("sweep.filmstrip", "draws a run's filmstrip: needs command = \"run\"")
     variations = _variations(data.get("variations"), command)
+    family, requests, requests_swept = _family(data.get("family"), command)
 
     overrides = v.table(data.get("overrides", {}), "overrides")
     axes, named = {}, []
@@ -144,7 +158,7 @@ def _build(data: dict, path: Path) -> Sweep:
         if swept:
             named.append(key)
     combos = [dict(zip(axes, values)) for values in itertools.product(*axes.values())]
-    count = len(files) * len(seeds) * len(budgets) * len(combos)
+    count = len(files) * len(seeds) * len(budgets) * len(combos) * len(requests)
     if count > MAX_TASKS:
         raise FieldError("sweep", f"makes {count} tasks (at most {MAX_TASKS})")
 
@@ -154,13 +168,16 @@ def _build(data: dict, path: Path) -> Sweep:
         if not where.is_file():
             raise FieldError("sweep.recipes", f"no recipe file {file!r} in {path.parent}")
         for combo in combos:
-            recipe = _recipe(where, combo, file)
-            for seed, budget in itertools.product(seeds, budgets):
-                label = [recipe.name]
+            exp = _experiment(where, combo, file, family) if command == "family" else None
+            recipe = exp.recipe if exp is not None else _recipe(where, combo, file)
+            for seed, budget, value in itertools.product(seeds, budgets, requests):
+                label = [exp.name if exp is not None else recipe.name]
                 if seeds_swept:
                     label.append(f"seed{seed}")
                 if budgets_swept:
                     label.append(f"trials{budget}")
+                if requests_swept:
+                    label.append(f"value{value}")
                 label += [f"{key.rsplit('.', 1)[-1]}{_plain(combo[key])}" for key in named]
                 task_id = _folder_name("-".join(label))
                 if task_id in taken:
@@ -168,8 +185,12 @@ def _build(data: dict, path: Path) -> Sweep:
                                               f"task {task_id!r}; give the recipes distinct "
                                               f"[recipe] names")
                 taken[task_id] = file
+                task_exp = exp
+                if exp is not None and seed is not None:
+                    task_exp = replace(exp, recipe=experiments.reseeded(exp.recipe, seed))
                 tasks.append(Task(task_id, command, recipe, file, seed, budget, combo,
-                                  variations, filmstrip))
+                                  variations, filmstrip, task_exp,
+                                  {**family, "value": value} if family else {}))
     return Sweep(name, path, tuple(tasks), tuple(axes))
 
 
@@ -179,6 +200,46 @@ def _recipe(where: Path, combo: Mapping, file: str) -> recipes.Recipe:
     except recipes.RecipeError as exc:
         key = "sweep.recipes" if exc.key == "file" or not combo else "overrides"
         raise FieldError(key, f"{file}: [{exc.key}] {exc.problem}") from None
+
+
+def _experiment(where: Path, combo: Mapping, file: str, family: dict):
+    """The family a file gives: a family recipe's, or a synthesis recipe's own."""
+    if experiments.is_experiment(where):
+        if combo:
+            raise FieldError("overrides", f"{file} is a family recipe; overrides set keys of "
+                                          f"synthesis recipes only")
+        try:
+            exp = experiments.load(where)
+        except recipes.RecipeError as exc:
+            raise FieldError("sweep.recipes", f"{file}: [{exc.key}] {exc.problem}") from None
+        if exp.kind != "family":
+            raise FieldError("sweep.recipes", f"{file} is a {exp.kind} recipe, not a family")
+        return replace(exp, measure=family.get("measure") or exp.measure)
+    return experiments.of_recipe(_recipe(where, combo, file), family.get("measure"))
+
+
+def _family(table, command: str) -> tuple[dict, list, bool]:
+    """The family options, the values requested and whether they are swept."""
+    if command != "family":
+        if table is not None:
+            raise FieldError("family", "sets a family's request: needs command = \"family\"")
+        return {}, [None], False
+    table = v.table(table or {}, "family")
+    v.known_keys(table, FAMILY_KEYS, "family")
+    out = {"measure": None, "tolerance": None, "closest": False}
+    if "measure" in table:
+        out["measure"] = v.string(table["measure"], "family.measure", choices=sorted(MEASURES))
+    if "tolerance" in table:
+        out["tolerance"] = v.positive(table["tolerance"], "family.tolerance")
+    out["closest"] = v.boolean(table.get("closest", False), "family.closest")
+
+    def value(x, key):
+        return x if x == "mid" else v.number(x, key)
+
+    if "value" not in table:
+        return out, [None], False  # the family recipe's own (a synthesis recipe's: mid)
+    values, swept = _swept(table["value"], "family.value", value)
+    return out, values, swept
 
 
 def _variations(table, command: str) -> dict:

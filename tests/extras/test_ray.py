@@ -2,10 +2,17 @@
 on this machine): tasks land on both nodes and give what the serial run gives, byte for
 byte; a failing task comes back with its error. Needs the [ray] extra (`make test-extras`)."""
 
+import contextlib
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
-from testkit import EXAMPLES
+from testkit import EXAMPLES, REPO
 
 ray = pytest.importorskip("ray")
 from ray.cluster_utils import Cluster  # noqa: E402
@@ -82,3 +89,46 @@ def test_bake_all_on_two_nodes(cluster, tmp_path, capsys):
     assert len({r["where"] for r in summary["results"]}) == 2  # SPREAD: one file per node
     for row, creature in zip(summary["results"], ("luxo", "walker")):
         assert row["armatures"] == [creature] and (out / row["file"].rsplit("/", 1)[1]).is_file()
+
+
+def _children(pid: int) -> set[int]:
+    found = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        found |= {int(x) for x in (task / "children").read_text().split()}
+    return found
+
+
+def _alive(pids) -> set[int]:
+    alive = set()
+    for pid in pids:
+        with contextlib.suppress(OSError):
+            if Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z":
+                alive.add(pid)
+    return alive
+
+
+def test_ctrl_c_on_a_local_ray_cluster_stops_it_and_keeps_what_finished(tmp_path):
+    spec = tmp_path / "hop.toml"
+    spec.write_text(f'[sweep]\nrecipes = ["{HOP}"]\ntrials = [20, 100000]\n')
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.Popen([sys.executable, "-m", "posecontrol", "sweep", str(spec), "--out",
+                             "out", "--ray"], cwd=tmp_path, env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    err, deadline = [], time.monotonic() + 180
+    for line in proc.stderr:
+        err.append(line)
+        if "1/2 tasks ended" in line:
+            started = _children(proc.pid)  # Ray's own processes: its cluster, its workers
+            proc.send_signal(signal.SIGINT)
+            break
+        assert time.monotonic() < deadline, "".join(err)
+    out, rest = proc.communicate(timeout=120)
+    assert proc.returncode == 130, "".join(err) + rest
+    rows = {r["task"]: r["status"] for r in json.loads(
+        (tmp_path / "out" / "sweep.json").read_text())["tasks"]}
+    assert rows == {"luxo_hop-trials20": "done", "luxo_hop-trials100000": "cancelled"}
+    assert json.loads(out.strip().splitlines()[-1])["cancelled"] is True
+    deadline = time.monotonic() + 30
+    while _alive(started) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert not _alive(started)
