@@ -186,17 +186,17 @@ def cmd_sweep(args) -> int:
         raise Refused("--workers sizes the local pool; Ray sizes its own: give one of "
                       "--workers, --ray")
     executor, threads = _executor(args, len(sweep.tasks))
-    _prepare(out, args.force)
     head = {"sweep": sweep.name, "spec": str(sweep.path), "out": str(out),
             "executor": executor.name, "workers": executor.workers, "threads": threads}
     rows = [{**task.columns(), "status": "pending"} for task in sweep.tasks]
-    _write_table(out, head, rows)
     progress = Progress(f"sweep {sweep.name}", len(sweep.tasks))
     jobs = [(task, str(out / task.id), threads) for task in sweep.tasks]
     counts = {"done": 0, "failed": 0, "diverged": 0}
     cancelled = False
     started = time.perf_counter()
     try:
+        _prepare(out, args.force)
+        _write_table(out, head, rows)
         progress(0, 0, min(executor.workers, len(jobs)))
         for outcome in executor.run(run_task, jobs):
             task, row = sweep.tasks[outcome.index], rows[outcome.index]
@@ -232,7 +232,8 @@ def cmd_sweep(args) -> int:
                 row["status"] = "cancelled"
         head.update(cancelled=cancelled, wall_s=round(time.perf_counter() - started, 2),
                     **counts, cancelled_tasks=sum(r["status"] == "cancelled" for r in rows))
-        _write_table(out, head, rows)
+        if out.is_dir():  # else Ctrl-C came before the sweep's folder was made
+            _write_table(out, head, rows)
         ended = counts["done"] + counts["diverged"]
         progress(ended, counts["failed"], 0, last=True)
         print(dumps({**head, "tasks": len(rows), "table": str(out / TABLE)}), flush=True)
