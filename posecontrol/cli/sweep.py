@@ -105,6 +105,8 @@ def _measures(summary: dict) -> dict:
         return {"nominal_value": nominal,
                 "palette": " ".join(f"{r:.2f}" for r in ratios),
                 "off_10pct": sum(abs(r - 1) >= 0.1 for r in ratios),
+                "faster_10pct": sum(r >= 1.1 for r in ratios),
+                "gait_check_passed": summary.get("gait_check_passed"),
                 "all_similar": summary.get("all_similar")}
     check = summary.get("gait_check") or {}
     cycles = summary.get("cycle_advance_m") or []
