@@ -23,13 +23,23 @@ def bake_file(source: Path, save_as: Path, *, trials=None, seed=None, threads=No
               fps=None) -> dict:
     import bpy
 
-    from ..core.progress import ProgressPrinter
-    from . import register
-    from . import synthesis as synthesis_ui
-    from .cli import _ensure_registered
+    from . import register, unregister
 
     bpy.ops.wm.open_mainfile(filepath=str(source.resolve()))
-    _ensure_registered(register)
+    register()
+    try:
+        return _bake_open_file(source, save_as, trials=trials, seed=seed, threads=threads,
+                               fps=fps)
+    finally:
+        unregister()  # bpy 4.5 crashes at exit with the extension's classes registered
+
+
+def _bake_open_file(source: Path, save_as: Path, *, trials, seed, threads, fps) -> dict:
+    import bpy
+
+    from ..core.progress import ProgressPrinter
+    from . import synthesis as synthesis_ui
+
     armatures = [ob for ob in bpy.data.objects
                  if ob.type == "ARMATURE" and len(ob.posecontrol.states)]
     if not armatures:

@@ -52,6 +52,9 @@ def bake_task(job: tuple[str, str, int, list[str]]) -> dict:
         staged.unlink(missing_ok=True)
         errors = [line for line in proc.stderr.splitlines() if "error" in line.lower()]
         last = (errors or proc.stderr.strip().splitlines() or ["(no output)"])[-1]
+        if proc.returncode < 0:  # a crash: the last thing it said is all there is
+            raise RuntimeError(f"the bake process ended on signal {-proc.returncode}; its "
+                               f"last words: {last}")
         raise RuntimeError(f"{last.removeprefix('posecontrol: error: ')} (exit code "
                            f"{proc.returncode})")
     summary = json.loads(proc.stdout.strip().splitlines()[-1])
