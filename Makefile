@@ -9,7 +9,7 @@ PYTHON := $(VENV)/bin/python
 PYTHON311 := $(VENV311)/bin/python
 PYTHON_EXTRAS := $(VENV_EXTRAS)/bin/python
 # The tests that need the optional extras (requirements-extras.txt); they skip without them.
-EXTRAS_TESTS := tests/core/test_warp_backend.py
+EXTRAS_TESTS := tests/extras tests/core/test_warp_backend.py
 DEMO_OUT ?= out/demo
 
 .PHONY: demo test lint test-core test-311 test-blender test-extras bench results venv venv311 \
@@ -29,8 +29,8 @@ $(VENV311)/.installed: requirements.txt requirements-blender45.txt
 	$(PYTHON311) -m pip install -q -r requirements.txt -r requirements-blender45.txt
 	touch $@
 
-# The optional extras (MuJoCo Warp for --backend warp) in a virtual environment of their own,
-# on Python 3.13 with the core's pins, so that `make test` never needs them.
+# The optional extras (Ray for sweep/bake-all --ray, MuJoCo Warp for --backend warp) beside
+# bpy 5.3, in a virtual environment of their own, so that `make test` never needs them.
 venv-extras: $(VENV_EXTRAS)/.installed
 $(VENV_EXTRAS)/.installed: requirements.txt requirements-blender53.txt requirements-extras.txt
 	test -x $(PYTHON_EXTRAS) || $(PY313) -m venv $(VENV_EXTRAS)
@@ -55,8 +55,10 @@ lint: venv
 test-core: venv
 	$(PYTHON) -m pytest -q tests/core
 
-# The tests of the extras, with the extras installed (CI runs this after `make test`).
+# The tests of the extras, with the extras installed (CI runs this after `make test`): Ray
+# sweeps on a 2-node cluster, bake-all on Ray, the pip-installed `posecontrol` command, Warp.
 test-extras: venv-extras
+	$(PYTHON_EXTRAS) -m pip install -q ".[ray,warp]"  # this checkout, rebuilt every time
 	$(PYTHON_EXTRAS) -m pytest -q -rs $(EXTRAS_TESTS)
 
 # The extension in a real Blender binary: BLENDER=/path/to/blender, or Debian's Blender
@@ -82,4 +84,4 @@ package: venv
 	$(PYTHON) tools/package.py --dist dist
 
 clean:
-	rm -rf $(VENV) $(VENV311) $(VENV_EXTRAS) dist out
+	rm -rf $(VENV) $(VENV311) $(VENV_EXTRAS) dist out build *.egg-info
