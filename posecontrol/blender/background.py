@@ -12,6 +12,7 @@ import sys
 import threading
 import traceback
 from collections.abc import Callable, MutableMapping
+from contextlib import contextmanager
 
 import bpy
 from bpy.app.handlers import persistent
@@ -94,7 +95,10 @@ def poll_idle(cls, context, label: str, message: str) -> bool:
     return True
 
 
-def cancel_all(join: float = 10.0) -> None:
+JOIN_S = 10.0  # s: how long a cancelled worker may take to notice (it checks every batch)
+
+
+def cancel_all(join: float = JOIN_S) -> None:
     for work in list(WORK.values()):
         work.cancel.set()
     for work in list(WORK.values()):
@@ -169,6 +173,17 @@ class BackgroundOperator:
         WORK.pop((self._work.key, self._work.label), None)
         redraw(context)
 
+    def cancel(self, context):
+        """Blender ends the run itself (its window closes, a file is loaded): the worker
+        is stopped and nothing is applied."""
+        work = self._work
+        if work is None:
+            return
+        work.cancel.set()
+        if work.thread is not None:
+            work.thread.join(JOIN_S)
+        self._cleanup(context)
+
     def modal(self, context, event):
         work = self._work
         if event.type == "ESC" and event.value == "PRESS":
@@ -187,6 +202,47 @@ class BackgroundOperator:
             return {"PASS_THROUGH"}
         self._cleanup(context)
         return self._finish(context, work)
+
+
+# What writing a result may add, in the order to delete it (users before what they use).
+WRITTEN_DATA = ("objects", "collections", "texts", "actions", "meshes", "armatures",
+                "cameras", "materials")
+
+
+@contextmanager
+def nothing_left_on_failure(ob, scene):
+    """Where the block raises, undo what it wrote: new data-blocks, ``ob``'s action and
+    NLA tracks, its result entries and the scene's frame range go back as they were, and
+    the exception goes on."""
+    before = {kind: {d.session_uid for d in getattr(bpy.data, kind)} for kind in WRITTEN_DATA}
+    ad = ob.animation_data
+    had_animation = ad is not None
+    action, slot = (ad.action, ad.action_slot) if had_animation else (None, None)
+    tracks = {t.as_pointer() for t in ad.nla_tracks} if had_animation else set()
+    results = ob.posecontrol.results
+    count, active = len(results), ob.posecontrol.active_result
+    frames = scene.frame_start, scene.frame_end
+    try:
+        yield
+    except BaseException:
+        ad = ob.animation_data
+        if ad is not None and not had_animation:
+            ob.animation_data_clear()
+        elif ad is not None:
+            for track in [t for t in ad.nla_tracks if t.as_pointer() not in tracks]:
+                ad.nla_tracks.remove(track)
+            ad.action = action
+            if action is not None:
+                ad.action_slot = slot
+        while len(results) > count:
+            results.remove(len(results) - 1)
+        ob.posecontrol.active_result = active
+        scene.frame_start, scene.frame_end = frames
+        for kind in WRITTEN_DATA:
+            data = getattr(bpy.data, kind)
+            for block in [d for d in data if d.session_uid not in before[kind]]:
+                data.remove(block)
+        raise
 
 
 def finish(context, work: Work, apply) -> tuple[str, str, str]:

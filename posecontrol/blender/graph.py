@@ -80,6 +80,23 @@ def read_start_joints(ob, rig: Rig) -> dict[str, float]:
     return dict(zip(rig.creature.joint_names, (typed(a) for a in angles)))
 
 
+def state_poses(settings) -> tuple[tuple[str, str | None], ...]:
+    """(state, pose asset name) of each state: what ``state_changes`` compares against."""
+    return tuple((item.name, item.pose.name if item.pose else None) for item in settings.states)
+
+
+def state_changes(settings, before) -> str | None:
+    """The first state of ``before`` (``state_poses``) that was removed or lost its pose
+    asset since, in words; None when every one is still there."""
+    now = {item.name: item.pose for item in settings.states}
+    for name, pose in before:
+        if name not in now:
+            return f"state {name!r} was removed"
+        if now[name] is None:
+            return f"state {name!r}'s pose asset {pose!r} was deleted"
+    return None
+
+
 def graph_from_settings(settings, rig: Rig) -> PoseGraph:
     joints = rig.creature.joint_names
     if not len(settings.states):

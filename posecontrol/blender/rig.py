@@ -497,6 +497,44 @@ def checked_rig(ob, controller) -> Rig:
     return rig
 
 
+def rig_changes(before: Rig, ob) -> str | None:
+    """What about ``ob`` differs from the rig ``before`` was read from (None: nothing that
+    matters), in the user's terms: "bone 'shin.L' was deleted". Rotation modes and the
+    object's name and location may change; anything the simulation or the bake depends on
+    may not."""
+    try:
+        now = read_rig(ob)
+    except RigError as exc:
+        return f"the rig can no longer be read ({exc})"
+    bones_before = [c.bone for c in before.channels]
+    bones_now = [c.bone for c in now.channels]
+    gone = [b for b in bones_before if b not in bones_now]
+    added = [b for b in bones_now if b not in bones_before]
+    if len(gone) == 1 and len(added) == 1:
+        return f"bone {gone[0]!r} was renamed to {added[0]!r}"
+    if gone or added:
+        parts = [f"bone {b!r} was deleted" for b in gone]
+        parts += [f"bone {b!r} was added" for b in added]
+        return ", ".join(parts)
+    links_before = {c.bone: before.creature.links[i] for i, c in enumerate(before.channels)}
+    for i, channel in enumerate(now.channels):
+        link, old = now.creature.links[i], links_before[channel.bone]
+        fields = [f for f in old.__dataclass_fields__ if getattr(old, f) != getattr(link, f)]
+        old_channel = before.channel(old.name)
+        if replace(channel, rotation_mode="") != replace(old_channel, rotation_mode=""):
+            fields.append("roll")
+        if fields:
+            return f"bone {channel.bone!r} changed ({', '.join(fields)})"
+    def settings(c: Creature) -> tuple:
+        return c.timestep, c.friction, c.fall_pitch, c.fall_height, c.fall_turn
+
+    if settings(now.creature) != settings(before.creature):
+        return "the creature's settings (timestep, friction or fall rules) changed"
+    if (now.scale, now.ground) != (before.scale, before.ground):
+        return "the armature's scale or its ground changed"
+    return None
+
+
 def armature_poll(cls, context) -> bool:
     """An operator's poll: the active object is an armature (else a message saying so)."""
     ob = context.active_object

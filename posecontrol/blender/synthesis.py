@@ -40,9 +40,23 @@ from ..core.synthesis import (
 )
 from ..core.trials import STABLE_STIFFNESS, diagnose_divergence
 from . import bake, poselib
-from .background import BackgroundOperator, Running, Work, poll_idle
-from .graph import graph_from_settings, read_start_joints, store_graph
-from .rig import Rig, RigError, armature_poll, armature_poll_with, checked_rig, read_rig
+from .background import BackgroundOperator, Running, Work, nothing_left_on_failure, poll_idle
+from .graph import (
+    graph_from_settings,
+    read_start_joints,
+    state_changes,
+    state_poses,
+    store_graph,
+)
+from .rig import (
+    Rig,
+    RigError,
+    armature_poll,
+    armature_poll_with,
+    checked_rig,
+    read_rig,
+    rig_changes,
+)
 from .rig import _f as typed
 
 GAIT_CHECKS = [("NONE", "Not Checked", "The graph does not cycle: a one-off motion"),
@@ -141,6 +155,8 @@ class Request:
     recipe: Recipe
     trials: int | None = None  # total budget override
     threads: int | None = None
+    object_uid: int = 0  # the armature's session_uid: found again if it is renamed meanwhile
+    states: tuple = ()  # graph.state_poses when the request was read
 
 
 def read_request(ob, *, trials: int | None = None) -> Request:
@@ -164,7 +180,8 @@ def read_request(ob, *, trials: int | None = None) -> Request:
         start=Start(pitch=typed(s.start_pitch), joints=read_start_joints(ob, rig)),
         validate_gait=s.gait_check and graph.topology == "cyclic",
     )
-    return Request(ob.name, rig, recipe, trials or None, s.threads or None)
+    return Request(ob.name, rig, recipe, trials or None, s.threads or None,
+                   object_uid=ob.session_uid, states=state_poses(s))
 
 
 def store_recipe(ob, recipe) -> None:
@@ -336,11 +353,39 @@ def rebake(context, ob, result):
     return action
 
 
+def request_object(request: Request):
+    """The armature the request was read from (found by its session id if it was renamed
+    meanwhile), or None where it was deleted."""
+    ob = bpy.data.objects.get(request.object_name)
+    if ob is not None and ob.session_uid == request.object_uid:
+        return ob
+    return next((o for o in bpy.data.objects if o.session_uid == request.object_uid), None)
+
+
+def edited_since(ob, request: Request) -> str | None:
+    """What was edited on the armature since the request was read that the result depends
+    on, in words (None: nothing)."""
+    if ob is None:
+        return f"the armature {request.object_name!r} was deleted"
+    return rig_changes(request.rig, ob) or state_changes(ob.posecontrol, request.states)
+
+
 def apply_job(context, job: Job) -> tuple[str, str, str]:
-    ob = bpy.data.objects.get(job.request.object_name)
-    if job.synthesis is None or ob is None:
+    """The finished job's result written into the scene, unless the rig was edited while
+    it ran: then nothing is written and the report says what changed."""
+    if job.synthesis is None:
         return "CANCELLED", "INFO", job.cancelled_message()
-    result = apply_result(context, ob, job.request.rig, job.synthesis)
+    ob = request_object(job.request)
+    changed = edited_since(ob, job.request)
+    if changed is not None:
+        return "CANCELLED", "ERROR", (f"Synthesis cancelled: {changed} during the run; "
+                                      "nothing was written (synthesize again)")
+    try:
+        with nothing_left_on_failure(ob, context.scene):
+            result = apply_result(context, ob, job.request.rig, job.synthesis)
+    except Exception as exc:  # the result could not be written: say so, leave nothing
+        return "CANCELLED", "ERROR", (f"Synthesis result could not be written "
+                                      f"({type(exc).__name__}: {exc}); nothing was written")
     return "FINISHED", "INFO" if result.trusted else "WARNING", (
         f"{outcome_line(result, job.synthesis.summary)}, baked to {result.action.name!r}"
         + bake.cycle_note(ob.posecontrol, job.synthesis.controller.graph,

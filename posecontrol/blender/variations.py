@@ -33,7 +33,7 @@ from ..core.variations import Palette, Similarity, explore
 from . import bake, blend
 from .background import BackgroundOperator, Work, poll_idle
 from .creatures import build_armature
-from .rig import RigError, armature_poll_with, read_rig
+from .rig import Rig, RigError, armature_poll_with, read_rig, rig_changes
 from .synthesis import result_poll, stored_controller
 
 GRID_COLUMNS = 3
@@ -88,6 +88,7 @@ class PaletteRequest:
     directions_per_round: int
     rounds: int
     threads: int | None
+    rig: Rig | None = None  # the armature as read: an edit meanwhile cancels the palette
 
 
 @dataclass
@@ -245,15 +246,20 @@ class POSECONTROL_OT_variations_generate(BackgroundOperator, bpy.types.Operator)
         request = PaletteRequest(
             ob.name, nominal, d.count, d.seed,
             Similarity("speed", d.tolerance, upright=d.upright),
-            d.directions_per_round, d.rounds, s.threads or None)
+            d.directions_per_round, d.rounds, s.threads or None, rig)
         return Work(ob.name, "Variations", lambda cancel, progress: generate(
             request, cancel, progress), payload=request)
 
     def apply(self, context, work):
         outcome: PaletteOutcome | None = work.result
         ob = bpy.data.objects.get(work.key)
-        if outcome is None or ob is None:
+        if outcome is None:
             return "CANCELLED", "INFO", "Variations cancelled; nothing changed"
+        changed = (f"the armature {work.key!r} was deleted" if ob is None
+                   else rig_changes(work.payload.rig, ob))
+        if changed is not None:
+            return "CANCELLED", "ERROR", (f"Variations cancelled: {changed} during the run; "
+                                          "nothing was written")
         try:
             build_palette(context, ob, work.payload, outcome)
         except (RigError, BlendError, ValueError) as exc:

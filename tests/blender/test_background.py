@@ -276,3 +276,105 @@ def test_panel_shows_a_running_synthesis_and_esc_changes_nothing(blank, clean_re
     assert op.reports == [({"INFO"}, "Synthesis cancelled; nothing was changed")]
     assert len(ob.posecontrol.results) == 0 and sorted(a.name for a in bpy.data.actions) == actions
     assert not synthesis.JOBS and bpy.ops.posecontrol.synthesize.poll()
+
+
+# -- the rig edited while the worker runs: the run is cancelled, nothing is written ----------
+
+def _user_data():
+    """Names of what a synthesis writes into the file."""
+    return {kind: sorted(d.name for d in getattr(bpy.data, kind))
+            for kind in ("actions", "texts", "objects")}
+
+
+def _delete_bone(ob, name):
+    bpy.ops.object.mode_set(mode="EDIT")
+    ob.data.edit_bones.remove(ob.data.edit_bones[name])
+    bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def _rename_bone(ob, old, new):
+    ob.data.bones[old].name = new
+
+
+def _delete_pose_asset(ob, state):
+    bpy.data.actions.remove(next(s for s in ob.posecontrol.states if s.name == state).pose)
+
+
+EDITS = {
+    "bone deleted": (lambda ob: _delete_bone(ob, "head"), "bone 'head' was deleted"),
+    "bone renamed": (lambda ob: _rename_bone(ob, "head", "shade"),
+                     "bone 'head' was renamed to 'shade'"),
+    "armature deleted": (lambda ob: bpy.data.objects.remove(ob),
+                         "the armature 'luxo' was deleted"),
+    "pose asset deleted": (lambda ob: _delete_pose_asset(ob, "B"),
+                           "state 'B''s pose asset 'luxo B' was deleted"),
+}
+
+
+@pytest.mark.parametrize("edit", list(EDITS))
+def test_a_rig_edited_during_the_run_cancels_it_and_writes_nothing(blank, clean_registry,
+                                                                      edit):
+    ob = _luxo()
+    change, what = EDITS[edit]
+    op, context = Synthesize(trials=6), Context(ob, blank.scene)
+    assert op._start_modal(context) == {"RUNNING_MODAL"}
+    # The worker never touches bpy and its result is applied on a later timer event, so an
+    # edit made now is one made while the run is going on.
+    change(ob)
+    before = _user_data()
+    assert drive(op, context) == {"CANCELLED"}
+    assert op.reports == [({"ERROR"}, f"Synthesis cancelled: {what} during the run; nothing "
+                           "was written (synthesize again)")]
+    assert _user_data() == before
+    if edit != "armature deleted":
+        assert len(ob.posecontrol.results) == 0 and ob.animation_data is None
+    assert not synthesis.JOBS and context.window_manager.removed == context.window_manager.timers
+
+
+def test_an_armature_renamed_during_the_run_still_gets_its_result(blank, clean_registry):
+    ob = _luxo()
+    op, context = Synthesize(trials=6), Context(ob, blank.scene)
+    op._start_modal(context)
+    ob.name = "Lamp"
+    assert drive(op, context) == {"FINISHED"}
+    assert len(ob.posecontrol.results) == 1 and ob.animation_data.action.name.startswith("Lamp")
+    assert not synthesis.JOBS
+
+
+def test_a_result_that_fails_half_written_leaves_nothing_behind(blank, clean_registry,
+                                                                monkeypatch):
+    ob = _luxo()
+    mine = bpy.data.actions.new("my own action")
+    ob.animation_data_create().action = mine
+    original = synthesis.bake.bake
+
+    def bake_then_fail(*args, **kwargs):
+        original(*args, **kwargs)  # the action is made, assigned, mine stashed on the NLA
+        raise OSError("no space left on device")
+
+    monkeypatch.setattr(synthesis.bake, "bake", bake_then_fail)
+    before, frames = _user_data(), (blank.scene.frame_start, blank.scene.frame_end)
+    op, context = Synthesize(trials=6), Context(ob, blank.scene)
+    op._start_modal(context)
+    assert drive(op, context) == {"CANCELLED"}
+    assert op.reports == [({"ERROR"}, "Synthesis result could not be written (OSError: no "
+                           "space left on device); nothing was written")]
+    assert _user_data() == before
+    assert ob.animation_data.action == mine and len(ob.animation_data.nla_tracks) == 0
+    assert len(ob.posecontrol.results) == 0
+    assert (blank.scene.frame_start, blank.scene.frame_end) == frames
+
+
+def test_blender_ending_the_operator_stops_the_worker_and_applies_nothing(clean_registry):
+    # Blender calls cancel() when it ends a modal operator itself: the window closes, a
+    # file is loaded.
+    gate = Gate()
+    op, context = Probe(gate), Context()
+    op._start_modal(context)
+    assert gate.halfway.wait(10)
+    op.cancel(context)
+    assert gate.saw_cancel and not op._work.running and not background.WORK
+    assert op.applied == [] and not hasattr(op, "reports")
+    wm = context.window_manager
+    assert wm.removed == wm.timers and wm.progress[-1] == ("end",)
+    assert context.workspace.status[-1] is None
