@@ -49,9 +49,13 @@ def configure(sub, *, register=None) -> None:
 
 
 def _render_options(parser) -> None:
-    parser.add_argument("--engine", choices=("workbench", "cycles"), default="workbench")
+    parser.add_argument("--engine", choices=("workbench", "eevee", "cycles"), default=None,
+                        help="render engine (default: the scene's own; scenes run --blend "
+                        "builds use Workbench)")
     parser.add_argument("--resolution", type=flag_type(flag_count, "--resolution"), nargs=2,
-                        default=(480, 270), metavar=("W", "H"))
+                        default=None, metavar=("W", "H"),
+                        help="frame size (default: the scene's own; scenes run --blend "
+                        "builds are 1920 x 1080)")
     parser.add_argument("--fps", type=flag_type(flag_count, "--fps"), default=25,
                         help="scene frame rate for the bake")
     parser.add_argument("--render-step", type=flag_type(flag_count, "--render-step"), default=2,
@@ -76,11 +80,13 @@ def build_scene(synthesis, recipe=None, *, fps: int = 25, register=None):
     from . import synthesis as synthesis_ui
     from .bake import frame_times
     from .creatures import add_stage, build_armature
+    from .render import bundled_look
     from .rig import read_rig
 
     bpy.ops.wm.read_homefile(app_template="", use_empty=True)
     _ensure_registered(register)
     scene = bpy.context.scene
+    bundled_look(scene)
     scene.render.fps, scene.render.fps_base = fps, 1.0
     scene.frame_start = 1
     controller = synthesis.controller
@@ -102,13 +108,15 @@ def render_outputs(scene, ob, out: Path, args) -> dict:
     from . import render
 
     started = time.perf_counter()
-    render.setup(scene, engine=args.engine, resolution=tuple(args.resolution))
+    used = render.setup(scene, engine=args.engine,
+                        resolution=tuple(args.resolution) if args.resolution else None)
     frames = render.render_frames(scene, out / "frames", step=args.render_step)
     fps = scene.render.fps / scene.render.fps_base / args.render_step
     clip = render.encode_mp4(frames, out / "clip.mp4", fps=fps)
     strobe = render.filmstrip(scene, ob, out / "strobe.png")
     return {"frames": str(out / "frames"), "frame_count": len(frames),
             "clip": str(clip) if clip else None, "strobe": str(strobe),
+            "render_engine": used["engine"], "render_resolution": used["resolution"],
             "render_s": round(time.perf_counter() - started, 2)}
 
 

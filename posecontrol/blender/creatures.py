@@ -9,15 +9,16 @@ from pathlib import Path
 
 import bmesh
 import bpy
-from bpy.props import EnumProperty, FloatProperty, StringProperty
+from bpy.props import EnumProperty, FloatProperty, FloatVectorProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
-from mathutils import Matrix
+from mathutils import Vector
 
 from ..core import recipes
 from ..core.creature import Creature, to_mjcf
 from ..core.creatures import bundled
 from ..core.recipes import Recipe
 from .rig import NORMAL, RigError, armature_poll, read_rig, store_fall_rules
+from .skins import add_skin
 from .synthesis import store_recipe
 
 
@@ -100,80 +101,66 @@ def build_armature(creature: Creature, *, name: str | None = None, collection=No
     return ob
 
 
-def _capsule_mesh(name: str, length: float, radius: float):
-    """A capsule along +y from 0 to ``length`` (bone space), as one mesh."""
-    bm = bmesh.new()
-    bmesh.ops.create_cone(bm, cap_ends=False, segments=16, radius1=radius, radius2=radius,
-                          depth=length, matrix=Matrix.Translation((0, length / 2, 0))
-                          @ Matrix.Rotation(math.pi / 2, 4, "X"))
-    for y in (0.0, length):
-        bmesh.ops.create_uvsphere(bm, u_segments=16, v_segments=8, radius=radius,
-                                  matrix=Matrix.Translation((0, y, 0)))
-    mesh = bpy.data.meshes.new(name)
-    bm.to_mesh(mesh)
-    bm.free()
-    for poly in mesh.polygons:
-        poly.use_smooth = True
-    return mesh
+GROUND = "posecontrol ground"
+GROUND_MATCH = 1e-3  # m: an existing ground plane this close to the rig's floor is its ground
 
 
-def add_skin(ob, creature: Creature, collection) -> list:
-    """One capsule per link, parented to its bone, so renders show the creature."""
-    material = bpy.data.materials.get("posecontrol skin") or bpy.data.materials.new(
-        "posecontrol skin")
-    material.diffuse_color = (0.8, 0.6, 0.4, 1.0)
-    foot = bpy.data.materials.get("posecontrol foot") or bpy.data.materials.new(
-        "posecontrol foot")
-    foot.diffuse_color = (0.35, 0.45, 0.6, 1.0)
-    made = []
-    for link in creature.links:
-        bone = ob.data.bones[link.name]
-        mesh = _capsule_mesh(f"{ob.name}.{link.name}", bone.length, link.radius)
-        mesh.materials.append(foot if link.ground_contact_allowed else material)
-        part = bpy.data.objects.new(f"{ob.name}.{link.name}", mesh)
-        collection.objects.link(part)
-        part.parent = ob
-        part.parent_type = "BONE"
-        part.parent_bone = link.name
-        # A bone child sits at the bone's tail; put the capsule back on the bone.
-        part.matrix_parent_inverse = Matrix.Translation((0.0, -bone.length, 0.0))
-        made.append(part)
-    return made
+def rest_floor(ob) -> float:
+    """World z of the rig's rest floor: the lowest point of its capsules at rest."""
+    ground = ob.posecontrol.ground_object
+    ob.posecontrol.ground_object = None
+    try:
+        return (ob.matrix_world @ Vector((0.0, 0.0, read_rig(ob).ground))).z
+    finally:
+        ob.posecontrol.ground_object = ground
 
 
 def add_stage(ob, *, follow: bool = True):
-    """A ground plane at z = 0, a side camera that follows the root bone, and a sun."""
+    """A ground plane under the creature (made once, where the first creature stands), a
+    side camera that follows the root bone, and a sun. The creature's ground is that plane
+    where the plane is at its feet, else its own rest floor."""
     scene = bpy.context.scene
     collection = scene.collection
-    if "posecontrol ground" not in bpy.data.objects:
+    bpy.context.view_layer.update()
+    floor = rest_floor(ob)
+    if GROUND not in bpy.data.objects:
         bm = bmesh.new()
         bmesh.ops.create_grid(bm, x_segments=1, y_segments=1, size=1.0)
-        mesh = bpy.data.meshes.new("posecontrol ground")
+        mesh = bpy.data.meshes.new(GROUND)
         bm.to_mesh(mesh)
         bm.free()
-        ground_mat = bpy.data.materials.new("posecontrol ground")
-        ground_mat.diffuse_color = (0.55, 0.6, 0.55, 1.0)
+        ground_mat = bpy.data.materials.new(GROUND)
+        ground_mat.diffuse_color = (0.7, 0.72, 0.68, 1.0)
         mesh.materials.append(ground_mat)
-        ground = bpy.data.objects.new("posecontrol ground", mesh)
-        ground.scale = (200.0, 3.0, 1.0)
+        ground = bpy.data.objects.new(GROUND, mesh)
+        ground.scale = (200.0, 30.0, 1.0)  # 400 m of track, deep enough for the camera
+        ground.location = (ob.location.x, ob.location.y, floor)
         collection.objects.link(ground)
-    ob.posecontrol.ground_object = bpy.data.objects["posecontrol ground"]
+        bpy.context.view_layer.update()
+    ground = bpy.data.objects[GROUND]
+    if abs(ground.matrix_world.translation.z - floor) < GROUND_MATCH:
+        ob.posecontrol.ground_object = ground
     bones = ob.data.bones
-    height = max(max(b.head_local.z, b.tail_local.z) for b in bones)
-    span = max(b.head_local.x for b in bones) - min(b.head_local.x for b in bones)
-    distance = 3.0 * max(height, span, 0.3) + 1.0
+    root = next(b for b in bones if b.parent is None)
+    lo, hi = _box([c for c in ob.children if c.type in SOLID] or [ob])
+    height, width = hi.z - floor, hi.x - lo.x
+    # 50 mm lens, 16:9: the frame is 0.72 x 0.405 of the distance; the creature fills about
+    # 60 % of its height or half its width, with room to move.
+    distance = max(height / (0.405 * 0.6), width / (0.72 * 0.5), 1.5)
     cam_data = bpy.data.cameras.new(f"{ob.name} camera")
     cam = bpy.data.objects.new(f"{ob.name} camera", cam_data)
-    cam.location = (0.0, -distance, 0.55 * height)
+    centre_x = 0.5 * (lo.x + hi.x)
+    # following, the camera's x is an offset from the root's: the creature's centre
+    x = centre_x - (ob.matrix_world @ root.head_local).x if follow else centre_x
+    cam.location = (x, ob.location.y - distance, floor + 0.5 * height)
     cam.rotation_euler = (math.pi / 2, 0.0, 0.0)  # looking along +y at the x/z plane
     collection.objects.link(cam)
     if follow:
-        root = next(b for b in bones if b.parent is None)
         con = cam.constraints.new("COPY_LOCATION")
         con.name = "follow root"
         con.target, con.subtarget = ob, root.name
         con.use_y = con.use_z = False
-        con.use_offset = True  # camera x = its own x (0) + the root's x
+        con.use_offset = True  # camera x = its own x + the root's x
     scene.camera = cam
     if not any(o.type == "LIGHT" for o in scene.objects):
         sun = bpy.data.objects.new("posecontrol sun", bpy.data.lights.new("sun", "SUN"))
@@ -197,18 +184,71 @@ class POSECONTROL_OT_add_creature(bpy.types.Operator):
         ("luxo", "Luxo", "Hopping lamp, 4 links"),
         ("cheetah", "Cheetah", "Planar quadruped, 7 links")])
 
+    location: FloatVectorProperty(
+        name="Location", subtype="TRANSLATION",
+        description="Where the creature's rest floor is (by default the 3D cursor, moved "
+        "out in front of anything standing there)")
+
     def execute(self, context):
         if context.mode != "OBJECT":
             bpy.ops.object.mode_set(mode="OBJECT")
         creature = bundled(self.creature)
         ob = build_armature(creature, collection=context.collection)
+        chosen = self.properties.is_property_set("location")
+        floor = rest_floor(ob)  # the armature at the origin: its floor's offset
+        spot = Vector(self.location) if chosen else context.scene.cursor.location.copy()
+        ob.location = spot - Vector((0.0, 0.0, floor))
+        blocker = None if chosen else clear_of_others(context, ob)
+        self.location = ob.location + Vector((0.0, 0.0, floor))
         add_stage(ob)
         store_recipe(ob, bundled_recipe(self.creature))
         for other in context.view_layer.objects:
             other.select_set(False)
         ob.select_set(True)
         context.view_layer.objects.active = ob
+        if blocker is not None:
+            moved = spot.y - self.location.y
+            self.report({"INFO"}, f"{ob.name} stands {moved:.2f} m in front of the 3D cursor "
+                        f"(towards -Y), clear of {blocker!r}; set Location in Adjust Last "
+                        "Operation to put it elsewhere")
         return {"FINISHED"}
+
+
+SOLID = {"MESH", "CURVE", "SURFACE", "META", "FONT"}
+CLEARANCE = 0.25  # m between the creature and what it is moved out in front of
+
+
+def _box(objects):
+    """World axis-aligned bounding box (lo, hi) of ``objects``."""
+    points = [o.matrix_world @ Vector(c) for o in objects for c in o.bound_box]
+    return (Vector([min(p[i] for p in points) for i in range(3)]),
+            Vector([max(p[i] for p in points) for i in range(3)]))
+
+
+def clear_of_others(context, ob) -> str | None:
+    """Move ``ob`` (and its skin) towards -y, the side camera's side, until it overlaps no
+    visible object of the scene (the startup file's cube stands on the 3D cursor); returns
+    the name of the last object it was moved clear of, or None when it stood clear."""
+    context.view_layer.update()
+    ours = [c for c in ob.children if c.type in SOLID]
+    if not ours:
+        return None
+    others = [o for o in context.scene.objects if o.type in SOLID and o.visible_get()
+              and o.parent is not ob and o.name != GROUND]
+    moved_clear_of = None
+    for _ in range(len(others)):
+        lo, hi = _box(ours)
+        hit = None
+        for other in others:
+            olo, ohi = _box([other])
+            if all(lo[i] < ohi[i] and olo[i] < hi[i] for i in range(3)):
+                hit = other if hit is None or olo.y < _box([hit])[0].y else hit
+        if hit is None:
+            break
+        ob.location.y -= hi.y - _box([hit])[0].y + CLEARANCE
+        context.view_layer.update()
+        moved_clear_of = hit.name
+    return moved_clear_of
 
 
 class POSECONTROL_OT_export_mjcf(bpy.types.Operator, ExportHelper):

@@ -1,8 +1,10 @@
 """Headless renders of a baked scene: PNG frames, an MP4 clip, and a stroboscopic filmstrip
 (poses at regular intervals over one wide still, like the paper's figures).
 
-Workbench is the default (well under a second per small frame here); Cycles (CPU) is there
-for nicer pictures; EEVEE compiles shaders for 30-60 s on its first frame, so it is not offered.
+Renders use the scene's own engine and resolution, as F12 does; ``setup`` changes them only
+when asked. Scenes the extension builds (``run --blend``, the demo) get ``bundled_look``:
+1920x1080 in Workbench, which renders a frame in about a second here. Cycles (CPU) and EEVEE
+are there on request; EEVEE compiles its shaders for 30-60 s on the first frame.
 """
 
 from __future__ import annotations
@@ -12,8 +14,12 @@ from pathlib import Path
 
 import bpy
 import numpy as np
+from mathutils import Vector
 
-ENGINES = {"workbench": "BLENDER_WORKBENCH", "cycles": "CYCLES"}
+ENGINES = {"workbench": ("BLENDER_WORKBENCH",), "cycles": ("CYCLES",),
+           "eevee": ("BLENDER_EEVEE_NEXT", "BLENDER_EEVEE")}  # 4.2-4.5 name it EEVEE Next
+BUNDLED_RESOLUTION = (1920, 1080)
+CYCLES_SAMPLES = 32  # with denoising, clean enough for a clip at 1080p
 
 
 def _set_media(settings, kind: str) -> None:
@@ -21,25 +27,60 @@ def _set_media(settings, kind: str) -> None:
         settings.media_type = kind
 
 
-def setup(scene, *, engine: str = "workbench", resolution=(480, 270), samples: int = 16):
-    render = scene.render
-    render.engine = ENGINES[engine]
-    render.resolution_x, render.resolution_y = resolution
-    render.resolution_percentage = 100
+def set_engine(scene, engine: str) -> None:
+    """``engine`` ("workbench", "eevee", "cycles") as the scene's render engine; Cycles
+    renders on the CPU."""
+    for identifier in ENGINES[engine]:
+        try:
+            scene.render.engine = identifier
+            break
+        except TypeError:  # this Blender names the engine otherwise
+            continue
     if engine == "cycles":
         scene.cycles.device = "CPU"
-        scene.cycles.samples = samples
-    else:
-        shading = scene.display.shading
-        shading.light = "STUDIO"
-        shading.color_type = "MATERIAL"
-        shading.show_shadows = True
+        scene.cycles.samples = CYCLES_SAMPLES
+
+
+def engine_name(scene) -> str:
+    """The scene's engine as the command line names it (or Blender's identifier)."""
+    return next((name for name, ids in ENGINES.items() if scene.render.engine in ids),
+                scene.render.engine)
+
+
+def bundled_look(scene) -> None:
+    """How the scenes the extension builds render: Workbench at 1920x1080, studio light with
+    the skins' colours and shadows, a pale sky."""
+    set_engine(scene, "workbench")
+    render = scene.render
+    render.resolution_x, render.resolution_y = BUNDLED_RESOLUTION
+    render.resolution_percentage = 100
+    shading = scene.display.shading
+    shading.light = "STUDIO"
+    shading.color_type = "MATERIAL"
+    shading.show_shadows = True
+    shading.show_cavity = True
+    scene.view_settings.view_transform = "Standard"  # the skins' colours as picked
     if scene.world is None:
         scene.world = bpy.data.worlds.new("posecontrol world")
     scene.world.color = (0.9, 0.92, 0.95)
+
+
+def setup(scene, *, engine: str | None = None, resolution=None) -> dict:
+    """Frames as PNG in the scene's own engine and resolution, or in ``engine`` and at
+    ``resolution`` (width, height) where given; returns what the render will use."""
+    render = scene.render
+    if engine is not None:
+        set_engine(scene, engine)
+    if resolution is not None:
+        render.resolution_x, render.resolution_y = resolution
+        render.resolution_percentage = 100
     _set_media(render.image_settings, "IMAGE")
     render.image_settings.file_format = "PNG"
     render.image_settings.color_mode = "RGBA"
+    scale = render.resolution_percentage / 100
+    return {"engine": engine_name(scene),
+            "resolution": [round(render.resolution_x * scale),
+                           round(render.resolution_y * scale)]}
 
 
 def render_frames(scene, folder: Path, *, step: int = 1, frames=None) -> list[Path]:
@@ -123,19 +164,24 @@ def filmstrip(scene, ob, path: Path, *, count: int = 10, resolution=(1600, 400))
              scene.frame_current)
     frames = np.linspace(scene.frame_start, scene.frame_end, count).round().astype(int)
     # The root's x over the clip, from the evaluated pose (whatever the rig's bone axes).
-    xs = []
+    xs, tops = [], []
     root = next(b for b in ob.data.bones if b.parent is None)
+    skin = [c for c in ob.children if c.type == "MESH"]
     for frame in frames:
         scene.frame_set(int(frame))
         xs.append((ob.matrix_world @ ob.pose.bones[root.name].head).x)
+        # the skin's top over the clip (a lamp's shade rises above its bones)
+        tops.extend((c.matrix_world @ Vector(corner)).z - ob.location.z
+                    for c in skin for corner in c.bound_box)
     heights = [max(b.head_local.z, b.tail_local.z) for b in ob.data.bones]
-    top = max(heights) * 1.3
+    top = max(max(heights) * 1.3, max(tops, default=0.0) * 1.1)
     cam_data = bpy.data.cameras.new("posecontrol strobe")
     cam_data.type = "ORTHO"
     aspect = resolution[0] / resolution[1]
     cam_data.ortho_scale = max(max(xs) - min(xs) + 2.0 * top, top * aspect)
     cam = bpy.data.objects.new("posecontrol strobe", cam_data)
-    cam.location = (0.5 * (max(xs) + min(xs)), -20.0, cam_data.ortho_scale / aspect / 2 - 0.1)
+    cam.location = (0.5 * (max(xs) + min(xs)), ob.location.y - 20.0,
+                    ob.location.z + cam_data.ortho_scale / aspect / 2 - 0.1)
     cam.rotation_euler = (math.pi / 2, 0.0, 0.0)
     scene.collection.objects.link(cam)
     try:

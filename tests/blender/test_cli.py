@@ -25,10 +25,20 @@ def test_run_blend_render_then_bake_through_the_cli_callback(blank, tmp_path, ca
     assert render.not_empty(Path(summary["strobe"])) > 0.01
     if summary["clip"]:
         assert Path(summary["clip"]).stat().st_size > 1000
+    assert (summary["render_engine"], summary["render_resolution"]) == ("workbench", [160, 90])
+    assert _size(frames[0]) == (160, 90)
 
-    baked = tmp_path / "again.blend"
+    # The scene as saved renders at 1080p in Workbench; a user's own size and engine are
+    # what `bake --render` renders with.
+    bpy.ops.wm.open_mainfile(filepath=str(blend))
+    r = bpy.context.scene.render
+    assert (r.engine, r.resolution_x, r.resolution_y) == ("BLENDER_WORKBENCH", 1920, 1080)
+    r.resolution_x, r.resolution_y = 128, 72
+    bpy.ops.wm.save_mainfile()
+    baked, clip = tmp_path / "again.blend", tmp_path / "again"
     code = blender_cli.command(["bake", str(blend), "--armature", summary["armature"],
-                                "--trials", "6", "--threads", "1", "--out", str(baked)])
+                                "--trials", "6", "--threads", "1", "--out", str(baked),
+                                "--render", str(clip), "--render-step", "30"])
     assert code == 0
     printed = capsys.readouterr()
     baked_summary = json.loads(printed.out.strip().splitlines()[-1])
@@ -37,11 +47,34 @@ def test_run_blend_render_then_bake_through_the_cli_callback(blank, tmp_path, ca
     assert baked_summary["gait_check"] is not None
     assert text == gait_check_text(baked_summary["gait_check"])
     assert f"gait check: {text}" in printed.err
+    assert (baked_summary["render_engine"], baked_summary["render_resolution"]) == (
+        "workbench", [128, 72])
+    assert _size(sorted((clip / "frames").glob("*.png"))[0]) == (128, 72)
     bpy.ops.wm.open_mainfile(filepath=str(baked))
     ob = bpy.data.objects[summary["armature"]]
     assert [r.name for r in ob.posecontrol.results] == ["Result 1", "Result 2"]
     assert ob.animation_data.action is ob.posecontrol.results[1].action
     assert ob.posecontrol.results[1].gait_text == text
+
+
+def _size(png: Path) -> tuple[int, int]:
+    image = bpy.data.images.load(str(png))
+    try:
+        return tuple(image.size)
+    finally:
+        bpy.data.images.remove(image)
+
+
+def test_render_engines_on_request_and_the_scenes_own_otherwise(blank):
+    scene = blank.scene
+    scene.render.engine = "CYCLES"
+    scene.render.resolution_x, scene.render.resolution_y = 1000, 500
+    scene.render.resolution_percentage = 50
+    assert render.setup(scene) == {"engine": "cycles", "resolution": [500, 250]}
+    eevee = render.setup(scene, engine="eevee", resolution=(320, 180))
+    assert eevee == {"engine": "eevee", "resolution": [320, 180]}
+    assert scene.render.engine.startswith("BLENDER_EEVEE")
+    assert render.setup(scene, engine="workbench")["engine"] == "workbench"
 
 
 def test_bake_names_a_missing_armature(blank, tmp_path, capsys):
