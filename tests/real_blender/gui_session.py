@@ -1,6 +1,7 @@
 """Runs inside a real Blender GUI (under Xvfb, started by test_real_blender.py): the sidebar's
 Pose Control tab, Synthesize with INVOKE_DEFAULT, progress while it runs, Esc cancelling one
-run (Blender's event simulation), a second run finishing; screenshots along the way.
+run (Blender's event simulation), a second run finishing, a run whose rig is edited (cancelled,
+nothing written), a file loaded mid-run (the worker stops); screenshots along the way.
 
     blender --enable-event-simulate --python gui_session.py -- REPORT.json SHOTS_DIR
 
@@ -154,6 +155,81 @@ def steps():
     yield 1.0
     screenshot("4-bone")
 
+    # A bone deleted while a run goes on: that run is cancelled and writes nothing.
+    outcomes = []
+    synthesis = extension_module("synthesis")
+    apply_job = synthesis.apply_job
+
+    def recorded(context, job):
+        outcomes.append(apply_job(context, job))
+        return outcomes[-1]
+
+    synthesis.apply_job = recorded
+    settings.random_trials, settings.local_trials = 20, 40
+    written = written_data()
+    note("invoke 4", status=start_synthesis())
+    with override():
+        bpy.ops.object.mode_set(mode="EDIT")
+        ob.data.edit_bones.remove(ob.data.edit_bones["head"])
+        bpy.ops.object.mode_set(mode="OBJECT")
+    deadline = time.monotonic() + 120
+    while running() or not outcomes:
+        if time.monotonic() > deadline:
+            raise RuntimeError("the run with a deleted bone did not end in 120 s")
+        yield 0.25
+    synthesis.apply_job = apply_job
+    note("bone deleted during a run", outcome=list(outcomes[0]), results=len(settings.results),
+         unchanged=written_data() == written)
+
+    # A file loaded while a run goes on: Blender ends the modal operator (cancel()) and the
+    # worker stops; nothing is left running.
+    settings.random_trials, settings.local_trials = 20, 100000
+    note("invoke 5", status=start_synthesis())
+    deadline = time.monotonic() + 60
+    while not running() or running()[0].fraction <= 0.0:
+        if time.monotonic() > deadline:
+            raise RuntimeError("the fifth synthesis never showed progress")
+        yield 0.1
+    work = running()[0]
+    operator = bpy.types.POSECONTROL_OT_synthesize
+    cancel, cancelled = operator.cancel, []
+
+    def recording_cancel(self, context):
+        cancelled.append(work.thread.is_alive())
+        return cancel(self, context)
+
+    operator.cancel = recording_cancel
+    with override():
+        bpy.ops.wm.read_homefile(app_template="")
+    yield 1.0
+    operator.cancel = cancel
+    note("file loaded during a run", worker_alive=work.thread.is_alive(),
+         running=len(background_module().WORK), cancel_calls=len(cancelled))
+
+
+def written_data():
+    return {kind: sorted(d.name for d in getattr(bpy.data, kind))
+            for kind in ("actions", "texts", "objects")}
+
+
+class Stderr:
+    """sys.stderr, and every Python traceback Blender prints there goes into the report
+    (an exception in an operator callback does not stop the session)."""
+
+    def __init__(self, stream):
+        self.stream = stream
+
+    def write(self, text):
+        if "Traceback" in text:
+            report["errors"].append(f"stderr: {text.strip()[:500]}")
+        return self.stream.write(text)
+
+    def __getattr__(self, name):
+        return getattr(self.stream, name)
+
+
+sys.stderr = Stderr(sys.stderr)
+
 
 def iter_fcurves(action):
     for layer in action.layers:
@@ -180,4 +256,4 @@ def tick():
     return None
 
 
-bpy.app.timers.register(tick, first_interval=2.0)
+bpy.app.timers.register(tick, first_interval=2.0, persistent=True)  # past a file load

@@ -135,6 +135,17 @@ def test_gui_shows_progress_cancels_on_esc_and_finishes_a_second_run(installed):
     standing = steps["standing"]
     assert standing["gait_check"] == "PASSED"
     assert ["Gait check: stays up for 2× horizon ✓", "CHECKMARK"] in standing["result_box"]
+    # A bone deleted mid-run: the run is cancelled, naming it, and writes nothing.
+    edited = steps["bone deleted during a run"]
+    assert edited["outcome"] == ["CANCELLED", "ERROR", "Synthesis cancelled: bone 'head' was "
+                                 "deleted during the run; nothing was written (synthesize "
+                                 "again)"]
+    assert edited["results"] == 2 and edited["unchanged"]
+    # A file loaded mid-run: Blender ends the operator, the worker stops, nothing runs on.
+    assert steps["invoke 5"]["status"] == ["RUNNING_MODAL"]
+    assert steps["file loaded during a run"] == {**steps["file loaded during a run"],
+                                                 "worker_alive": False, "running": 0,
+                                                 "cancel_calls": 1}
     for shot in report["screenshots"]:
         assert Path(shot).stat().st_size > 10_000  # not an empty or black capture
 
