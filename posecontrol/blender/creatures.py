@@ -105,24 +105,15 @@ GROUND = "posecontrol ground"
 GROUND_MATCH = 1e-3  # m: an existing ground plane this close to the rig's floor is its ground
 
 
-def rest_floor(ob) -> float:
-    """World z of the rig's rest floor: the lowest point of its capsules at rest."""
-    ground = ob.posecontrol.ground_object
-    ob.posecontrol.ground_object = None
-    try:
-        return (ob.matrix_world @ Vector((0.0, 0.0, read_rig(ob).ground))).z
-    finally:
-        ob.posecontrol.ground_object = ground
-
-
 def add_stage(ob, *, follow: bool = True):
-    """A ground plane under the creature (made once, where the first creature stands), a
-    side camera that follows the root bone, and a sun. The creature's ground is that plane
-    where the plane is at its feet, else its own rest floor."""
+    """A ground plane under a bundled creature (made once, where the first one stands), a
+    side camera that follows the root bone, and a sun. The plane lies at the armature's
+    z = 0, the core creature's ground, so the rig simulates as `run` does; a creature standing
+    at another height keeps its own rest floor as its ground."""
     scene = bpy.context.scene
     collection = scene.collection
     bpy.context.view_layer.update()
-    floor = rest_floor(ob)
+    floor = ob.matrix_world.translation.z
     if GROUND not in bpy.data.objects:
         bm = bmesh.new()
         bmesh.ops.create_grid(bm, x_segments=1, y_segments=1, size=1.0)
@@ -186,8 +177,8 @@ class POSECONTROL_OT_add_creature(bpy.types.Operator):
 
     location: FloatVectorProperty(
         name="Location", subtype="TRANSLATION",
-        description="Where the creature's rest floor is (by default the 3D cursor, moved "
-        "out in front of anything standing there)")
+        description="Where the creature stands: the ground under its feet (by default the "
+        "3D cursor, moved out in front of anything standing there)")
 
     def execute(self, context):
         if context.mode != "OBJECT":
@@ -195,11 +186,11 @@ class POSECONTROL_OT_add_creature(bpy.types.Operator):
         creature = bundled(self.creature)
         ob = build_armature(creature, collection=context.collection)
         chosen = self.properties.is_property_set("location")
-        floor = rest_floor(ob)  # the armature at the origin: its floor's offset
+        # The creature's ground (the armature's z = 0) on the spot: its feet stand there.
         spot = Vector(self.location) if chosen else context.scene.cursor.location.copy()
-        ob.location = spot - Vector((0.0, 0.0, floor))
+        ob.location = spot
         blocker = None if chosen else clear_of_others(context, ob)
-        self.location = ob.location + Vector((0.0, 0.0, floor))
+        self.location = ob.location
         add_stage(ob)
         store_recipe(ob, bundled_recipe(self.creature))
         for other in context.view_layer.objects:

@@ -6,7 +6,8 @@ import bpy
 import pytest
 from mathutils import Vector
 
-from posecontrol.blender.creatures import GROUND, rest_floor
+from posecontrol.blender.creatures import GROUND
+from posecontrol.blender.rig import read_rig
 from posecontrol.core.creatures import BUNDLED
 
 
@@ -33,20 +34,20 @@ def test_a_new_creature_stands_on_the_cursor_in_front_of_the_startup_cube(blank,
     blank.view_layer.update()
     assert not _overlap(_box(_skin(ob).values()), _box([cube]))
     assert ob.location.y < -1.0  # moved towards the side camera and the front view
-    assert ob.location.x == pytest.approx(0.0) and rest_floor(ob) == pytest.approx(0.0)
-    ground = ob.posecontrol.ground_object
-    assert ground is bpy.data.objects[GROUND]
-    assert ground.location.z == pytest.approx(0.0)
+    assert tuple(ob.location.xz) == pytest.approx((0.0, 0.0))
+    # its ground is the stage's plane, at the core creature's ground: it simulates as `run`
+    assert ob.posecontrol.ground_object is bpy.data.objects[GROUND]
+    assert read_rig(ob).ground == pytest.approx(0.0, abs=1e-6)
 
 
 def test_a_creature_at_a_free_spot_stands_exactly_on_the_cursor(blank):
     blank.scene.cursor.location = (4.0, 3.0, 1.5)
     assert bpy.ops.posecontrol.add_creature(creature="walker") == {"FINISHED"}
     ob = bpy.context.active_object
-    assert tuple(ob.location.xy) == pytest.approx((4.0, 3.0))
-    assert rest_floor(ob) == pytest.approx(1.5)
+    assert tuple(ob.location) == pytest.approx((4.0, 3.0, 1.5))
     # the stage's ground is laid at its feet, so it is the creature's ground
     assert ob.posecontrol.ground_object.location.z == pytest.approx(1.5)
+    assert read_rig(ob).ground == pytest.approx(0.0, abs=1e-6)
     camera = blank.scene.camera
     assert camera.location.y < ob.location.y - 3.0  # in front, looking at its side
 
@@ -55,8 +56,7 @@ def test_a_location_asked_for_is_kept_even_inside_another_object(blank):
     assert bpy.ops.posecontrol.add_creature(creature="luxo", location=(0, 0, 0.25)) == {
         "FINISHED"}
     ob = bpy.context.active_object
-    assert tuple(ob.location.xy) == pytest.approx((0.0, 0.0))
-    assert rest_floor(ob) == pytest.approx(0.25)
+    assert tuple(ob.location) == pytest.approx((0.0, 0.0, 0.25))
 
 
 def test_skins_read_as_a_lamp_a_cheetah_and_a_walker(blank):

@@ -183,7 +183,9 @@ def steps():
 
     # A file loaded while a run goes on: Blender ends the modal operator (cancel()) and the
     # worker stops; nothing is left running.
-    settings.random_trials, settings.local_trials = 20, 100000
+    with override():  # a fresh lamp: the first one lost its head
+        bpy.ops.posecontrol.add_creature(creature="luxo")
+    bpy.context.view_layer.objects.active.posecontrol.local_trials = 100000
     note("invoke 5", status=start_synthesis())
     deadline = time.monotonic() + 60
     while not running() or running()[0].fraction <= 0.0:
