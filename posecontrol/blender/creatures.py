@@ -154,7 +154,9 @@ def add_stage(ob, *, follow: bool = True):
         con.use_offset = True  # camera x = its own x + the root's x
     scene.camera = cam
     if not any(o.type == "LIGHT" for o in scene.objects):
-        sun = bpy.data.objects.new("posecontrol sun", bpy.data.lights.new("sun", "SUN"))
+        light = bpy.data.lights.new("sun", "SUN")
+        light.energy = 1.5  # W/m^2 (new lights get 10, which burns out EEVEE and Cycles)
+        sun = bpy.data.objects.new("posecontrol sun", light)
         sun.rotation_euler = (0.6, 0.2, 0.3)
         collection.objects.link(sun)
     return cam

@@ -19,6 +19,7 @@ from mathutils import Vector
 ENGINES = {"workbench": ("BLENDER_WORKBENCH",), "cycles": ("CYCLES",),
            "eevee": ("BLENDER_EEVEE_NEXT", "BLENDER_EEVEE")}  # 4.2-4.5 name it EEVEE Next
 BUNDLED_RESOLUTION = (1920, 1080)
+SKY = (0.2, 0.21, 0.23)  # EEVEE / Cycles sky radiance: ambient light beside the 1.5 W/m^2 sun
 CYCLES_SAMPLES = 32  # with denoising, clean enough for a clip at 1080p
 
 
@@ -62,7 +63,14 @@ def bundled_look(scene) -> None:
     scene.view_settings.view_transform = "Standard"  # the skins' colours as picked
     if scene.world is None:
         scene.world = bpy.data.worlds.new("posecontrol world")
-    scene.world.color = (0.9, 0.92, 0.95)
+    world = scene.world
+    world.color = (0.9, 0.92, 0.95)  # Workbench's background
+    # EEVEE and Cycles light with the world's node tree: a dim sky, so the sun draws shape
+    if getattr(world, "node_tree", None) is None:
+        world.use_nodes = True  # 4.x: nodes are opt-in (else the bright colour above lights)
+    background = next((n for n in world.node_tree.nodes if n.type == "BACKGROUND"), None)
+    if background is not None:
+        background.inputs["Color"].default_value = (*SKY, 1.0)
 
 
 def setup(scene, *, engine: str | None = None, resolution=None) -> dict:

@@ -98,3 +98,24 @@ def test_each_skin_part_moves_with_its_bone(blank, name):
         got = part.matrix_world
         assert all(math.isclose(got[i][j], want[i][j], abs_tol=1e-5)
                    for i in range(4) for j in range(4)), bone_name
+
+
+@pytest.mark.parametrize("engine", ["workbench", "cycles"])
+def test_a_bundled_scene_shows_the_skins_colours_in_workbench_and_cycles(blank, engine,
+                                                                          tmp_path):
+    from posecontrol.blender import render
+
+    bpy.ops.wm.read_homefile(app_template="", use_empty=True)  # as `run --blend` builds it
+    bpy.ops.posecontrol.add_creature(creature="cheetah")
+    scene = bpy.context.scene
+    render.bundled_look(scene)
+    render.setup(scene, engine=engine, resolution=(96, 54))
+    if engine == "cycles":
+        scene.cycles.samples = 4
+    scene.render.filepath = str(tmp_path / "frame.png")
+    bpy.ops.render.render(write_still=True)
+    rgb = render._pixels(tmp_path / "frame.png")[..., :3]
+    tan = (rgb[..., 0] - rgb[..., 2] > 0.1) & (rgb.max(axis=-1) < 0.97)
+    assert tan.mean() > 0.02  # the cheetah's coat (a few % of the frame), not grey or burnt
+    if engine == "cycles":  # a dim sky (the top rows; pixels run bottom-up), not a white glare
+        assert rgb[-5:].mean() < 0.8
