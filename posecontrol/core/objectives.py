@@ -17,7 +17,7 @@ import numpy as np
 from . import validation as v
 from .trials import Trials
 
-KINDS = ("distance", "speed", "stop", "uprightness", "cycle_speed")
+KINDS = ("distance", "speed", "stop", "uprightness", "getting_up", "cycle_speed")
 FALL_RULES = ("penalize", "reject", "ignore")
 DIVERGED_SCORE = -1.0e3  # below anything a real trial scores; finite so statistics stay sane
 SETTLE_FRACTION = 0.1  # uprightness is judged over this last part of the trial
@@ -115,6 +115,32 @@ def uprightness(trials: Trials, allowed: np.ndarray) -> np.ndarray:
     return np.arctan2(dz, np.abs(dx))
 
 
+def rise(trials: Trials) -> np.ndarray:
+    """(nbatch, nframe) m: the height of the root link's tail, the walker's shoulders."""
+    return trials.endpoints[:, :, 0, 1, 2]  # link 0: a creature lists parents first
+
+
+def getting_up(trials: Trials) -> np.ndarray:
+    """(nbatch,) how far a creature that starts lying gets up and stays up: the root's tail
+    height (m) averaged over the trial, plus the same over its last ``SETTLE_FRACTION``, plus
+    the fraction of that last part in which its fall rules say it is up.
+
+    The paper's uprightness (the COM over the feet) also rewards poses that are not standing:
+    on the firm ground the walker's search ended in a back bridge, torso tipped past
+    horizontal with the COM over its feet (1.37 of a standing 1.57). Shoulder height has no
+    such bridge or headstand to offer and rewards sitting, kneeling and crouching on the way
+    up in order; averaged over the trial it also credits a lunge that comes up for a moment,
+    which search can then extend. Only standing by the fall rules (torso within
+    ``fall_pitch``, hips above ``fall_height``, only feet on the ground) earns the last term.
+    """
+    if trials.down is None:
+        raise ValueError("getting_up needs the trials' fall rules per frame (Trials.down)")
+    height = rise(trials)
+    settle = max(1, int(SETTLE_FRACTION * height.shape[1]))
+    standing = 1.0 - trials.down[:, -settle:].mean(axis=1)
+    return height.mean(axis=1) + height[:, -settle:].mean(axis=1) + standing
+
+
 @dataclass(frozen=True)
 class Objective:
     kind: str = "distance"
@@ -152,7 +178,8 @@ class Objective:
 
     def measure(self, trials: Trials, allowed: np.ndarray, until: np.ndarray | None = None):
         """The raw measure per trial: m, m/s (speed, cycle_speed), -m (stop) or rad
-        (uprightness); with a ``target``, minus its distance from the target."""
+        (uprightness), m + fraction (getting_up); with a ``target``, minus its distance from
+        the target."""
         value = self._raw(trials, allowed, until)
         return value if self.target is None else -np.abs(value - self.target)
 
@@ -165,6 +192,8 @@ class Objective:
             return -stop_distance(trials, until)
         if self.kind == "cycle_speed":
             return cycle_speed(trials, self.cycle_s, until)
+        if self.kind == "getting_up":
+            return getting_up(trials)
         angle = uprightness(trials, allowed)
         nframe = angle.shape[1]
         end = np.full(len(trials), nframe - 1) if until is None else until

@@ -164,7 +164,7 @@ class Controller:
         return cls.from_dict(data, source=path)
 
 
-TURNING_KINDS = ("uprightness",)  # objectives that ask the root to turn: getting up
+TURNING_KINDS = ("uprightness", "getting_up")  # objectives that ask the root to turn: get up
 
 
 def fall_rules_for(creature: Creature, objective: Objective) -> Creature:

@@ -89,6 +89,7 @@ class Trials:
     diverged: np.ndarray
     energy: np.ndarray  # (nbatch,) J: actuator work, sum of |torque * joint speed| dt
     clock: np.ndarray | None = None  # (nbatch, nframe) s, MuJoCo's time: it jumps on a reset
+    down: np.ndarray | None = None  # (nbatch, nframe) bool: the fall rules say it is down
 
     def __len__(self) -> int:
         return self.qpos.shape[0]
@@ -136,19 +137,23 @@ def first_fall(fallen: np.ndarray, hold_frames: int = 1) -> tuple[np.ndarray, np
     """(fell, fall_frame) per trial from (nbatch, nframe) fallen frames.
 
     A trial that starts down (lying, for a recovery) has not fallen for lying there: it
-    has got up once it stays up for ``hold_frames`` frames (or to the end), and falls when
-    it goes down again after that; one that never gets up has fallen from the start. The
-    hold keeps a get-up that passes upright for a moment, then crouches low on its way up,
-    from counting as a fall. ``fall_frame`` is nframe for a trial that did not fall.
+    has got up once it stays up for ``hold_frames`` frames, and falls when it goes down
+    again after that; one that never gets up has fallen from the start. The hold keeps a
+    get-up that passes upright for a moment, then crouches low on its way up, from counting
+    as a fall, and it must fit inside the trial: a creature flung upright in the last moments
+    of the horizon has not shown that it stays up (search found such throws when the hold
+    could run past the end). ``fall_frame`` is nframe for a trial that did not fall.
     """
-    nframe = fallen.shape[1]
+    nbatch, nframe = fallen.shape
     counted = fallen
     if fallen[:, 0].any():
-        down_so_far = np.zeros((fallen.shape[0], nframe + 1), dtype=np.int32)
+        down_so_far = np.zeros((nbatch, nframe + 1), dtype=np.int32)
         np.cumsum(fallen, axis=1, out=down_so_far[:, 1:])
         frames = np.arange(nframe)
-        window_end = np.minimum(frames + max(1, hold_frames), nframe)
-        stays_up = down_so_far[:, window_end] == down_so_far[:, :nframe]
+        hold = min(max(1, hold_frames), nframe)
+        starts = frames[: nframe - hold + 1]
+        stays_up = np.zeros((nbatch, nframe), dtype=bool)
+        stays_up[:, starts] = down_so_far[:, starts + hold] == down_so_far[:, starts]
         up_frame = np.where(stays_up.any(axis=1), np.argmax(stays_up, axis=1), nframe)
         counted = fallen & (frames[None, :] >= up_frame[:, None])
         counted[up_frame == nframe, 0] = True
@@ -330,7 +335,7 @@ class Simulator:
         return Trials(times=times, qpos=qpos, qvel=qvel, ctrl=ctrl, endpoints=endpoints,
                       com=com, torque=torque, touching=touching, fell=fell,
                       fall_frame=fall_frame, diverged=diverged, energy=energy,
-                      clock=states[..., 0])
+                      clock=states[..., 0], down=fallen)
 
 
 def diagnose_divergence(trials: Trials, creature_model: CreatureModel,

@@ -34,7 +34,7 @@ from posecontrol.core.synthesis import (
     is_cyclic,
     run_recipe,
 )
-from posecontrol.core.trials import Simulator, diagnose_divergence, fallen_frames
+from posecontrol.core.trials import Simulator, diagnose_divergence, fallen_frames, first_fall
 
 
 def inchworm(**rules) -> Creature:
@@ -122,6 +122,18 @@ def test_getting_up_from_lying_down_is_not_a_fall():
         assert not got_up.fell[0]
     finally:
         problem.close()
+
+
+def test_a_get_up_must_hold_inside_the_trial():
+    """Up for the whole hold is a get-up; up only in the last moments of the horizon is not
+    (search flung the walker upright at the very end when the hold could run past it)."""
+    down = np.ones((3, 20), dtype=bool)
+    down[0, 12:] = False  # up for the last 8 frames, a full hold of 5
+    down[1, 17:] = False  # up for the last 3 frames only
+    down[2, 5:12] = False  # up for 7 frames, then down again
+    fell, fall_frame = first_fall(down, hold_frames=5)
+    assert fell.tolist() == [False, True, True]
+    assert fall_frame.tolist() == [20, 0, 12]
 
 
 def test_staying_down_from_a_start_lying_down_is_a_fall_from_the_start():

@@ -9,6 +9,7 @@ from posecontrol.core.objectives import (
     DIVERGED_SCORE,
     Objective,
     distance,
+    getting_up,
     longest_flight,
     speed,
     stop_distance,
@@ -125,6 +126,55 @@ def test_uprightness_is_judged_at_the_end():
     obj = Objective("uprightness")
     assert obj.score(got_up, ALLOWED)[0] == pytest.approx(np.pi / 2)
     assert obj.score(got_up, ALLOWED)[0] > obj.score(stayed_down, ALLOWED)[0]
+
+
+FEET = np.array([False, True])  # for getting up: link 0 the torso (root), link 1 the feet
+
+
+def _getting_up_trials(com_x, root_top, down):
+    """make_trials with link 1 flat on the ground as the feet, the root's tail (link 0's end
+    1) at ``root_top`` and the fall rules' verdict per frame."""
+    trials = make_trials(com_x, 0.5)
+    trials.endpoints[:, :, 1, :, 2] = 0.0
+    trials.endpoints[:, :, 0, 1, 2] = root_top
+    trials.down = np.broadcast_to(down, trials.com.shape[:2]).copy()
+    return trials
+
+
+def test_getting_up_ranks_standing_above_a_bridge_that_uprightness_rates_as_high():
+    """A back bridge with its COM over its feet is nearly as upright as standing by the
+    paper's measure; getting up rates it by its low shoulders and by the fall rules."""
+    nframe = 200
+    bridge = _getting_up_trials(np.zeros((1, nframe)), 0.35, True)
+    standing = _getting_up_trials(np.zeros((1, nframe)), 1.5, False)
+    lying = _getting_up_trials(np.full((1, nframe), 0.8), 0.1, True)
+    upright = Objective("uprightness")
+    assert upright.score(bridge, FEET)[0] == pytest.approx(
+        upright.score(standing, FEET)[0])
+    rise = Objective("getting_up")
+    np.testing.assert_allclose(rise.score(standing, FEET), [1.5 + 1.5 + 1.0])
+    np.testing.assert_allclose(rise.score(bridge, FEET), [0.35 + 0.35 + 0.0])
+    assert rise.score(lying, FEET)[0] < rise.score(bridge, FEET)[0]
+
+
+def test_getting_up_credits_standing_only_at_the_end_and_sooner_up_more():
+    nframe = 200
+    frames = np.arange(nframe)
+    late = _getting_up_trials(np.zeros((1, nframe)), np.where(frames < 150, 0.1, 1.5),
+                              frames < 150)
+    early = _getting_up_trials(np.zeros((1, nframe)), np.where(frames < 50, 0.1, 1.5),
+                               frames < 50)
+    fell_again = _getting_up_trials(np.zeros((1, nframe)),
+                                    np.where((frames >= 50) & (frames < 170), 1.5, 0.1),
+                                    (frames < 50) | (frames >= 170))
+    score = np.concatenate([getting_up(t) for t in (early, late, fell_again)])
+    assert score[0] > score[1] > score[2]
+    np.testing.assert_allclose(score[1], (50 * 1.5 + 150 * 0.1) / nframe + 1.5 + 1.0)
+
+
+def test_getting_up_needs_the_fall_rules_per_frame():
+    with pytest.raises(ValueError, match="Trials.down"):
+        Objective("getting_up").score(make_trials(np.zeros((1, 10))), FEET)
 
 
 def test_fall_penalty_is_smaller_for_a_later_fall():
