@@ -102,20 +102,13 @@ def test_an_uprightness_objective_asks_for_turning_and_other_objectives_do_not()
         assert fall_rules_for(lamp, Objective(kind=kind)).fall_turn == DEFAULT_FALL_TURN
 
 
-# walker_recover's sketch was found on the old soft ground contact; on the firm contact it no
-# longer gets up, and walker_recover_search.toml has not found a new one yet (see README).
-WALKER_RECOVER_BROKEN = pytest.mark.xfail(
-    strict=True, reason="walker_recover's get-up sketch predates the firm ground contact")
-
-
-@WALKER_RECOVER_BROKEN
 def test_getting_up_from_lying_down_is_not_a_fall():
     recipe = recipes.load(EXAMPLES / "walker_recover.toml")
     problem = Problem(recipe.creature, recipe.graph, recipe.objective, recipe.horizon,
                       recipe.start, threads=1)
     try:
         # The recipe's keyframe sketch gets up: it starts lying (down by every rule), turns
-        # a quarter turn, crouches low on the way and stands.
+        # a quarter turn, crouches low over a folded leg on the way and stands.
         got_up = problem.simulate(problem.space.value)
         pitch = got_up.root[0, :, 2]
         assert abs(pitch[0]) > 1.5 and abs(pitch[-1]) < 0.3

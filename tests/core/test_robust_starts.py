@@ -37,10 +37,12 @@ def test_a_controller_scores_its_worst_start(small_creature, rng):
     assert fell.shape == (4,)
 
 
-def test_the_recovery_search_recipe_spreads_its_starts(repo):
-    r = recipes.load(repo / "examples" / "walker_recover_search.toml")
-    np.testing.assert_allclose(r.start.pitches(), [-1.62, -1.57, -1.52])
-    assert not any(np.any(s.pose) for s in r.graph.states if s.modifiable)  # no sketch
+def test_the_recovery_spreads_its_starts_and_its_search_starts_from_no_sketch(repo):
+    r = recipes.load(repo / "examples" / "walker_recover.toml")
+    np.testing.assert_allclose(r.start.pitches(), [-1.67, -1.62, -1.57, -1.52, -1.47])
+    search = recipes.load(repo / "examples" / "walker_recover_search.toml")
+    assert not any(np.any(s.pose) for s in search.graph.states if s.modifiable)  # no sketch
+    assert search.start.pitch == r.start.pitch and search.graph.states[-1] == r.graph.states[-1]
 
 
 @pytest.mark.parametrize("table, message", [

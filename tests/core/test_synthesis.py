@@ -59,8 +59,6 @@ def test_the_fixed_final_pose_stands_by_itself():
         assert s["up"] > 1.3 and abs(s["pitch"]) < 0.3, (tilt, s)
 
 
-@pytest.mark.xfail(strict=True, reason="walker_recover's get-up sketch predates the firm "
-                   "ground contact; walker_recover_search has not found a new one yet")
 def test_synthesized_recovery_ends_standing_on_its_feet(synthesis):
     cm = build_model(synthesis.controller.creature)
     assert synthesis.summary["score"] > 1.2
@@ -72,8 +70,6 @@ def test_synthesized_recovery_ends_standing_on_its_feet(synthesis):
     assert s["com_above_base"] > 0.7, s
 
 
-@pytest.mark.xfail(strict=True, reason="walker_recover's get-up sketch predates the firm "
-                   "ground contact; walker_recover_search has not found a new one yet")
 def test_it_stays_up_for_twice_the_horizon_and_at_half_the_timestep(synthesis):
     c = synthesis.controller
     cm = build_model(c.creature)
