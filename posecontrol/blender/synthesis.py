@@ -84,7 +84,10 @@ OBJECTIVES = [("distance", "Distance", "Travel as far forward as possible"),
               ("stop", "Stop", "Stop as soon as possible"),
               ("uprightness", "Uprightness", "End upright (getting up)"),
               ("cycle_speed", "Slowest Cycle Speed",
-               "Speed of the slowest whole cycle after the first (the durations must be fixed)")]
+               "Speed of the slowest whole cycle after the first (the durations must be fixed)"),
+              # Last, so that the enum values saved in existing .blend files keep their meaning.
+              ("getting_up", "Getting Up",
+               "Shoulders high through the trial and standing by the fall rules at its end")]
 FALLS = [("penalize", "Penalize", "A fall scores its progress minus a penalty"),
          ("reject", "Reject", "Local search never accepts a fall"),
          ("ignore", "Ignore", "Falls do not matter")]
@@ -106,6 +109,9 @@ class SynthesisSettings:
     slide_weight: FloatProperty(name="Slide Weight", default=0.0, min=0.0,
                                 description="Score units per m a planted foot slides on the "
                                 "ground (steps beat a shuffle)")
+    airborne_weight: FloatProperty(name="Airborne Weight", default=0.0, min=0.0,
+                                   description="Score units per s with no foot on the "
+                                   "ground (a walk: none; a get-up: feet down soon, a low hop)")
     gait_check: BoolProperty(name="Gait Check", default=True,
                              description="A cyclic graph's result must also stay upright for "
                              "twice the horizon and travel as far at half the timestep")
@@ -154,7 +160,8 @@ def read_request(ob, *, trials: int | None = None) -> Request:
         creature=rig.creature,
         graph=graph,
         objective=Objective(kind=s.objective, energy_weight=typed(s.energy_weight),
-                            slide_weight=typed(s.slide_weight), falls=s.falls,
+                            slide_weight=typed(s.slide_weight),
+                            airborne_weight=typed(s.airborne_weight), falls=s.falls,
                             fall_penalty=typed(s.fall_penalty),
                             cycle_s=fixed_period(graph) if s.objective == "cycle_speed" else 0.0),
         search=SearchSettings(random_trials=s.random_trials, keep=s.keep,
@@ -174,6 +181,7 @@ def store_recipe(ob, recipe) -> None:
     o, sr = recipe.objective, recipe.search
     s.objective, s.falls, s.fall_penalty = o.kind, o.falls, o.fall_penalty
     s.energy_weight, s.slide_weight = o.energy_weight, o.slide_weight
+    s.airborne_weight = o.airborne_weight
     s.horizon, s.start_pitch = recipe.horizon, recipe.start.pitch
     s.gait_check = recipe.validate_gait
     s.random_trials, s.keep, s.local_trials = sr.random_trials, sr.keep, sr.local_trials
