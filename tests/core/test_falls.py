@@ -34,7 +34,7 @@ from posecontrol.core.synthesis import (
     is_cyclic,
     run_recipe,
 )
-from posecontrol.core.trials import Simulator, diagnose_divergence, fallen_frames
+from posecontrol.core.trials import Simulator, diagnose_divergence, fallen_frames, first_fall
 
 
 def inchworm(**rules) -> Creature:
@@ -102,26 +102,31 @@ def test_an_uprightness_objective_asks_for_turning_and_other_objectives_do_not()
         assert fall_rules_for(lamp, Objective(kind=kind)).fall_turn == DEFAULT_FALL_TURN
 
 
-# walker_recover's sketch was found on the old soft ground contact; on the firm contact it no
-# longer gets up, and walker_recover_search.toml has not found a new one yet (see README).
-WALKER_RECOVER_BROKEN = pytest.mark.xfail(
-    strict=True, reason="walker_recover's get-up sketch predates the firm ground contact")
-
-
-@WALKER_RECOVER_BROKEN
 def test_getting_up_from_lying_down_is_not_a_fall():
     recipe = recipes.load(EXAMPLES / "walker_recover.toml")
     problem = Problem(recipe.creature, recipe.graph, recipe.objective, recipe.horizon,
                       recipe.start, threads=1)
     try:
         # The recipe's keyframe sketch gets up: it starts lying (down by every rule), turns
-        # a quarter turn, crouches low on the way and stands.
+        # a quarter turn, crouches low over a folded leg on the way and stands.
         got_up = problem.simulate(problem.space.value)
         pitch = got_up.root[0, :, 2]
         assert abs(pitch[0]) > 1.5 and abs(pitch[-1]) < 0.3
         assert not got_up.fell[0]
     finally:
         problem.close()
+
+
+def test_a_get_up_must_hold_inside_the_trial():
+    """Up for the whole hold is a get-up; up only in the last moments of the horizon is not
+    (search flung the walker upright at the very end when the hold could run past it)."""
+    down = np.ones((3, 20), dtype=bool)
+    down[0, 12:] = False  # up for the last 8 frames, a full hold of 5
+    down[1, 17:] = False  # up for the last 3 frames only
+    down[2, 5:12] = False  # up for 7 frames, then down again
+    fell, fall_frame = first_fall(down, hold_frames=5)
+    assert fell.tolist() == [False, True, True]
+    assert fall_frame.tolist() == [20, 0, 12]
 
 
 def test_staying_down_from_a_start_lying_down_is_a_fall_from_the_start():
