@@ -252,7 +252,8 @@ class DesignSpace:
         """A blend kept as a result: simulated and summarized like a synthesis of one trial
         (there was no search)."""
         trials = self.space.simulate([controller])
-        summary = summarize(trials, controller.objective, self.space.ground_allowed)
+        summary = summarize(trials, controller.objective, self.space.ground_allowed,
+                            creature=controller.creature, graph=controller.graph)
         summary.update(trials=1, seed=controller.seed)
         return Synthesis(controller, trials, search=None, summary=summary)
 

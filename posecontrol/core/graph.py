@@ -175,6 +175,17 @@ class PoseGraph:
             name = arc.target
         return np.array(starts), visited
 
+    def modifiable_span(self, horizon: float) -> tuple[float, float]:
+        """(start, end) s: from the first entry into a modifiable state until the schedule
+        leaves the last one it visits before ``horizon``; (0, 0) when it visits none."""
+        starts, visited = self.segments(horizon)
+        ends = np.append(starts[1:], horizon)
+        mod = {s.name for s in self.states if s.modifiable}
+        hits = [i for i, name in enumerate(visited) if name in mod]
+        if not hits:
+            return 0.0, 0.0
+        return float(starts[hits[0]]), float(ends[hits[-1]])
+
     def targets(self, times: np.ndarray) -> np.ndarray:
         """Desired pose at each time (s): piecewise constant, switching at each transition."""
         times = np.asarray(times, dtype=float)

@@ -19,6 +19,9 @@ from .trials import Trials
 
 KINDS = ("distance", "speed", "stop", "uprightness", "cycle_speed")
 FALL_RULES = ("penalize", "reject", "ignore")
+# Which flights ``flight_weight`` rewards: any, or only those taking off while one of the
+# graph's modifiable states is active (the one hop of an unwound chain that may become a leap).
+FLIGHT_FROM = ("anywhere", "modifiable")
 DIVERGED_SCORE = -1.0e3  # below anything a real trial scores; finite so statistics stay sane
 SETTLE_FRACTION = 0.1  # uprightness is judged over this last part of the trial
 
@@ -128,10 +131,15 @@ class Objective:
     fall_penalty: float = 1.0  # score units for falling at once; less the longer it stood
     cycle_s: float = 0.0  # s, the gait's period: the cycle that cycle_speed judges
     flight_weight: float = 0.0  # score units per m of the longest flight (a leap's size)
+    flight_from: str = "anywhere"  # FLIGHT_FROM: which flights flight_weight counts
+    # rad: the search counts a trial as fallen this much before the creature's fall_pitch,
+    # so that a gait does not ride the tilt limit where any change of it topples
+    pitch_margin: float = 0.0
 
     def __post_init__(self):
         v.string(self.kind, "objective.kind", choices=KINDS)
         v.string(self.falls, "objective.falls", choices=FALL_RULES)
+        v.string(self.flight_from, "objective.flight_from", choices=FLIGHT_FROM)
         for name in ("energy_weight", "slide_weight", "fall_penalty", "airborne_weight",
                      "flight_weight"):
             # A weight of inf or nan makes every score non-finite: every trial would tie at
@@ -139,6 +147,8 @@ class Objective:
             value = v.number(getattr(self, name), f"objective.{name}", low=0.0,
                              high=v.MAX_WEIGHT, unit="score units")
             object.__setattr__(self, name, value)
+        object.__setattr__(self, "pitch_margin", v.number(
+            self.pitch_margin, "objective.pitch_margin", low=0.0, high=v.MAX_PITCH, unit="rad"))
         if self.kind == "cycle_speed":
             # The slowest cycle needs its length; a recipe takes it from the fixed period.
             value = v.positive(self.cycle_s, "objective.cycle_s", high=v.MAX_HORIZON, unit="s")
@@ -173,7 +183,13 @@ class Objective:
         window = (frames[None, :] <= end[:, None]) & (frames[None, :] > end[:, None] - settle)
         return np.where(window, angle, 0.0).sum(axis=1) / window.sum(axis=1)
 
-    def score(self, trials: Trials, allowed: np.ndarray) -> np.ndarray:
+    def score(self, trials: Trials, allowed: np.ndarray,
+              takeoff: np.ndarray | None = None) -> np.ndarray:
+        """Scores per trial; ``takeoff`` (nbatch, 2) s: the window in which a flight must
+        take off to count for ``flight_weight`` when ``flight_from`` is "modifiable"."""
+        if self.flight_weight and self.flight_from == "modifiable" and takeoff is None:
+            raise ValueError("objective.flight_from = 'modifiable' needs each trial's window "
+                             "of modifiable states")
         until = progress_frame(trials) if self.counts_falls else None
         if self.counts_falls:
             value = self.measure(trials, allowed, until)
@@ -190,7 +206,8 @@ class Objective:
         if self.airborne_weight:
             value = value - self.airborne_weight * airborne_time(trials, allowed, until)
         if self.flight_weight:
-            value = value + self.flight_weight * longest_flight(trials)
+            window = takeoff if self.flight_from == "modifiable" else None
+            value = value + self.flight_weight * longest_flight(trials, window)
         value = np.where(trials.diverged | ~np.isfinite(value), DIVERGED_SCORE, value)
         return value
 
@@ -200,21 +217,26 @@ class Objective:
                 **({"cycle_s": self.cycle_s} if self.cycle_s else {}),
                 **({"airborne_weight": self.airborne_weight} if self.airborne_weight else {}),
                 **({"target": self.target} if self.target is not None else {}),
-                **({"flight_weight": self.flight_weight} if self.flight_weight else {})}
+                **({"flight_weight": self.flight_weight} if self.flight_weight else {}),
+                **({"flight_from": self.flight_from} if self.flight_from != "anywhere" else {}),
+                **({"pitch_margin": self.pitch_margin} if self.pitch_margin else {})}
 
 
 # -- measures: what families are solved for and variations compared by ----------------------
 
-def longest_flight(trials: Trials) -> np.ndarray:
+def longest_flight(trials: Trials, takeoff: np.ndarray | None = None) -> np.ndarray:
     """(nbatch,) m: the longest forward travel of the COM while no link touches the ground,
-    from the last frame on the ground before take-off to the first one after landing."""
+    from the last frame on the ground before take-off to the first one after landing; with
+    ``takeoff`` (nbatch, 2) s, only flights whose first airborne frame lies in that window."""
     airborne = ~trials.touching.any(axis=-1)  # (nbatch, nframe)
-    x = trials.com[..., 0]
+    x, times = trials.com[..., 0], trials.times
     out = np.zeros(len(trials))
     for b in range(len(trials)):
         edges = np.diff(np.concatenate([[0], airborne[b].astype(np.int8), [0]]))
         takeoffs, landings = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
         for up, down in zip(takeoffs, landings):
+            if takeoff is not None and not takeoff[b, 0] <= times[up] < takeoff[b, 1]:
+                continue
             before, after = max(up - 1, 0), min(down, x.shape[1] - 1)
             out[b] = max(out[b], float(x[b, after] - x[b, before]))
     return out

@@ -170,9 +170,13 @@ TURNING_KINDS = ("uprightness",)  # objectives that ask the root to turn: gettin
 def fall_rules_for(creature: Creature, objective: Objective) -> Creature:
     """The creature with the fall rules its objective leaves on: getting up from lying down
     turns the root a quarter turn or more, so an uprightness objective turns the turn rule
-    off (lying there, and falling again once up, are still falls)."""
+    off (lying there, and falling again once up, are still falls). An objective's
+    ``pitch_margin`` moves the tilt rule that much closer to upright."""
     if objective.kind in TURNING_KINDS and creature.fall_turn is not None:
-        return replace(creature, fall_turn=None)
+        creature = replace(creature, fall_turn=None)
+    if objective.pitch_margin and creature.fall_pitch is not None:
+        creature = replace(creature, fall_pitch=max(creature.fall_pitch - objective.pitch_margin,
+                                                    0.0))
     return creature
 
 
@@ -219,24 +223,33 @@ class Problem:
         return self.simulator.run_graphs(self.graphs(vectors),
                                          self.horizon if horizon is None else horizon)
 
-    def scores(self, trials: Trials) -> np.ndarray:
-        return self.objective.score(trials, self.cm.ground_allowed)
+    def scores(self, trials: Trials, graphs: list[PoseGraph] | None = None) -> np.ndarray:
+        """The objective's scores of ``trials``, run from ``graphs`` (default: the graph as
+        given), whose modifiable spans are where a leap's flight must take off."""
+        takeoff = None
+        if self.objective.flight_from == "modifiable":
+            graphs = graphs or [self.graph] * len(trials)
+            takeoff = np.array([g.modifiable_span(self.horizon) for g in graphs])
+        return self.objective.score(trials, self.cm.ground_allowed, takeoff)
 
     def evaluate(self, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        ctrl = self.simulator.controls(self.graphs(vectors), self.horizon)
+        graphs = self.graphs(vectors)
+        ctrl = self.simulator.controls(graphs, self.horizon)
         if self._starts is not None:
-            return self._evaluate_from_starts(ctrl)
+            return self._evaluate_from_starts(ctrl, graphs)
         trials = self.simulator.run(ctrl, scratch=True)
         fell = trials.fell if self.objective.counts_falls else trials.diverged
-        return self.scores(trials), fell
+        return self.scores(trials, graphs), fell
 
-    def _evaluate_from_starts(self, ctrl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _evaluate_from_starts(self, ctrl: np.ndarray, graphs: list[PoseGraph]
+                              ) -> tuple[np.ndarray, np.ndarray]:
         """Each controller from every start: its worst score; it fell if it fell from any."""
         samples, count = len(self._starts), len(ctrl)
         trials = self.simulator.run(np.repeat(ctrl, samples, axis=0),
                                     np.tile(self._starts, (count, 1)), scratch=True)
         fell = trials.fell if self.objective.counts_falls else trials.diverged
-        scores = self.scores(trials).reshape(count, samples).min(axis=1)
+        repeated = [g for g in graphs for _ in range(samples)]
+        scores = self.scores(trials, repeated).reshape(count, samples).min(axis=1)
         return scores, fell.reshape(count, samples).any(axis=1)
 
     def evaluate_guarded(self, vectors: np.ndarray, origin: np.ndarray
@@ -392,6 +405,11 @@ def summarize(trials: Trials, objective: Objective, allowed: np.ndarray, *,
     (see ``penetration``, ``contact_slip``, ``body_length``, ``cycle_advance``, ``flights``)."""
     d = float(distance(trials)[0])
     horizon = float(trials.times[-1])
+    takeoff = None
+    if objective.flight_weight and objective.flight_from == "modifiable":
+        if graph is None:
+            raise ValueError("a flight_from = 'modifiable' objective is scored with its graph")
+        takeoff = np.array([graph.modifiable_span(horizon)])
     contact = {}
     if creature is not None and graph is not None:
         radii = np.array([link.radius for link in creature.links])
@@ -403,7 +421,7 @@ def summarize(trials: Trials, objective: Objective, allowed: np.ndarray, *,
             "flights": flights(trials)[0],
         }
     return {
-        "score": float(objective.score(trials, allowed)[0]),
+        "score": float(objective.score(trials, allowed, takeoff)[0]),
         "distance_m": round(d, 4),
         "speed_mps": round(d / horizon, 4) if horizon else 0.0,
         "fell": bool(trials.fell[0]),

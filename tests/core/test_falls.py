@@ -201,6 +201,25 @@ def test_a_recipe_can_allow_any_turn_or_set_its_own(tmp_path):
         recipes.load(path)
 
 
+def test_a_pitch_margin_makes_the_search_call_a_fall_before_the_tilt_limit():
+    lamp = luxo()
+    strict = fall_rules_for(lamp, Objective("distance", pitch_margin=0.15))
+    assert strict.fall_pitch == pytest.approx(lamp.fall_pitch - 0.15)
+    assert fall_rules_for(lamp, Objective("distance")).fall_pitch == lamp.fall_pitch
+    # A lamp leaning 0.9 rad (past the margin, short of the limit) stands only without it.
+    graph = graphs.cyclic(lamp.joint_names, ["A"], 0.5, {"A": [0.0, 0.0, 0.0]})
+    ctrl = Controller(lamp, graph, 0.04, Start(pitch=-0.9))
+    for margin, falls in ((0.0, False), (0.15, True)):
+        problem = Problem(lamp, graph, Objective("distance", pitch_margin=margin), 0.04,
+                          ctrl.start, threads=1)
+        try:
+            assert bool(problem.simulate(problem.space.value).fell[0]) is falls
+        finally:
+            problem.close()
+    with pytest.raises(ValueError, match="pitch_margin"):
+        Objective("distance", pitch_margin=-0.1)
+
+
 # -- the gait check --------------------------------------------------------------------------
 
 def leaning_lamp_controller(horizon: float) -> Controller:

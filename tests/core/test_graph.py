@@ -153,6 +153,17 @@ def figure5(then="cycle"):
     return g.unwind(hop(), 2, ["B@1", "C@1", "A@2", "B@2"], then=then)
 
 
+def test_the_modifiable_span_of_an_unwound_hop_is_the_time_its_copies_run():
+    # B@1 is entered after A@1 and the chain leaves B@2 for C@2: the span covers the four
+    # modifiable copies, whatever durations they are given.
+    graph = figure5()
+    a, b, c = DURATIONS
+    assert graph.modifiable_span(10.0) == pytest.approx((a, a + b + c + a + b))
+    cut = a + b  # a horizon ending inside the span ends it there
+    assert graph.modifiable_span(cut)[1] == pytest.approx(cut)
+    assert g.unwind(hop(), 2, []).modifiable_span(10.0) == (0.0, 0.0)
+
+
 def test_unwound_structure():
     graph = figure5()
     chain = ["A@1", "B@1", "C@1", "A@2", "B@2", "C@2"]

@@ -281,3 +281,23 @@ def test_flight_weight_rewards_the_longest_flight():
     grounded = make_trials(steady(1.0, nframe=101, x0=0.0))
     grounded.touching[0, :, 0] = True
     np.testing.assert_allclose(longest_flight(grounded), [0.0])
+
+
+def test_a_leap_counts_only_the_flight_that_takes_off_in_its_window():
+    # The same two flights as above: taking off at 0.21 s (0.2 m) and at 0.51 s (0.4 m).
+    trials = make_trials(steady(1.0, nframe=101, x0=0.0))
+    touching = np.ones(101, bool)
+    touching[21:40] = False
+    touching[51:90] = False
+    trials.touching[0, :, 0] = touching
+    first, second = np.array([[0.1, 0.3]]), np.array([[0.45, 0.6]])
+    np.testing.assert_allclose(longest_flight(trials, first), [0.2])
+    np.testing.assert_allclose(longest_flight(trials, second), [0.4])
+    np.testing.assert_allclose(longest_flight(trials, np.array([[0.6, 1.0]])), [0.0])
+    leap = Objective("distance", flight_weight=1.0, flight_from="modifiable")
+    plain = Objective("distance").score(trials, ALLOWED)
+    np.testing.assert_allclose(leap.score(trials, ALLOWED, first) - plain, [0.2])
+    with pytest.raises(ValueError, match="window"):
+        leap.score(trials, ALLOWED)
+    with pytest.raises(ValueError, match="flight_from"):
+        Objective("distance", flight_from="somewhere")
