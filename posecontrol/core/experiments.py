@@ -32,7 +32,7 @@ import numpy as np
 from . import recipes
 from .blend import ControllerSpace
 from .creature import build_model
-from .families import Family, nominal_in_derived_graph, optimize_from
+from .families import Family, derived_ends, optimize_from
 from .figures import strobe_rows
 from .kinematic import compare, ground_measures, interpolate
 from .objectives import MEASURES, Objective
@@ -108,7 +108,7 @@ def family(exp: Experiment, *, threads: int | None = 1, synthesis: Synthesis | N
     """The experiment's family and the synthesis its controllers came from."""
     syn = synthesis or run_recipe(exp.recipe, trials=trials, threads=threads)
     if exp.recipe.base is not None and not exp.optimize:
-        nominal, optimized = nominal_in_derived_graph(exp.recipe, syn), syn.controller
+        nominal, optimized = derived_ends(exp.recipe, syn)
     else:
         opt = exp.optimize
         nominal = syn.controller

@@ -21,7 +21,7 @@ from .graph import PoseGraph
 from .objectives import MEASURES, Objective, spearman
 from .recipes import Recipe
 from .search import SearchSettings, synthesize
-from .synthesis import Controller, Problem, Synthesis, rebase
+from .synthesis import Controller, Problem, Synthesis, held_on, is_cyclic, rebase
 from .trials import Trials
 from .variations import STEPS, Similarity, sensitivity
 
@@ -252,6 +252,30 @@ def nominal_in_derived_graph(recipe: Recipe, synthesis: Synthesis) -> Controller
     opt = synthesis.controller
     return replace(opt, graph=graph, recipe=f"{recipe.base.name} (in {recipe.name}'s graph)",
                    seed=synthesis.base.controller.seed)
+
+
+def derived_ends(recipe: Recipe, synthesis: Synthesis) -> tuple[Controller, Controller]:
+    """A derived recipe's family ends: its base's controller (t = 0) and its own (t = 1).
+
+    For a chain that holds its last pose (a stop) both are expressed in the chain unwound on
+    past the horizon (``synthesis.held_on``): the nominal is the base gait running on (the
+    paper's Figure 7A, where frozen in the chain it would hold a pose from mid-hop and
+    fall), the optimized end holds its last pose in every later copy, as the stop does.
+    """
+    nominal = _creature_falls(nominal_in_derived_graph(recipe, synthesis))
+    stop = _creature_falls(synthesis.controller)
+    if is_cyclic(stop.graph):
+        return nominal, stop
+    running_on, held = held_on(stop.graph, synthesis.base.controller.graph, stop.horizon)
+    return replace(nominal, graph=running_on), replace(stop, graph=held)
+
+
+def _creature_falls(controller: Controller) -> Controller:
+    """The controller judged by its creature's own fall rules: an objective's pitch_margin
+    is a device of the search that found it, so that what it found keeps room to spare."""
+    if not controller.objective.pitch_margin:
+        return controller
+    return replace(controller, objective=replace(controller.objective, pitch_margin=0.0))
 
 
 # -- the optimized end of a family ---------------------------------------------------------

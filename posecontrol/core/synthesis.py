@@ -17,7 +17,7 @@ import numpy as np
 from . import cost
 from . import validation as v
 from .creature import Creature, CreatureError, CreatureModel, build_model
-from .graph import GraphError, ParameterSpace, PoseGraph, unwind
+from .graph import GraphError, ParameterSpace, PoseGraph, cycle_order, unwind
 from .objectives import (
     MEASURES,
     Objective,
@@ -36,7 +36,7 @@ from .validation import ControllerError, FieldError
 
 CONTROLLER_FORMAT = "posecontrol.controller/1"
 HALF_STEP_TOLERANCE = 0.10  # relative distance change allowed when the timestep is halved
-BLEND_SAMPLES = 9  # blends t = 0, 1/8, ..., 1 with the base that the blend check simulates
+BLEND_SAMPLES = 17  # blends t = 0, 1/16, ..., 1 with the base: the t a family samples
 BLEND_MONOTONE = 0.9  # |Spearman rho| of the measure along those blends the check asks for
 BLEND_GUARD = (0.25, 0.5, 0.75)  # blends with the base each blend-checked trial also runs
 MAX_CONTROLLER_BYTES = 10_000_000  # a controller is a few kB of JSON
@@ -466,11 +466,28 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         # rest pose) competes with the random controllers: a creature that can stand has
         # a safe place for modify-and-test to climb from when every random start falls.
         start_vector = problem.space.value
+        # The family a blend check tests: blends with the start in this graph, or for a
+        # chain that holds its last pose (a stop), in that chain unwound on past the horizon,
+        # from the base running on (see ``held_on``).
+        family, to_family = problem, np.atleast_2d
+        if recipe.blend_check and base_result is not None and not is_cyclic(graph):
+            base_graph = base_result.controller.graph
+            running_on, _ = held_on(graph, base_graph, recipe.horizon)
+            family = Problem(recipe.creature, running_on, recipe.objective,
+                                 recipe.horizon, recipe.start, threads=threads)
+            ranges = problem.creature.joint_ranges
+
+            def to_family(x):
+                held = [held_on(g, base_graph, recipe.horizon)[1] for g in problem.graphs(x)]
+                return np.array([g.parameter_space(ranges).value for g in held]).reshape(
+                    np.shape(np.atleast_2d(x))[0], -1)
+        family_origin = family.space.value
         checks_of = []
         if recipe.validate_gait:
             checks_of.append(lambda x: problem.robustness(x))
         if recipe.blend_check:
-            checks_of.append(lambda x: problem.blend_check(x, start_vector, recipe.blend_check))
+            checks_of.append(lambda x: family.blend_check(to_family(x)[0], family_origin,
+                                                          recipe.blend_check))
         check = (lambda x: all(c(x)["passed"] for c in checks_of)) if checks_of else None
         base_cancelled = base_result is not None and base_result.search.cancelled
         if base_cancelled:
@@ -479,14 +496,14 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
             settings = replace(settings, random_trials=0, local_trials=0)
         evaluate = problem.evaluate
         if recipe.blend_check:
-            evaluate = lambda x: problem.evaluate_guarded(x, start_vector)  # noqa: E731
+            evaluate = lambda x: family.evaluate_guarded(to_family(x), family_origin)  # noqa: E731
         result = synthesize(problem.space, evaluate, settings, start=start_vector,
                             reject_falls=recipe.objective.falls == "reject", check=check,
                             progress=progress, cancel=None if base_cancelled else cancel)
         result.cancelled = result.cancelled or base_cancelled
         chosen = result.best
-        blends = (problem.blend_check(chosen.vector, start_vector, recipe.blend_check)
-                  if recipe.blend_check else None)
+        blends = (family.blend_check(to_family(chosen.vector)[0], family_origin,
+                                     recipe.blend_check) if recipe.blend_check else None)
         # Every gait is checked, gated in search or not, so that a result never hides that
         # it topples a moment after the horizon.
         checks = problem.robustness(chosen.vector) if is_cyclic(graph) else None
@@ -535,6 +552,8 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         return Synthesis(controller, final, result, summary, base_result)
     finally:
         problem.close()
+        if family is not problem:
+            family.close()
 
 
 def rebase(recipe: Recipe, base_graph: PoseGraph) -> PoseGraph:
@@ -548,6 +567,31 @@ def rebase(recipe: Recipe, base_graph: PoseGraph) -> PoseGraph:
     # from (5 % of them) and bounds against.
     synthesized = replace(base_graph, arcs=tuple(replace(a, nominal=None) for a in base_graph.arcs))
     return unwind(synthesized, cycles, mod, then=then)
+
+
+def held_on(chain: PoseGraph, base: PoseGraph, horizon: float) -> tuple[PoseGraph, PoseGraph]:
+    """A chain of ``base``'s cycle that holds its last pose (a stop), unwound on past
+    ``horizon``, twice: with the base's values (the base gait running on, as in Figure 7A)
+    and with the chain's, whose later copies all hold the chain's last pose (the same
+    motion as the chain). The later copies are modifiable in both, so blending the two
+    gives motions that hop on less and less; frozen at the base's values the chain itself
+    would hold a pose from mid-hop and fall."""
+    order = cycle_order(base)
+    cycles = sum(1 for s in chain.states if s.name.startswith(order[0] + "@"))
+    period = sum(base.arc_from(name).duration for name in order)
+    total = max(cycles, int(np.ceil(horizon / period)) + 1)
+    extra = [f"{name}@{k}" for k in range(cycles + 1, total + 1) for name in order]
+    plain = replace(base, arcs=tuple(replace(a, nominal=None) for a in base.arcs))
+    running_on = unwind(plain, total, [s.name for s in chain.states if s.modifiable] + extra,
+                        then="hold")
+    held = chain.states[-1].pose
+    states = tuple(replace(s, pose=held) if s.name in extra else
+                   replace(s, pose=chain.state(s.name).pose) for s in running_on.states)
+    own = {(a.source, a.target): a for a in chain.arcs}
+    arcs = tuple(replace(a, duration=own[a.source, a.target].duration,
+                         nominal=own[a.source, a.target].nominal)
+                 if (a.source, a.target) in own else a for a in running_on.arcs)
+    return running_on, replace(running_on, states=states, arcs=arcs)
 
 
 def scale_budget(settings: SearchSettings, trials: int) -> SearchSettings:

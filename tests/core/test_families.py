@@ -10,16 +10,40 @@ from posecontrol.core import experiments
 from posecontrol.core.blend import ControllerSpace
 from posecontrol.core.families import FamilyRangeError, spearman
 from posecontrol.core.objectives import MEASURES
+from posecontrol.core.synthesis import run_recipe
 from posecontrol.core.variations import Similarity, explore
 
 
 @pytest.fixture(scope="module")
-def slow_down():
-    """Figure 7C's family: the fast hop (t = 0) to the stop synthesized from it (t = 1)."""
-    fam, _ = experiments.family(experiments.load(EXAMPLES / "luxo_slow_down.toml"),
-                                  trials=120)
-    yield fam
+def slow_down_synthesis():
+    """Figure 7C's family: the fast hop (t = 0) to the stop synthesized from it (t = 1),
+    and the synthesis it came from."""
+    exp = experiments.load(EXAMPLES / "luxo_slow_down.toml")
+    # Seed 2 (hop and stop): a stop whose 17 blends with the hop going on all stand, so that
+    # the solver has a family to solve in; on the recipe's own seeds 6 of them fall (README,
+    # "The Luxo figures, per seed"), and at a smaller budget most do.
+    syn = run_recipe(exp.recipe, seed=2, threads=2)
+    assert syn.summary["blend_check"]["passed"], syn.summary["blend_check"]
+    fam, _ = experiments.family(exp, synthesis=syn)
+    yield fam, syn
     fam.close()
+
+
+@pytest.fixture(scope="module")
+def slow_down(slow_down_synthesis):
+    return slow_down_synthesis[0]
+
+
+def test_the_slow_down_family_runs_from_the_hop_going_on_to_the_stop(slow_down_synthesis):
+    fam, syn = slow_down_synthesis
+    times = np.arange(0.0, syn.controller.horizon, 0.01)
+    # t = 0 is the hop itself, hopping to the end (not frozen in a pose from mid-hop) ...
+    hop = syn.base.controller.graph
+    np.testing.assert_allclose(fam.controller_at(0.0).graph.targets(times), hop.targets(times))
+    # ... t = 1 is the stop, holding its last pose just as the stop does.
+    np.testing.assert_allclose(fam.controller_at(1.0).graph.targets(times),
+                               syn.controller.graph.targets(times))
+    assert not fam.curve().fell[0], "the hop end of the family falls"
 
 
 def _remeasure(controller, measure):

@@ -274,3 +274,21 @@ def test_wrong_pose_length_and_start():
         g.cyclic(JOINTS, ["A", "B"], [0.1, 0.2, 0.3])
     with pytest.raises(GraphError):
         g.linear(JOINTS, ["A", "B"], [0.1, 0.2])
+
+
+def test_a_held_chain_runs_on_from_the_base_and_holds_from_its_own_values():
+    from posecontrol.core.synthesis import held_on
+
+    base = hop()
+    chain = g.unwind(base, 2, ["A@2", "B@2", "C@2"], then="hold")
+    stop = chain.with_vector(chain.parameter_space(RANGES),
+                             chain.parameter_space(RANGES).value * 0.5)
+    horizon = 3.0
+    running_on, held = held_on(stop, base, horizon)
+    times = np.arange(0.0, horizon, 0.01)
+    # the base's values, unwound on past the horizon: the cyclic hop itself
+    np.testing.assert_allclose(running_on.targets(times), base.targets(times))
+    # the chain's values, its last pose held in every later copy: the chain itself
+    np.testing.assert_allclose(held.targets(times), stop.targets(times))
+    # and the two share one parameter space, so they blend
+    assert running_on.parameter_space(RANGES).names == held.parameter_space(RANGES).names

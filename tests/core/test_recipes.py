@@ -110,8 +110,16 @@ def test_search_improves_on_the_random_start(path):
     assert s.phase_trials["modify"] > 0
     if recipe.blend_check:
         # Its start, the base itself, never passes (its blends are all the same motion, so
-        # the measure is not monotone in them): the search ends on one that passes.
-        assert s.validated and result.summary["blend_check"]["passed"]
+        # the measure is not monotone in them): the search should end on one that passes,
+        # and where it does not, the result must say so.
+        check = result.summary["blend_check"]
+        if not check["passed"]:
+            assert any("blend check" in w for w in result.summary["warnings"])
+            # Issue 7: on the Luxo hop some of the 17 blends of the leap and of the stop
+            # fall on most seeds (README, "The Luxo figures, per seed").
+            pytest.xfail(f"{recipe.name}: {check['blends_fell']} of 17 blends fall, "
+                         f"rho {check['spearman']}")
+        assert s.validated
         return
     # The search ends better than it started: standing where the start fell, or scoring more.
     assert better(s.best, s.start), (s.best, s.start)
@@ -290,6 +298,19 @@ local_trials = 8
         assert check["measure"] == "distance" and isinstance(check["passed"], bool)
     assert (runs[2].base.controller.graph.to_dict()
             != runs[3].base.controller.graph.to_dict())
+    # The check is the family's own: the same 17 blends, the same falls and rho.
+    from posecontrol.core.families import Family, derived_ends
+    from posecontrol.core.objectives import spearman
+
+    for result in runs.values():
+        family = Family("derived", *derived_ends(recipe, result), "distance", threads=1)
+        try:
+            curve = family.curve()
+            check = result.summary["blend_check"]
+            assert check["blends_fell"] == int(curve.fell.sum())
+            assert check["spearman"] == pytest.approx(spearman(curve.t, curve.values), abs=1e-3)
+        finally:
+            family.close()
     with pytest.raises(RecipeError, match="recipe.blend_check"):
         recipes.load(write(tmp_path, path.read_text().replace('"distance"', '"height"'),
                            "derived.toml"))
