@@ -459,6 +459,7 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         graph = rebase(recipe, base_result.controller.graph)
     problem = Problem(recipe.creature, graph, recipe.objective, recipe.horizon, recipe.start,
                       threads=threads)
+    family, to_family = problem, np.atleast_2d
     try:
         cost.check_synthesis(problem.cm, settings, recipe.horizon, problem.simulator.dt,
                              chunk=EVAL_CHUNK, checked=recipe.validate_gait, name=recipe.name)
@@ -469,7 +470,6 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         # The family a blend check tests: blends with the start in this graph, or for a
         # chain that holds its last pose (a stop), in that chain unwound on past the horizon,
         # from the base running on (see ``held_on``).
-        family, to_family = problem, np.atleast_2d
         if recipe.blend_check and base_result is not None and not is_cyclic(graph):
             base_graph = base_result.controller.graph
             running_on, _ = held_on(graph, base_graph, recipe.horizon)
