@@ -18,7 +18,7 @@ from . import cost
 from . import validation as v
 from .backends import backend_simulator
 from .creature import Creature, CreatureError, CreatureModel, build_model
-from .graph import GraphError, ParameterSpace, PoseGraph, unwind
+from .graph import GraphError, ParameterSpace, PoseGraph, cycle_order, unwind
 from .objectives import (
     MEASURES,
     Objective,
@@ -37,7 +37,7 @@ from .validation import ControllerError, FieldError
 
 CONTROLLER_FORMAT = "posecontrol.controller/1"
 HALF_STEP_TOLERANCE = 0.10  # relative distance change allowed when the timestep is halved
-BLEND_SAMPLES = 9  # blends t = 0, 1/8, ..., 1 with the base that the blend check simulates
+BLEND_SAMPLES = 17  # blends t = 0, 1/16, ..., 1 with the base: the t a family samples
 BLEND_MONOTONE = 0.9  # |Spearman rho| of the measure along those blends the check asks for
 BLEND_GUARD = (0.25, 0.5, 0.75)  # blends with the base each blend-checked trial also runs
 MAX_CONTROLLER_BYTES = 10_000_000  # a controller is a few kB of JSON
@@ -159,9 +159,13 @@ TURNING_KINDS = ("uprightness", "getting_up")  # objectives that ask the root to
 def fall_rules_for(creature: Creature, objective: Objective) -> Creature:
     """The creature with the fall rules its objective leaves on: getting up from lying down
     turns the root a quarter turn or more, so an uprightness objective turns the turn rule
-    off (lying there, and falling again once up, are still falls)."""
+    off (lying there, and falling again once up, are still falls). An objective's
+    ``pitch_margin`` moves the tilt rule that much closer to upright."""
     if objective.kind in TURNING_KINDS and creature.fall_turn is not None:
-        return replace(creature, fall_turn=None)
+        creature = replace(creature, fall_turn=None)
+    if objective.pitch_margin and creature.fall_pitch is not None:
+        creature = replace(creature, fall_pitch=max(creature.fall_pitch - objective.pitch_margin,
+                                                    0.0))
     return creature
 
 
@@ -220,24 +224,33 @@ class Problem:
         return self.simulator.run_graphs(self.graphs(vectors),
                                          self.horizon if horizon is None else horizon)
 
-    def scores(self, trials: Trials) -> np.ndarray:
-        return self.objective.score(trials, self.cm.ground_allowed)
+    def scores(self, trials: Trials, graphs: list[PoseGraph] | None = None) -> np.ndarray:
+        """The objective's scores of ``trials``, run from ``graphs`` (default: the graph as
+        given), whose modifiable spans are where a leap's flight must take off."""
+        takeoff = None
+        if self.objective.flight_from == "modifiable":
+            graphs = graphs or [self.graph] * len(trials)
+            takeoff = np.array([g.modifiable_span(self.horizon) for g in graphs])
+        return self.objective.score(trials, self.cm.ground_allowed, takeoff)
 
     def evaluate(self, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        ctrl = self.simulator.controls(self.graphs(vectors), self.horizon)
+        graphs = self.graphs(vectors)
+        ctrl = self.simulator.controls(graphs, self.horizon)
         if self._starts is not None:
-            return self._evaluate_from_starts(ctrl)
+            return self._evaluate_from_starts(ctrl, graphs)
         trials = self.trial_simulator.run(ctrl, scratch=True)
         fell = trials.fell if self.objective.counts_falls else trials.diverged
-        return self.scores(trials), fell
+        return self.scores(trials, graphs), fell
 
-    def _evaluate_from_starts(self, ctrl: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _evaluate_from_starts(self, ctrl: np.ndarray, graphs: list[PoseGraph]
+                              ) -> tuple[np.ndarray, np.ndarray]:
         """Each controller from every start: its worst score; it fell if it fell from any."""
         samples, count = len(self._starts), len(ctrl)
         trials = self.trial_simulator.run(np.repeat(ctrl, samples, axis=0),
                                           np.tile(self._starts, (count, 1)), scratch=True)
         fell = trials.fell if self.objective.counts_falls else trials.diverged
-        scores = self.scores(trials).reshape(count, samples).min(axis=1)
+        repeated = [g for g in graphs for _ in range(samples)]
+        scores = self.scores(trials, repeated).reshape(count, samples).min(axis=1)
         return scores, fell.reshape(count, samples).any(axis=1)
 
     def evaluate_guarded(self, vectors: np.ndarray, origin: np.ndarray
@@ -393,6 +406,11 @@ def summarize(trials: Trials, objective: Objective, allowed: np.ndarray, *,
     (see ``penetration``, ``contact_slip``, ``body_length``, ``cycle_advance``, ``flights``)."""
     d = float(distance(trials)[0])
     horizon = float(trials.times[-1])
+    takeoff = None
+    if objective.flight_weight and objective.flight_from == "modifiable":
+        if graph is None:
+            raise ValueError("a flight_from = 'modifiable' objective is scored with its graph")
+        takeoff = np.array([graph.modifiable_span(horizon)])
     contact = {}
     if creature is not None and graph is not None:
         radii = np.array([link.radius for link in creature.links])
@@ -404,7 +422,7 @@ def summarize(trials: Trials, objective: Objective, allowed: np.ndarray, *,
             "flights": flights(trials)[0],
         }
     return {
-        "score": float(objective.score(trials, allowed)[0]),
+        "score": float(objective.score(trials, allowed, takeoff)[0]),
         "distance_m": round(d, 4),
         "speed_mps": round(d / horizon, 4) if horizon else 0.0,
         "fell": bool(trials.fell[0]),
@@ -446,6 +464,7 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         graph = rebase(recipe, base_result.controller.graph)
     problem = Problem(recipe.creature, graph, recipe.objective, recipe.horizon, recipe.start,
                       threads=threads, backend=backend)
+    family, to_family = problem, np.atleast_2d
     try:
         cost.check_synthesis(problem.cm, settings, recipe.horizon, problem.simulator.dt,
                              chunk=EVAL_CHUNK, checked=recipe.validate_gait, name=recipe.name)
@@ -453,11 +472,27 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         # rest pose) competes with the random controllers: a creature that can stand has
         # a safe place for modify-and-test to climb from when every random start falls.
         start_vector = problem.space.value
+        # The family a blend check tests: blends with the start in this graph, or for a
+        # chain that holds its last pose (a stop), in that chain unwound on past the horizon,
+        # from the base running on (see ``held_on``).
+        if recipe.blend_check and base_result is not None and not is_cyclic(graph):
+            base_graph = base_result.controller.graph
+            running_on, _ = held_on(graph, base_graph, recipe.horizon)
+            family = Problem(recipe.creature, running_on, recipe.objective,
+                                 recipe.horizon, recipe.start, threads=threads)
+            ranges = problem.creature.joint_ranges
+
+            def to_family(x):
+                held = [held_on(g, base_graph, recipe.horizon)[1] for g in problem.graphs(x)]
+                return np.array([g.parameter_space(ranges).value for g in held]).reshape(
+                    np.shape(np.atleast_2d(x))[0], -1)
+        family_origin = family.space.value
         checks_of = []
         if recipe.validate_gait:
             checks_of.append(lambda x: problem.robustness(x))
         if recipe.blend_check:
-            checks_of.append(lambda x: problem.blend_check(x, start_vector, recipe.blend_check))
+            checks_of.append(lambda x: family.blend_check(to_family(x)[0], family_origin,
+                                                          recipe.blend_check))
         check = (lambda x: all(c(x)["passed"] for c in checks_of)) if checks_of else None
         base_cancelled = base_result is not None and base_result.search.cancelled
         if base_cancelled:
@@ -466,14 +501,14 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
             settings = replace(settings, random_trials=0, local_trials=0)
         evaluate = problem.evaluate
         if recipe.blend_check:
-            evaluate = lambda x: problem.evaluate_guarded(x, start_vector)  # noqa: E731
+            evaluate = lambda x: family.evaluate_guarded(to_family(x), family_origin)  # noqa: E731
         result = synthesize(problem.space, evaluate, settings, start=start_vector,
                             reject_falls=recipe.objective.falls == "reject", check=check,
                             progress=progress, cancel=None if base_cancelled else cancel)
         result.cancelled = result.cancelled or base_cancelled
         chosen = result.best
-        blends = (problem.blend_check(chosen.vector, start_vector, recipe.blend_check)
-                  if recipe.blend_check else None)
+        blends = (family.blend_check(to_family(chosen.vector)[0], family_origin,
+                                     recipe.blend_check) if recipe.blend_check else None)
         # Every gait is checked, gated in search or not, so that a result never hides that
         # it topples a moment after the horizon.
         checks = problem.robustness(chosen.vector) if is_cyclic(graph) else None
@@ -533,6 +568,8 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         return Synthesis(controller, final, result, summary, base_result)
     finally:
         problem.close()
+        if family is not problem:
+            family.close()
 
 
 def _backend_check(problem: Problem, chosen, reference: float | None,
@@ -572,6 +609,31 @@ def rebase(recipe: Recipe, base_graph: PoseGraph) -> PoseGraph:
     # from (5 % of them) and bounds against.
     synthesized = replace(base_graph, arcs=tuple(replace(a, nominal=None) for a in base_graph.arcs))
     return unwind(synthesized, cycles, mod, then=then)
+
+
+def held_on(chain: PoseGraph, base: PoseGraph, horizon: float) -> tuple[PoseGraph, PoseGraph]:
+    """A chain of ``base``'s cycle that holds its last pose (a stop), unwound on past
+    ``horizon``, twice: with the base's values (the base gait running on, as in Figure 7A)
+    and with the chain's, whose later copies all hold the chain's last pose (the same
+    motion as the chain). The later copies are modifiable in both, so blending the two
+    gives motions that hop on less and less; frozen at the base's values the chain itself
+    would hold a pose from mid-hop and fall."""
+    order = cycle_order(base)
+    cycles = sum(1 for s in chain.states if s.name.startswith(order[0] + "@"))
+    period = sum(base.arc_from(name).duration for name in order)
+    total = max(cycles, int(np.ceil(horizon / period)) + 1)
+    extra = [f"{name}@{k}" for k in range(cycles + 1, total + 1) for name in order]
+    plain = replace(base, arcs=tuple(replace(a, nominal=None) for a in base.arcs))
+    running_on = unwind(plain, total, [s.name for s in chain.states if s.modifiable] + extra,
+                        then="hold")
+    held = chain.states[-1].pose
+    states = tuple(replace(s, pose=held) if s.name in extra else
+                   replace(s, pose=chain.state(s.name).pose) for s in running_on.states)
+    own = {(a.source, a.target): a for a in chain.arcs}
+    arcs = tuple(replace(a, duration=own[a.source, a.target].duration,
+                         nominal=own[a.source, a.target].nominal)
+                 if (a.source, a.target) in own else a for a in running_on.arcs)
+    return running_on, replace(running_on, states=states, arcs=arcs)
 
 
 def scale_budget(settings: SearchSettings, trials: int) -> SearchSettings:

@@ -153,6 +153,17 @@ def figure5(then="cycle"):
     return g.unwind(hop(), 2, ["B@1", "C@1", "A@2", "B@2"], then=then)
 
 
+def test_the_modifiable_span_of_an_unwound_hop_is_the_time_its_copies_run():
+    # B@1 is entered after A@1 and the chain leaves B@2 for C@2: the span covers the four
+    # modifiable copies, whatever durations they are given.
+    graph = figure5()
+    a, b, c = DURATIONS
+    assert graph.modifiable_span(10.0) == pytest.approx((a, a + b + c + a + b))
+    cut = a + b  # a horizon ending inside the span ends it there
+    assert graph.modifiable_span(cut)[1] == pytest.approx(cut)
+    assert g.unwind(hop(), 2, []).modifiable_span(10.0) == (0.0, 0.0)
+
+
 def test_unwound_structure():
     graph = figure5()
     chain = ["A@1", "B@1", "C@1", "A@2", "B@2", "C@2"]
@@ -263,3 +274,21 @@ def test_wrong_pose_length_and_start():
         g.cyclic(JOINTS, ["A", "B"], [0.1, 0.2, 0.3])
     with pytest.raises(GraphError):
         g.linear(JOINTS, ["A", "B"], [0.1, 0.2])
+
+
+def test_a_held_chain_runs_on_from_the_base_and_holds_from_its_own_values():
+    from posecontrol.core.synthesis import held_on
+
+    base = hop()
+    chain = g.unwind(base, 2, ["A@2", "B@2", "C@2"], then="hold")
+    stop = chain.with_vector(chain.parameter_space(RANGES),
+                             chain.parameter_space(RANGES).value * 0.5)
+    horizon = 3.0
+    running_on, held = held_on(stop, base, horizon)
+    times = np.arange(0.0, horizon, 0.01)
+    # the base's values, unwound on past the horizon: the cyclic hop itself
+    np.testing.assert_allclose(running_on.targets(times), base.targets(times))
+    # the chain's values, its last pose held in every later copy: the chain itself
+    np.testing.assert_allclose(held.targets(times), stop.targets(times))
+    # and the two share one parameter space, so they blend
+    assert running_on.parameter_space(RANGES).names == held.parameter_space(RANGES).names
