@@ -211,7 +211,9 @@ class RayPool:
         self._started = not ray.is_initialized()
         if self._started:
             package = Path(__file__).resolve().parents[1]
-            ray.init(address=address, log_to_driver=False, runtime_env={
+            # "local": a cluster of this command's own. With no address Ray joins the latest
+            # cluster started on this machine, which may be someone else's (a test's, say).
+            ray.init(address=address or "local", log_to_driver=False, runtime_env={
                 "py_modules": [str(package)], "env_vars": self.env,
                 "excludes": ["__pycache__"]})
         self.workers = max(1, int(ray.cluster_resources().get("CPU", 1) // cpus))
