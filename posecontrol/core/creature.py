@@ -32,18 +32,29 @@ RESTING_CONTACT = 0.005  # m: a capsule this close to the rest pose's lowest poi
 # Ground contact. MuJoCo's default (solref 0.02 s, solimp 0.9..0.95) let Luxo's base sink
 # 2.6 cm and the cheetah's feet 3.5 cm on landing, and the soft ground worked as a springboard
 # that search learnt to hop on. The time constant is the shortest MuJoCo keeps stable, two
-# 4-ms steps (its refsafe clamp enforces that at any timestep; shorter with refsafe off
-# bounced the walker 14 cm off the ground), critically damped; the impedance near 1 makes the
-# contact follow that reference almost exactly, so a resting link sinks under 0.2 mm. What is
-# left is the step: a foot arriving at v m/s travels up to v * 4 ms before the contact exists.
-# An elliptic cone with impratio 10 cut the cheetah's slip by a third but doubled the walker's
-# flights and penetration, so the pyramidal cone stays (measurements: notes of the contact work).
-CONTACT_SOLREF = (0.008, 1.0)  # s time constant (>= 2 timesteps), damping ratio
+# steps (its refsafe clamp enforces that at any timestep; shorter with refsafe off bounced
+# the walker 14 cm off the ground), critically damped; the impedance near 1 makes the contact
+# follow that reference almost exactly, so a resting link sinks under 0.2 mm. Two things are
+# left, and neither is a contact parameter (solimp, solref in its direct form or noslip did
+# not change them; measured in the README, The ground):
+# - the step: a link arriving at v m/s travels up to v * timestep into the ground before the
+#   contact exists, so each bundled creature's timestep is sized for its impact speeds;
+# - the implicit step: it treats an actuator's kd as timestep * kd of extra inertia on its
+#   joint, but MuJoCo sizes the contact force for the inertia without it, so on a light link
+#   with a stiff servo (the cheetah's foot at 4 ms: 0.024 kg m^2 against 0.08) the contact
+#   stops it only a fraction as hard as it asks. Rotor inertia (``Link.armature``) well above
+#   timestep * kd closes that gap.
+# The elliptic cone with impratio 10 holds a planted foot harder than the pyramidal one
+# (cheetah slip 12 % of its distance on the pyramid, 7 % on the cone, at 2-ms steps) and
+# costs no more.
+CONTACT_TIMECONST_STEPS = 2  # solref time constant, in timesteps: the least refsafe keeps
+CONTACT_DAMPRATIO = 1.0
 CONTACT_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
-CONTACT_CONE = "pyramidal"
-CONTACT_IMPRATIO = 1.0  # friction-to-normal impedance ratio (elliptic cones only)
+CONTACT_CONE = "elliptic"
+CONTACT_IMPRATIO = 10.0  # friction-to-normal impedance ratio (elliptic cones only)
 CONTACT_NOSLIP_ITERATIONS = 0
 CONTACT_MARGIN = 0.0
+INTEGRATOR = "implicitfast"
 
 
 class CreatureError(ValueError):
@@ -267,15 +278,21 @@ def _exact(*values: float) -> str:
     return " ".join(repr(float(v)) for v in values)
 
 
+def contact_solref(timestep: float) -> tuple[float, float]:
+    """Ground contact ``solref`` (time constant s, damping ratio) for a creature's timestep."""
+    return (CONTACT_TIMECONST_STEPS * timestep, CONTACT_DAMPRATIO)
+
+
 def to_mjcf(creature: Creature) -> str:
     """The creature as an MJCF document; every element that MuJoCo can name is named."""
+    solref = _exact(*contact_solref(creature.timestep))
     root = ET.Element("mujoco", model=creature.name)
     ET.SubElement(root, "compiler", angle="radian", autolimits="true")
     ET.SubElement(
         root,
         "option",
         timestep=_exact(creature.timestep),
-        integrator="implicitfast",
+        integrator=INTEGRATOR,
         cone=CONTACT_CONE,
         impratio=_exact(CONTACT_IMPRATIO),
         noslip_iterations=str(CONTACT_NOSLIP_ITERATIONS),
@@ -293,7 +310,7 @@ def to_mjcf(creature: Creature) -> str:
         conaffinity="0",
         condim="3",
         friction=f"{_exact(creature.friction)} 0.005 0.0001",
-        solref=_exact(*CONTACT_SOLREF),
+        solref=solref,
         solimp=_exact(*CONTACT_SOLIMP),
         margin=_exact(CONTACT_MARGIN),
         rgba="0.8 0.6 0.4 1",
@@ -325,7 +342,7 @@ def to_mjcf(creature: Creature) -> str:
         contype="0",
         conaffinity="2",
         material="grid",
-        solref=_exact(*CONTACT_SOLREF),
+        solref=solref,
         solimp=_exact(*CONTACT_SOLIMP),
     )
     ET.SubElement(

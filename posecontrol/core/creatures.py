@@ -28,9 +28,11 @@ def _leg(side: str, masses: dict, gains: dict) -> list[Link]:
     # the stance heel enough to put the shin on the ground, and that counts as a fall.
     # The ankle sits 6 cm behind the hip, so that at rest the centre of mass is over the
     # foot and the walker stands by itself; the foot is 26 cm long, heel to toe.
-    # The ankle's rotor inertia (armature) is what MuJoCo's soft contact scales its stiffness
-    # by at the toe: with 0.02 kg m^2 a push-off sank the toe 6 cm into the ground and search
-    # learnt to exploit it; with 0.2 it sinks about 1 cm.
+    # The ankle's rotor inertia (armature) keeps the toe out of the ground: MuJoCo sizes the
+    # contact force for the joint's inertia, but the implicit step adds timestep * kd to it
+    # (see creature.py), so on a light foot the force falls short. With 0.02 kg m^2 a
+    # push-off sank the toe 6 cm into the ground and search learnt to exploit it; with 0.2
+    # about 1 cm (both at 4-ms steps).
     hip, knee, ankle, toe = (0.0, 0.95), (0.0, 0.52), (-0.06, 0.05), (0.20, 0.05)
     return [
         Link(f"thigh_{side}", "torso", hip, knee, 0.05, masses["thigh"],
@@ -57,6 +59,9 @@ def walker() -> Creature:
     return Creature(
         "walker",
         (torso, *_leg("l", masses, gains), *_leg("r", masses, gains)),
+        # 2-ms steps: a foot arrives at up to 3 m/s and travels up to v * timestep into the
+        # ground before the contact exists (4.8 mm for the walk at 4 ms, 2 mm at 2 ms).
+        timestep=0.002,
         fall_pitch=1.0,  # torso leaning past 57 degrees reads as falling, not walking
         fall_height=0.55,  # hips this low is crawling on bent knees, not walking
         description="Planar biped: 7 links, 6 actuators (hips, knees, ankles).",
@@ -77,6 +82,9 @@ def luxo() -> Creature:
             Link("head", "upper_arm", (0.0, 0.54), (0.14, 0.54), 0.045, 0.5,
                  joint_range=(-1.5, 1.5), kp=20.0, kd=0.3, torque_limit=8.0, armature=0.001),
         ),
+        # 1.5-ms steps: the base lands at up to 2.6 m/s and travels up to v * timestep into
+        # the ground before the contact exists (5.4 mm for the hop at 2 ms, 2.6 at 1.5).
+        timestep=0.0015,
         fall_pitch=1.0,  # a base tipped past 57 degrees is tumbling, not hopping
         description="Hopping lamp: base, lower and upper arm, head; 3 actuators.",
     )
@@ -87,11 +95,11 @@ def cheetah() -> Creature:
     def limb(prefix, hip, knee, ankle, toe, ranges, gains):
         return [
             Link(f"{prefix}thigh", "torso", hip, knee, 0.046, 4.0, joint_range=ranges[0],
-                 armature=0.01, **gains[0]),
+                 armature=0.3, **gains[0]),
             Link(f"{prefix}shin", f"{prefix}thigh", knee, ankle, 0.046, 2.5,
-                 joint_range=ranges[1], armature=0.01, **gains[1]),
+                 joint_range=ranges[1], armature=0.2, **gains[1]),
             Link(f"{prefix}foot", f"{prefix}shin", ankle, toe, 0.046, 1.2,
-                 joint_range=ranges[2], armature=0.005, ground_contact_allowed=True,
+                 joint_range=ranges[2], armature=0.12, ground_contact_allowed=True,
                  **gains[2]),
         ]
 
@@ -116,6 +124,14 @@ def cheetah() -> Creature:
             *limb("f", (0.5, 0.70), (0.40, 0.47), (0.48, 0.24), (0.52, 0.03),
                   ((-1.1, 0.9), (-1.2, 0.87), (-0.5, 0.5)), (strong, medium, weak)),
         ),
+        # Paws that the stiff legs swing into the ground at 5-10 m/s sank 6 cm at 4-ms steps:
+        # each step a paw travels v * timestep before the contact exists, and the contact
+        # then stopped a foot of 0.005 kg m^2 rotor inertia only a quarter as hard as it
+        # asked, because the implicit step adds timestep * kd (0.08 at the ankle) to the
+        # joint's inertia and the contact force is sized without it (creature.py). Rotor
+        # inertias of about 6 ms * kd close that gap; 1-ms steps, with the bound's recipe
+        # holding strikes to about 5 m/s, leave under 5 mm (README, The ground).
+        timestep=0.001,
         fall_pitch=1.0,  # the torso pitched past 57 degrees is flipping over
         description="Planar quadruped in side view: 7 links, 6 actuators.",
     )

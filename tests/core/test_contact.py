@@ -13,7 +13,7 @@ import pytest
 
 from posecontrol.core import recipes
 from posecontrol.core.creature import Creature, Link, build_model
-from posecontrol.core.creatures import walker
+from posecontrol.core.creatures import BUNDLED, bundled, walker
 from posecontrol.core.graph import cyclic, linear, unwind
 from posecontrol.core.objectives import (
     body_length,
@@ -21,6 +21,7 @@ from posecontrol.core.objectives import (
     cycle_advance,
     flights,
     penetration,
+    strike_speed,
 )
 from posecontrol.core.synthesis import run_recipe
 from posecontrol.core.trials import Simulator
@@ -86,6 +87,31 @@ def test_a_landing_sinks_no_further_than_one_step_of_its_fall():
     assert penetration(trials, cm.radii)[0] < landing_speed * cm.model.opt.timestep
 
 
+@pytest.mark.parametrize("name", sorted(BUNDLED))
+def test_a_bundled_creature_dropped_on_the_ground_lands_on_top_of_it(name):
+    """Dropped relaxed (every servo holding the rest pose) from 15 to 25 cm, landing at 1.7
+    to 2.2 m/s at six different phases of its step, no link goes 5 mm into the ground. At
+    the earlier 4-ms steps the deepest landing sank 7 mm (Luxo, walker) and 12 mm (the
+    cheetah, whose light feet soaked the contact up, see creature.py)."""
+    cm = build_model(bundled(name))
+    starts = np.repeat(cm.initial_state()[None], 6, axis=0)
+    starts[:, cm.qpos_slice.start + 1] += np.linspace(0.15, 0.25, 6)  # root z
+    with Simulator(cm, threads=1) as sim:
+        trials = sim.run(np.zeros((6, sim.frame_count(0.6), cm.model.nu)), starts)
+    assert not trials.diverged.any()
+    assert penetration(trials, cm.radii).max() < 0.005
+
+
+def test_strike_speed_is_how_fast_a_link_came_down_onto_the_ground():
+    """Dropped from 20 cm the rod strikes at sqrt(2 g h) = 1.98 m/s; at rest it strikes at
+    nothing (it settles); and the landing sinks no further than its strike speed times one step."""
+    trials, cm = simulate(rod(), 1.0, lift=0.2)
+    assert strike_speed(trials)[0] == pytest.approx(math.sqrt(2 * G * 0.2), rel=0.02)
+    assert penetration(trials, cm.radii)[0] <= strike_speed(trials)[0] * cm.model.opt.timestep
+    resting, _ = simulate(rod(), 1.0)
+    assert strike_speed(resting)[0] < 0.1  # settling its 0.2 mm into the ground
+
+
 def test_a_sliding_rod_slips_as_far_as_friction_lets_it():
     """Pushed at 1 m/s on ground with friction 0.2, the rod slides v^2 / (2 mu g) = 25 cm,
     all of it slip."""
@@ -146,10 +172,11 @@ def test_cycle_advance_is_the_travel_over_each_cycle():
     assert cycle_advance(trials, once)[0] == pytest.approx([0.6], abs=1e-9)
 
 
-def test_a_bundled_result_stays_on_top_of_the_ground():
-    """A small-budget Luxo hop: no link goes 5 mm into the ground, and the summary says so
-    with all the contact fields."""
-    result = run_recipe(recipes.load(EXAMPLES / "luxo_hop.toml"), trials=40, threads=2)
+@pytest.mark.parametrize("name", ["luxo_hop", "cheetah_bound", "walker_walk"])
+def test_a_bundled_result_stays_on_top_of_the_ground(name):
+    """A small-budget result of each creature: no link goes 5 mm into the ground, and the
+    summary says so with all the contact fields."""
+    result = run_recipe(recipes.load(EXAMPLES / f"{name}.toml"), trials=40, threads=2)
     s = result.summary
     assert s["penetration_max_m"] < 0.005
     assert s["slip_m"] >= 0.0 and s["body_length_m"] > 0.0
