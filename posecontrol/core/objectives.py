@@ -102,6 +102,21 @@ def airborne_time(trials: Trials, allowed: np.ndarray, until: np.ndarray | None 
     return airborne.sum(axis=1) * float(trials.times[1] - trials.times[0])
 
 
+def strike_speed(trials: Trials, until: np.ndarray | None = None) -> np.ndarray:
+    """The fastest (m/s) any link came down in a step that ended with it on the ground.
+
+    A link arriving at v m/s travels up to v * timestep into the ground before the contact
+    exists (creature.py), so this bounds the visible sinking at any step's phase, where the
+    deepest penetration depends on where in its step a link happened to cross z = 0."""
+    z = trials.endpoints[..., 2].min(axis=-1)  # (nbatch, nframe, nlinks): lower end centre
+    descent = (z[:, :-1] - z[:, 1:]) / float(trials.times[1] - trials.times[0])
+    landing = trials.touching[:, 1:]
+    if until is not None:
+        frames = np.arange(landing.shape[1])
+        landing = landing & (frames[None, :] < until[:, None])[..., None]
+    return np.where(landing, np.maximum(descent, 0.0), 0.0).max(axis=(1, 2))
+
+
 def base_centre(trials: Trials, allowed: np.ndarray) -> np.ndarray:
     """(nbatch, nframe, 3): mean of the end points of the links allowed on the ground."""
     return trials.endpoints[:, :, allowed].mean(axis=(2, 3))
@@ -128,12 +143,13 @@ class Objective:
     fall_penalty: float = 1.0  # score units for falling at once; less the longer it stood
     cycle_s: float = 0.0  # s, the gait's period: the cycle that cycle_speed judges
     flight_weight: float = 0.0  # score units per m of the longest flight (a leap's size)
+    strike_weight: float = 0.0  # score units per m/s of the fastest strike on the ground
 
     def __post_init__(self):
         v.string(self.kind, "objective.kind", choices=KINDS)
         v.string(self.falls, "objective.falls", choices=FALL_RULES)
         for name in ("energy_weight", "slide_weight", "fall_penalty", "airborne_weight",
-                     "flight_weight"):
+                     "flight_weight", "strike_weight"):
             # A weight of inf or nan makes every score non-finite: every trial would tie at
             # DIVERGED_SCORE and the search would learn nothing.
             value = v.number(getattr(self, name), f"objective.{name}", low=0.0,
@@ -191,6 +207,8 @@ class Objective:
             value = value - self.airborne_weight * airborne_time(trials, allowed, until)
         if self.flight_weight:
             value = value + self.flight_weight * longest_flight(trials)
+        if self.strike_weight:
+            value = value - self.strike_weight * strike_speed(trials, until)
         value = np.where(trials.diverged | ~np.isfinite(value), DIVERGED_SCORE, value)
         return value
 
@@ -200,7 +218,8 @@ class Objective:
                 **({"cycle_s": self.cycle_s} if self.cycle_s else {}),
                 **({"airborne_weight": self.airborne_weight} if self.airborne_weight else {}),
                 **({"target": self.target} if self.target is not None else {}),
-                **({"flight_weight": self.flight_weight} if self.flight_weight else {})}
+                **({"flight_weight": self.flight_weight} if self.flight_weight else {}),
+                **({"strike_weight": self.strike_weight} if self.strike_weight else {})}
 
 
 # -- measures: what families are solved for and variations compared by ----------------------

@@ -28,6 +28,7 @@ from .objectives import (
     flights,
     penetration,
     spearman,
+    strike_speed,
 )
 from .recipes import Recipe, Start
 from .search import EVAL_CHUNK, Progress, SearchResult, SearchSettings, synthesize
@@ -398,6 +399,7 @@ def summarize(trials: Trials, objective: Objective, allowed: np.ndarray, *,
         contact = {
             "penetration_max_m": round(float(penetration(trials, radii)[0]), 4),
             "slip_m": round(float(contact_slip(trials, radii)[0]), 4),
+            "strike_speed_mps": round(float(strike_speed(trials)[0]), 3),
             "body_length_m": round(body_length(creature), 4),
             "cycle_advance_m": [round(v, 4) for v in cycle_advance(trials, graph)[0]],
             "flights": flights(trials)[0],

@@ -12,6 +12,7 @@ from posecontrol.core.objectives import (
     longest_flight,
     speed,
     stop_distance,
+    strike_speed,
     uprightness,
 )
 from posecontrol.core.trials import Trials
@@ -281,3 +282,18 @@ def test_flight_weight_rewards_the_longest_flight():
     grounded = make_trials(steady(1.0, nframe=101, x0=0.0))
     grounded.touching[0, :, 0] = True
     np.testing.assert_allclose(longest_flight(grounded), [0.0])
+
+
+def test_strike_weight_takes_off_the_fastest_strike_on_the_ground():
+    # The arm comes down at 2 m/s onto the ground at frame 50 (it touches from then on), and
+    # the base sits still on it: the fastest strike is the arm's 2 m/s.
+    trials = make_trials(steady(1.0, nframe=101, x0=0.0))
+    height = np.maximum(0.0, 0.5 - 2.0 * trials.times)  # m, down at 2 m/s until it lands
+    trials.endpoints[0, :, 1, 0, 2] = height
+    trials.endpoints[0, :, 1, 1, 2] = height + 0.8
+    trials.touching[0, :, 0] = True
+    trials.touching[0, :, 1] = height < 0.002
+    np.testing.assert_allclose(strike_speed(trials), [2.0])
+    plain = Objective("distance").score(trials, ALLOWED)
+    soft = Objective("distance", strike_weight=0.1).score(trials, ALLOWED)
+    np.testing.assert_allclose(plain - soft, [0.2])
