@@ -1,6 +1,7 @@
 """Run every synthesis recipe in examples/ and write the README's results table.
 
 Usage: python tools/results_table.py README.md   (``make results``)
+       python tools/results_table.py README.md RECIPE...   (re-measure only those rows)
 
 The table sits between the README's ``<!-- results:start -->`` and ``<!-- results:end -->``
 markers; everything in it is measured by this run on this machine.
@@ -81,6 +82,23 @@ def table() -> str:
     ])
 
 
+def rerow(old_table: str, names: list[str]) -> str:
+    """The table with the rows of the named recipes re-measured, the others as they were."""
+    paths, _ = synthesis_recipes()
+    by_name = {p.stem: p for p in paths}
+    unknown = [n for n in names if n not in by_name]
+    if unknown:
+        raise SystemExit(f"not a recipe of the table: {', '.join(unknown)}")
+    lines = old_table.strip("\n").split("\n")
+    for name in names:
+        fresh = row(by_name[name])
+        at = [i for i, line in enumerate(lines) if line.startswith(f"| {name} |")]
+        if not at:
+            raise SystemExit(f"the table has no row for {name}: run it whole")
+        lines[at[0]] = fresh
+    return "\n".join(lines)
+
+
 def main(argv: list[str]) -> int:
     readme = Path(argv[1]) if len(argv) > 1 else ROOT / "README.md"
     text = readme.read_text()
@@ -88,8 +106,13 @@ def main(argv: list[str]) -> int:
         print(f"{readme}: no {START} ... {END} markers to fill", file=sys.stderr)
         return 1
     head, rest = text.split(START, 1)
+    old, tail = rest.split(END, 1)
+    body = rerow(old, argv[2:]) if len(argv) > 2 else table()
+    # Read again: the README may have been edited while the recipes ran.
+    text = readme.read_text()
+    head, rest = text.split(START, 1)
     _, tail = rest.split(END, 1)
-    readme.write_text(f"{head}{START}\n{table()}\n{END}{tail}")
+    readme.write_text(f"{head}{START}\n{body}\n{END}{tail}")
     print(f"wrote the results table to {readme}")
     return 0
 

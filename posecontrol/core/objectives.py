@@ -143,7 +143,9 @@ class Objective:
     fall_penalty: float = 1.0  # score units for falling at once; less the longer it stood
     cycle_s: float = 0.0  # s, the gait's period: the cycle that cycle_speed judges
     flight_weight: float = 0.0  # score units per m of the longest flight (a leap's size)
-    strike_weight: float = 0.0  # score units per m/s of the fastest strike on the ground
+    # score units per m/s by which the fastest strike on the ground exceeds strike_limit
+    strike_weight: float = 0.0
+    strike_limit: float = 0.0  # m/s
 
     def __post_init__(self):
         v.string(self.kind, "objective.kind", choices=KINDS)
@@ -155,6 +157,9 @@ class Objective:
             value = v.number(getattr(self, name), f"objective.{name}", low=0.0,
                              high=v.MAX_WEIGHT, unit="score units")
             object.__setattr__(self, name, value)
+        limit = v.number(self.strike_limit, "objective.strike_limit", low=0.0,
+                         high=v.MAX_WEIGHT, unit="m/s")
+        object.__setattr__(self, "strike_limit", limit)
         if self.kind == "cycle_speed":
             # The slowest cycle needs its length; a recipe takes it from the fixed period.
             value = v.positive(self.cycle_s, "objective.cycle_s", high=v.MAX_HORIZON, unit="s")
@@ -208,7 +213,8 @@ class Objective:
         if self.flight_weight:
             value = value + self.flight_weight * longest_flight(trials)
         if self.strike_weight:
-            value = value - self.strike_weight * strike_speed(trials, until)
+            excess = np.maximum(0.0, strike_speed(trials, until) - self.strike_limit)
+            value = value - self.strike_weight * excess
         value = np.where(trials.diverged | ~np.isfinite(value), DIVERGED_SCORE, value)
         return value
 
@@ -219,7 +225,8 @@ class Objective:
                 **({"airborne_weight": self.airborne_weight} if self.airborne_weight else {}),
                 **({"target": self.target} if self.target is not None else {}),
                 **({"flight_weight": self.flight_weight} if self.flight_weight else {}),
-                **({"strike_weight": self.strike_weight} if self.strike_weight else {})}
+                **({"strike_weight": self.strike_weight} if self.strike_weight else {}),
+                **({"strike_limit": self.strike_limit} if self.strike_limit else {})}
 
 
 # -- measures: what families are solved for and variations compared by ----------------------
