@@ -4,9 +4,9 @@ rotation mode; the action it replaces is stashed on a muted NLA track (as the Ac
 Editor's Stash does). Options: a start frame, the scene's frame range set to the bake, and a
 gait baked as a cycle (its last whole period, repeated by Cycles F-modifiers).
 
-The simulation runs at its own timestep (4 ms); frame i of the bake is the trajectory at
+The simulation runs at the creature's timestep; frame i of the bake is the trajectory at
 t = i / fps, linearly interpolated between the two simulation frames around it (exact when
-the frame time lands on a simulation frame, e.g. 25 fps at 4 ms). Keys are written in bulk
+the frame time lands on a simulation frame, e.g. 25 fps at 2 ms). Keys are written in bulk
 (``keyframe_points.add`` + ``foreach_set``): 2 ms for a 6-bone, 300-frame bake instead of
 36-62 ms with ``keyframe_insert``.
 """

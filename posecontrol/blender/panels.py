@@ -159,7 +159,7 @@ class VIEW3D_PT_posecontrol_objective(_Tab, bpy.types.Panel):
         layout.use_property_split = True
         s = context.active_object.posecontrol
         for name in ("objective", "falls", "fall_penalty", "energy_weight", "slide_weight",
-                     "horizon", "gait_check"):
+                     "strike_weight", "strike_limit", "horizon", "gait_check"):
             layout.prop(s, name)
         layout.separator()
         for name in ("random_trials", "keep", "local_trials", "method", "batch", "seed",

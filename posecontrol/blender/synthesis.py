@@ -106,6 +106,12 @@ class SynthesisSettings:
     slide_weight: FloatProperty(name="Slide Weight", default=0.0, min=0.0,
                                 description="Score units per m a planted foot slides on the "
                                 "ground (steps beat a shuffle)")
+    strike_weight: FloatProperty(name="Strike Weight", default=0.0, min=0.0,
+                                 description="Score units per m/s by which the fastest strike "
+                                 "on the ground exceeds Strike Limit (a link striking at v "
+                                 "sinks up to v times the timestep)")
+    strike_limit: FloatProperty(name="Strike Limit", default=0.0, min=0.0, unit="VELOCITY",
+                                description="Strikes up to this speed cost nothing")
     gait_check: BoolProperty(name="Gait Check", default=True,
                              description="A cyclic graph's result must also stay upright for "
                              "twice the horizon and travel as far at half the timestep")
@@ -155,6 +161,8 @@ def read_request(ob, *, trials: int | None = None) -> Request:
         graph=graph,
         objective=Objective(kind=s.objective, energy_weight=typed(s.energy_weight),
                             slide_weight=typed(s.slide_weight), falls=s.falls,
+                            strike_weight=typed(s.strike_weight),
+                            strike_limit=typed(s.strike_limit),
                             fall_penalty=typed(s.fall_penalty),
                             cycle_s=fixed_period(graph) if s.objective == "cycle_speed" else 0.0),
         search=SearchSettings(random_trials=s.random_trials, keep=s.keep,
@@ -174,6 +182,7 @@ def store_recipe(ob, recipe) -> None:
     o, sr = recipe.objective, recipe.search
     s.objective, s.falls, s.fall_penalty = o.kind, o.falls, o.fall_penalty
     s.energy_weight, s.slide_weight = o.energy_weight, o.slide_weight
+    s.strike_weight, s.strike_limit = o.strike_weight, o.strike_limit
     s.horizon, s.start_pitch = recipe.horizon, recipe.start.pitch
     s.gait_check = recipe.validate_gait
     s.random_trials, s.keep, s.local_trials = sr.random_trials, sr.keep, sr.local_trials
