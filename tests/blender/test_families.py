@@ -66,7 +66,7 @@ def test_keyframed_speed_bakes_a_gait_that_changes_controller_after_the_key(luxo
 
     d.family_speed = slow
     constant_slow = {k: v.copy() for k, v in keys(d.action, "pose.").items()}
-    change = 14  # frame; 13/24 s is off the 4-ms simulation grid: no state starts on it
+    change = 14  # frame; 13/24 s is off the 1.5-ms simulation grid: no state starts on it
     fc = _key_step(ob, slow, fast, change)
     actions = len(bpy.data.actions)
 

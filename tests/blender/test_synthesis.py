@@ -103,8 +103,9 @@ def test_bake_parity_with_the_core_trajectory(blank, fps):
     rig = read_rig(ob)
     at = bake.frame_times(controller.horizon, fps)
     want = bake.sample(trials.times, trials.qpos[0], at)
-    if fps == 25:  # 40 ms frames land on 4 ms simulation steps: no interpolation at all
-        np.testing.assert_array_equal(want, trials.qpos[0][::10])
+    step = round(1 / fps / controller.timestep)
+    if fps == 25:  # 40 ms frames land on the walker's 2 ms steps: no interpolation at all
+        np.testing.assert_array_equal(want, trials.qpos[0][::step])
     curves = {(fc.data_path, fc.array_index): fc for fc in poselib.fcurves(result.action)}
     frames = scene.frame_start + np.arange(len(at))
     for j, channel in enumerate(rig.joint_channels):
@@ -114,7 +115,6 @@ def test_bake_parity_with_the_core_trajectory(blank, fps):
     # the evaluated pose puts every bone where MuJoCo put its link (root motion included)
     root_fc = curves[(rig.root.location_path, 0)]
     assert len(root_fc.keyframe_points) == len(at)
-    step = round(1 / fps / controller.timestep)
     for i in (0, len(at) // 2, len(at) - 1):
         scene.frame_set(int(frames[i]))
         if fps == 25:

@@ -16,8 +16,10 @@ from posecontrol.core.variations import Similarity, explore
 @pytest.fixture(scope="module")
 def slow_down():
     """Figure 7C's family: the fast hop (t = 0) to the stop synthesized from it (t = 1)."""
+    # 200 trials: with 120, on the firmer ground of 1.5-ms steps, the stop's blends jumped
+    # from 1.37 to 1.27 m between t = 0.25 and 0.31, and no blend reached 40 % of the range.
     fam, _ = experiments.family(experiments.load(EXAMPLES / "luxo_slow_down.toml"),
-                                  trials=120)
+                                  trials=200)
     yield fam
     fam.close()
 

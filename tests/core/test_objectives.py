@@ -297,3 +297,8 @@ def test_strike_weight_takes_off_the_fastest_strike_on_the_ground():
     plain = Objective("distance").score(trials, ALLOWED)
     soft = Objective("distance", strike_weight=0.1).score(trials, ALLOWED)
     np.testing.assert_allclose(plain - soft, [0.2])
+    # Only what exceeds strike_limit counts: 0.5 m/s over 1.5 m/s.
+    limited = Objective("distance", strike_weight=0.1, strike_limit=1.5).score(trials, ALLOWED)
+    np.testing.assert_allclose(plain - limited, [0.05])
+    free = Objective("distance", strike_weight=0.1, strike_limit=3.0).score(trials, ALLOWED)
+    np.testing.assert_allclose(plain - free, [0.0])
