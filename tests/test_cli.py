@@ -44,7 +44,8 @@ def test_run_prints_a_json_summary_and_writes_the_controller(hop_run):
     assert SUMMARY_KEYS <= set(summary)
     assert summary["recipe"] == "luxo_hop" and summary["creature"] == "luxo"
     assert summary["trials"] == 30 and summary["seed"] == 5
-    assert summary["sim_s"] == pytest.approx(4.0)
+    # the whole steps nearest the 4-s horizon: 2,667 of Luxo's 1.5 ms
+    assert summary["sim_s"] == pytest.approx(4.0, abs=summary["timestep"] / 2)
     assert summary["speed_mps"] == pytest.approx(summary["distance_m"] / summary["sim_s"],
                                                  abs=1e-3)
     assert isinstance(summary["fell"], bool) and summary["wall_s"] > 0
