@@ -105,6 +105,21 @@ def airborne_time(trials: Trials, allowed: np.ndarray, until: np.ndarray | None 
     return airborne.sum(axis=1) * float(trials.times[1] - trials.times[0])
 
 
+def strike_speed(trials: Trials, until: np.ndarray | None = None) -> np.ndarray:
+    """The fastest (m/s) any link came down in a step that ended with it on the ground.
+
+    A link arriving at v m/s travels up to v * timestep into the ground before the contact
+    exists (creature.py), so this bounds the visible sinking at any step's phase, where the
+    deepest penetration depends on where in its step a link happened to cross z = 0."""
+    z = trials.endpoints[..., 2].min(axis=-1)  # (nbatch, nframe, nlinks): lower end centre
+    descent = (z[:, :-1] - z[:, 1:]) / float(trials.times[1] - trials.times[0])
+    landing = trials.touching[:, 1:]
+    if until is not None:
+        frames = np.arange(landing.shape[1])
+        landing = landing & (frames[None, :] < until[:, None])[..., None]
+    return np.where(landing, np.maximum(descent, 0.0), 0.0).max(axis=(1, 2))
+
+
 def base_centre(trials: Trials, allowed: np.ndarray) -> np.ndarray:
     """(nbatch, nframe, 3): mean of the end points of the links allowed on the ground."""
     return trials.endpoints[:, :, allowed].mean(axis=(2, 3))
@@ -161,13 +176,16 @@ class Objective:
     # rad: the search counts a trial as fallen this much before the creature's fall_pitch,
     # so that a gait does not ride the tilt limit where any change of it topples
     pitch_margin: float = 0.0
+    # score units per m/s by which the fastest strike on the ground exceeds strike_limit
+    strike_weight: float = 0.0
+    strike_limit: float = 0.0  # m/s
 
     def __post_init__(self):
         v.string(self.kind, "objective.kind", choices=KINDS)
         v.string(self.falls, "objective.falls", choices=FALL_RULES)
         v.string(self.flight_from, "objective.flight_from", choices=FLIGHT_FROM)
         for name in ("energy_weight", "slide_weight", "fall_penalty", "airborne_weight",
-                     "flight_weight"):
+                     "flight_weight", "strike_weight"):
             # A weight of inf or nan makes every score non-finite: every trial would tie at
             # DIVERGED_SCORE and the search would learn nothing.
             value = v.number(getattr(self, name), f"objective.{name}", low=0.0,
@@ -175,6 +193,9 @@ class Objective:
             object.__setattr__(self, name, value)
         object.__setattr__(self, "pitch_margin", v.number(
             self.pitch_margin, "objective.pitch_margin", low=0.0, high=v.MAX_PITCH, unit="rad"))
+        limit = v.number(self.strike_limit, "objective.strike_limit", low=0.0,
+                         high=v.MAX_WEIGHT, unit="m/s")
+        object.__setattr__(self, "strike_limit", limit)
         if self.kind == "cycle_speed":
             # The slowest cycle needs its length; a recipe takes it from the fixed period.
             value = v.positive(self.cycle_s, "objective.cycle_s", high=v.MAX_HORIZON, unit="s")
@@ -237,6 +258,9 @@ class Objective:
         if self.flight_weight:
             window = takeoff if self.flight_from == "modifiable" else None
             value = value + self.flight_weight * longest_flight(trials, window)
+        if self.strike_weight:
+            excess = np.maximum(0.0, strike_speed(trials, until) - self.strike_limit)
+            value = value - self.strike_weight * excess
         value = np.where(trials.diverged | ~np.isfinite(value), DIVERGED_SCORE, value)
         return value
 
@@ -248,7 +272,9 @@ class Objective:
                 **({"target": self.target} if self.target is not None else {}),
                 **({"flight_weight": self.flight_weight} if self.flight_weight else {}),
                 **({"flight_from": self.flight_from} if self.flight_from != "anywhere" else {}),
-                **({"pitch_margin": self.pitch_margin} if self.pitch_margin else {})}
+                **({"pitch_margin": self.pitch_margin} if self.pitch_margin else {}),
+                **({"strike_weight": self.strike_weight} if self.strike_weight else {}),
+                **({"strike_limit": self.strike_limit} if self.strike_limit else {})}
 
 
 # -- measures: what families are solved for and variations compared by ----------------------
