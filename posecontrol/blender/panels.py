@@ -164,7 +164,9 @@ class VIEW3D_PT_posecontrol_objective(_Tab, bpy.types.Panel):
             layout.prop(s, name)
         layout.separator()
         for name in ("random_trials", "keep", "local_trials", "method", "batch", "seed",
-                     "threads"):
+                     "threads", "cma_sigma", "popsize", "restarts", "random_spread",
+                     "temperature", "cooling", "paper_exact", "start_samples",
+                     "start_pitch_jitter"):
             layout.prop(s, name)
 
 

@@ -147,6 +147,34 @@ class SynthesisSettings:
     method: EnumProperty(name="Method", items=METHODS, default="anneal")
     batch: IntProperty(name="Batch", default=4, min=1, max=64)
     seed: IntProperty(name="Seed", default=0, min=0)
+    # The rest of a recipe's [search] and [start]: without them a saved scene re-synthesized
+    # with other settings than the run that made it (walker_recover's CMA step and starts).
+    cma_sigma: FloatProperty(name="CMA Step", default=0.1, min=1e-6, max=1.0,
+                             description="CMA-ES initial step, as a fraction of each "
+                             "parameter's range")
+    popsize: IntProperty(name="Population", default=0, min=0, max=4096,
+                         description="CMA-ES population (0: twice the batch, at least 4)")
+    restarts: IntProperty(name="Restarts", default=1, min=1, max=10000,
+                          description="Climbs from the best kept controllers in turn, sharing "
+                          "the local trials")
+    random_spread: FloatProperty(name="Random Spread", default=1.0, min=1e-6, max=1.0,
+                                 description="Random poses span this fraction of each joint "
+                                 "range about rest")
+    temperature: FloatProperty(name="Temperature", default=0.0, min=0.0,
+                               description="Initial annealing temperature in score units "
+                               "(0: automatic)")
+    cooling: FloatProperty(name="Cooling", default=1.0e-3, min=1e-9, max=1.0, precision=6,
+                           description="Final annealing temperature as a fraction of the "
+                           "initial one")
+    paper_exact: BoolProperty(name="One at a Time", default=False,
+                              description="One proposal at a time, as in the paper")
+    start_samples: IntProperty(name="Start Samples", default=1, min=1, max=10000,
+                               description="Score each controller from this many starts, the "
+                               "worst counting (1: the exact start only)")
+    start_pitch_jitter: FloatProperty(name="Start Pitch Jitter", default=0.0, min=0.0,
+                                      max=3.14159, unit="ROTATION",
+                                      description="The starts' pitches spread this far either "
+                                      "way of the start pitch")
     threads: IntProperty(name="Threads", default=0, min=0, max=64,
                          description="Simulation threads (0: one per core)")
     # results
@@ -190,9 +218,13 @@ def read_request(ob, *, trials: int | None = None) -> Request:
                             cycle_s=fixed_period(graph) if s.objective == "cycle_speed" else 0.0),
         search=SearchSettings(random_trials=s.random_trials, keep=s.keep,
                               local_trials=s.local_trials, method=s.method, batch=s.batch,
-                              seed=s.seed),
+                              seed=s.seed, cma_sigma=typed(s.cma_sigma), popsize=s.popsize,
+                              restarts=s.restarts, random_spread=typed(s.random_spread),
+                              temperature=typed(s.temperature) or None,
+                              cooling=typed(s.cooling), paper_exact=s.paper_exact),
         horizon=typed(s.horizon),
-        start=Start(pitch=typed(s.start_pitch), joints=read_start_joints(ob, rig)),
+        start=Start(pitch=typed(s.start_pitch), joints=read_start_joints(ob, rig),
+                    samples=s.start_samples, pitch_jitter=typed(s.start_pitch_jitter)),
         validate_gait=s.gait_check and graph.topology == "cyclic",
     )
     return Request(ob.name, rig, recipe, trials or None, s.threads or None,
@@ -212,6 +244,10 @@ def store_recipe(ob, recipe) -> None:
     s.gait_check = recipe.validate_gait
     s.random_trials, s.keep, s.local_trials = sr.random_trials, sr.keep, sr.local_trials
     s.method, s.batch, s.seed = sr.method, sr.batch, sr.seed
+    s.cma_sigma, s.popsize, s.restarts = sr.cma_sigma, sr.popsize, sr.restarts
+    s.random_spread, s.cooling, s.paper_exact = sr.random_spread, sr.cooling, sr.paper_exact
+    s.temperature = sr.temperature or 0.0
+    s.start_samples, s.start_pitch_jitter = recipe.start.samples, recipe.start.pitch_jitter
     rig = read_rig(ob)
     store_graph(ob, rig, recipe.graph)
     start = recipe.start.joint_vector(rig.creature)
