@@ -229,6 +229,17 @@ class Simulator:
     def run_graphs(self, graphs: Sequence[PoseGraph], horizon: float) -> Trials:
         return self.run(self.controls(graphs, horizon))
 
+    def _checked(self, ctrl: np.ndarray, initial_state: np.ndarray | None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """``ctrl`` as contiguous float64 (nbatch, nstep, nu) and the start state(s), once
+        the cost of simulating them has been checked; shared by every backend's ``run``."""
+        ctrl = np.ascontiguousarray(ctrl, dtype=np.float64)
+        if ctrl.ndim != 3 or ctrl.shape[2] != self.model.nu:
+            raise ValueError(f"ctrl must be (nbatch, nstep, {self.model.nu}), got {ctrl.shape}")
+        init = self.initial_state if initial_state is None else np.asarray(initial_state)
+        cost.check_rollout(self.cm, ctrl.shape[0], ctrl.shape[1], self.dt)
+        return ctrl, init
+
     def run(self, ctrl: np.ndarray, initial_state: np.ndarray | None = None, *,
             scratch: bool = False) -> Trials:
         """Simulate each row of ``ctrl`` from the initial state (one for all, or one per row).
@@ -237,12 +248,8 @@ class Simulator:
         scratch run of the same shape (fresh pages cost as much as the trial analysis):
         for callers that only score the trials, such as search.
         """
-        ctrl = np.ascontiguousarray(ctrl, dtype=np.float64)
-        if ctrl.ndim != 3 or ctrl.shape[2] != self.model.nu:
-            raise ValueError(f"ctrl must be (nbatch, nstep, {self.model.nu}), got {ctrl.shape}")
+        ctrl, init = self._checked(ctrl, initial_state)
         nbatch, nstep, _ = ctrl.shape
-        init = self.initial_state if initial_state is None else np.asarray(initial_state)
-        cost.check_rollout(self.cm, nbatch, nstep, self.dt)
         buffers = self._scratch(nbatch, nstep) if scratch else {}
         mark = _collect_warnings()
         state, sensordata = self._pool.rollout(

@@ -22,7 +22,6 @@ import functools
 
 import numpy as np
 
-from . import cost
 from .creature import CreatureModel
 from .trials import Simulator, Trials, _collect_warnings
 
@@ -166,12 +165,8 @@ class WarpSimulator(Simulator):
 
     def run(self, ctrl: np.ndarray, initial_state: np.ndarray | None = None, *,
             scratch: bool = False) -> Trials:
-        ctrl = np.ascontiguousarray(ctrl, dtype=np.float64)
-        if ctrl.ndim != 3 or ctrl.shape[2] != self.model.nu:
-            raise ValueError(f"ctrl must be (nbatch, nstep, {self.model.nu}), got {ctrl.shape}")
+        ctrl, init = self._checked(ctrl, initial_state)
         nbatch, nstep, _ = ctrl.shape
-        init = self.initial_state if initial_state is None else np.asarray(initial_state)
-        cost.check_rollout(self.cm, nbatch, nstep, self.dt)
         starts = np.ascontiguousarray(np.broadcast_to(init, (nbatch, self.cm.nstate)))
         # The first step is C MuJoCo's: a start rests its lowest point exactly on z = 0,
         # where float64 rounding decides which links touch in that step (the walker's none,
