@@ -19,9 +19,9 @@ import time
 import numpy as np
 
 from posecontrol.core.backends import backend_simulator
-from posecontrol.core.creature import build_model
 from posecontrol.core.creatures import walker
 from posecontrol.core.graph import cyclic
+from posecontrol.core.mjcf import build_model
 from posecontrol.core.trials import Simulator, default_threads
 
 BATCHES = (4, 16, 100)

@@ -19,9 +19,9 @@ from mujoco import rollout
 
 from benchmarks.bench_param import bench_blend_resimulate
 from posecontrol.core import recipes
-from posecontrol.core.creature import build_model
 from posecontrol.core.creatures import walker
 from posecontrol.core.graph import cyclic
+from posecontrol.core.mjcf import build_model
 from posecontrol.core.synthesis import run_recipe
 from posecontrol.core.trials import Simulator, default_threads
 

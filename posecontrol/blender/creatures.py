@@ -14,8 +14,9 @@ from bpy_extras.io_utils import ExportHelper
 from mathutils import Vector
 
 from ..core import recipes
-from ..core.creature import Creature, to_mjcf
+from ..core.creature import Creature
 from ..core.creatures import bundled
+from ..core.mjcf import to_mjcf
 from ..core.recipes import Recipe
 from .rig import NORMAL, RigError, armature_poll, read_rig, store_fall_rules
 from .skins import add_skin

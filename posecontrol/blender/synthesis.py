@@ -25,8 +25,8 @@ from bpy.props import (
     StringProperty,
 )
 
-from ..core.creature import build_model
 from ..core.graph import GraphError
+from ..core.mjcf import build_model
 from ..core.objectives import Objective
 from ..core.progress import ProgressPrinter
 from ..core.recipes import Recipe, Start, fixed_period

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from ..core import experiments, recipes
-from ..core.creature import build_model
 from ..core.families import FamilyRangeError
+from ..core.mjcf import build_model
 from ..core.progress import ProgressPrinter
 from ..core.synthesis import (
     Controller,
@@ -109,8 +109,8 @@ def cmd_plot(args) -> int:
 
 
 def cmd_mjcf(args) -> int:
-    from ..core.creature import to_mjcf
     from ..core.creatures import BUNDLED, bundled
+    from ..core.mjcf import to_mjcf
 
     target = Path(args.out)
     if target.is_dir():

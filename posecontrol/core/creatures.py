@@ -30,7 +30,7 @@ def _leg(side: str, masses: dict, gains: dict) -> list[Link]:
     # foot and the walker stands by itself; the foot is 26 cm long, heel to toe.
     # The ankle's rotor inertia (armature) keeps the toe out of the ground: MuJoCo sizes the
     # contact force for the joint's inertia, but the implicit step adds timestep * kd to it
-    # (see creature.py), so on a light foot the force falls short. With 0.02 kg m^2 a
+    # (see mjcf.py), so on a light foot the force falls short. With 0.02 kg m^2 a
     # push-off sank the toe 6 cm into the ground and search learnt to exploit it; with 0.2
     # about 1 cm (both at 4-ms steps).
     hip, knee, ankle, toe = (0.0, 0.95), (0.0, 0.52), (-0.06, 0.05), (0.20, 0.05)
@@ -128,7 +128,7 @@ def cheetah() -> Creature:
         # each step a paw travels v * timestep before the contact exists, and the contact
         # then stopped a foot of 0.005 kg m^2 rotor inertia only a quarter as hard as it
         # asked, because the implicit step adds timestep * kd (0.08 at the ankle) to the
-        # joint's inertia and the contact force is sized without it (creature.py). Rotor
+        # joint's inertia and the contact force is sized without it (mjcf.py). Rotor
         # inertias of about 6 ms * kd close that gap; 1-ms steps, with the bound's recipe
         # holding strikes to about 5 m/s, leave under 5 mm (README, The ground).
         timestep=0.001,

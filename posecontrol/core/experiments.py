@@ -31,10 +31,10 @@ import numpy as np
 
 from . import recipes
 from .blend import ControllerSpace
-from .creature import build_model
 from .families import Family, derived_ends, optimize_from
 from .figures import strobe_rows
 from .kinematic import compare, ground_measures, interpolate
+from .mjcf import build_model
 from .objectives import MEASURES, Objective
 from .synthesis import Synthesis, run_recipe
 from .variations import Similarity, explore

@@ -17,8 +17,9 @@ import numpy as np
 from . import cost
 from . import validation as v
 from .backends import backend_simulator
-from .creature import Creature, CreatureError, CreatureModel, build_model
+from .creature import Creature, CreatureError, CreatureModel
 from .graph import GraphError, ParameterSpace, PoseGraph, cycle_order, unwind
+from .mjcf import build_model
 from .objectives import (
     MEASURES,
     Objective,

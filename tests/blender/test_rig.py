@@ -5,8 +5,8 @@ import pytest
 from blenderkit import HOPPER, draw_rig
 
 from posecontrol.blender.rig import RigError, read_rig
-from posecontrol.core.creature import build_model
 from posecontrol.core.creatures import BUNDLED
+from posecontrol.core.mjcf import build_model
 
 
 @pytest.mark.parametrize("name", sorted(BUNDLED))

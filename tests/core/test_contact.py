@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 from posecontrol.core import recipes
-from posecontrol.core.creature import Creature, Link, build_model
+from posecontrol.core.creature import Creature, Link
 from posecontrol.core.creatures import BUNDLED, bundled, walker
 from posecontrol.core.graph import cyclic, linear, unwind
+from posecontrol.core.mjcf import build_model
 from posecontrol.core.objectives import (
     body_length,
     contact_slip,
@@ -92,7 +93,7 @@ def test_a_bundled_creature_dropped_on_the_ground_lands_on_top_of_it(name):
     """Dropped relaxed (every servo holding the rest pose) from 15 to 25 cm, landing at 1.7
     to 2.2 m/s at six different phases of its step, no link goes 5 mm into the ground. At
     the earlier 4-ms steps the deepest landing sank 7 mm (Luxo, walker) and 12 mm (the
-    cheetah, whose light feet soaked the contact up, see creature.py)."""
+    cheetah, whose light feet soaked the contact up, see mjcf.py)."""
     cm = build_model(bundled(name))
     starts = np.repeat(cm.initial_state()[None], 6, axis=0)
     starts[:, cm.qpos_slice.start + 1] += np.linspace(0.15, 0.25, 6)  # root z

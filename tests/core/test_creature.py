@@ -9,8 +9,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from posecontrol.core.creature import Creature, CreatureError, Link, build_model, to_mjcf
+from posecontrol.core.creature import Creature, CreatureError, Link
 from posecontrol.core.creatures import BUNDLED, bundled, pd_gains
+from posecontrol.core.mjcf import build_model, to_mjcf
 
 NAMED_TAGS = ("body", "joint", "geom", "site", "camera", "light", "material", "texture")
 SENSOR_TAGS = ("framepos", "subtreecom", "actuatorfrc")

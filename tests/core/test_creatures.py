@@ -7,8 +7,8 @@ import numpy as np
 from testkit import EXAMPLES
 
 from posecontrol.core import recipes
-from posecontrol.core.creature import build_model
 from posecontrol.core.creatures import walker
+from posecontrol.core.mjcf import build_model
 from posecontrol.core.trials import Simulator
 
 

@@ -18,10 +18,10 @@ from posecontrol.core.creature import (
     Creature,
     CreatureError,
     Link,
-    build_model,
     resting_contacts,
 )
 from posecontrol.core.creatures import luxo
+from posecontrol.core.mjcf import build_model
 from posecontrol.core.objectives import Objective
 from posecontrol.core.recipes import RecipeError, Start
 from posecontrol.core.synthesis import (

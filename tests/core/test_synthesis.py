@@ -7,7 +7,7 @@ import pytest
 from testkit import EXAMPLES
 
 from posecontrol.core import recipes
-from posecontrol.core.creature import build_model
+from posecontrol.core.mjcf import build_model
 from posecontrol.core.objectives import base_centre, uprightness
 from posecontrol.core.synthesis import run_recipe, simulate_controller
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from posecontrol.core import graph as g
-from posecontrol.core.creature import build_model
 from posecontrol.core.creatures import bundled
+from posecontrol.core.mjcf import build_model
 from posecontrol.core.objectives import DIVERGED_SCORE, Objective
 from posecontrol.core.trials import Simulator
 

@@ -20,8 +20,8 @@ from testkit import GOOD_RECIPE
 
 from posecontrol.core import cost, recipes
 from posecontrol.core import validation as v
-from posecontrol.core.creature import build_model
 from posecontrol.core.graph import GraphError, ParameterSpace, cyclic
+from posecontrol.core.mjcf import build_model
 from posecontrol.core.recipes import RecipeError
 from posecontrol.core.search import EVAL_CHUNK, SearchSettings, synthesize
 from posecontrol.core.synthesis import Controller, run_recipe, simulate_controller

@@ -21,9 +21,9 @@ from testkit import EXAMPLES, REPO
 from posecontrol.core import recipes
 from posecontrol.core import validation as v
 from posecontrol.core.backends import backend_simulator
-from posecontrol.core.creature import build_model
 from posecontrol.core.creatures import walker
 from posecontrol.core.graph import cyclic
+from posecontrol.core.mjcf import build_model
 from posecontrol.core.synthesis import run_recipe, simulate_controller
 from posecontrol.core.trials import Simulator
 
@@ -142,7 +142,7 @@ sys.modules["mujoco_warp"] = None
 import posecontrol.core as core
 for m in pkgutil.iter_modules(core.__path__, "posecontrol.core."):
     importlib.import_module(m.name)
-from posecontrol.core.creature import build_model
+from posecontrol.core.mjcf import build_model
 from posecontrol.core.creatures import walker
 from posecontrol.core.backends import backend_simulator
 cm = build_model(walker())
