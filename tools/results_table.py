@@ -20,7 +20,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from posecontrol.core import recipes  # noqa: E402
-from posecontrol.core.synthesis import gait_check_text, run_recipe  # noqa: E402
+from posecontrol.core.problem import gait_check_text  # noqa: E402
+from posecontrol.core.synthesis import run_recipe  # noqa: E402
 
 START, END = "<!-- results:start -->", "<!-- results:end -->"
 

@@ -22,8 +22,8 @@ from bpy.app.handlers import persistent
 from bpy.props import FloatProperty, PointerProperty, StringProperty
 
 from ..core.blend import BlendError, DesignSpace
+from ..core.controller import Controller
 from ..core.objectives import speed
-from ..core.synthesis import Controller
 from .bake import rewrite
 from .rig import Rig, RigError, armature_poll_with, checked_rig
 from .synthesis import apply_result

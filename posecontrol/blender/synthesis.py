@@ -25,19 +25,15 @@ from bpy.props import (
     StringProperty,
 )
 
+from ..core.controller import Controller, simulate_controller
 from ..core.graph import GraphError
 from ..core.mjcf import build_model
 from ..core.objectives import Objective
+from ..core.problem import gait_check_text
 from ..core.progress import ProgressPrinter
 from ..core.recipes import Recipe, Start, fixed_period
 from ..core.search import Progress, SearchSettings
-from ..core.synthesis import (
-    Controller,
-    Synthesis,
-    gait_check_text,
-    run_recipe,
-    simulate_controller,
-)
+from ..core.synthesis import Synthesis, run_recipe
 from ..core.trials import STABLE_STIFFNESS, diagnose_divergence
 from . import bake, poselib
 from .background import BackgroundOperator, Running, Work, nothing_left_on_failure, poll_idle

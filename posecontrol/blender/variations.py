@@ -26,8 +26,8 @@ from bpy.props import (
 )
 
 from ..core.blend import BlendError, ControllerSpace
+from ..core.controller import Controller
 from ..core.objectives import MEASURES
-from ..core.synthesis import Controller
 from ..core.trials import Trials
 from ..core.variations import Palette, Similarity, explore
 from . import bake, blend

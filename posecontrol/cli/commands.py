@@ -11,16 +11,11 @@ from pathlib import Path
 import numpy as np
 
 from ..core import experiments, recipes
+from ..core.controller import Controller, simulate_controller
 from ..core.families import FamilyRangeError
 from ..core.mjcf import build_model
 from ..core.progress import ProgressPrinter
-from ..core.synthesis import (
-    Controller,
-    divergence_fields,
-    run_recipe,
-    simulate_controller,
-    summarize,
-)
+from ..core.synthesis import divergence_fields, run_recipe, summarize
 from ..core.trials import WARNINGS
 from ..core.validation import FlagError, InputError
 from .flags import EXIT_OUT_OF_RANGE, Refused

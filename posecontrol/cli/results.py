@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.synthesis import Controller
+from ..core.controller import Controller
 from ..core.trials import WARNINGS
 from ..core.validation import FlagError
 from .flags import EXIT_CANCELLED, EXIT_DIVERGED

@@ -22,8 +22,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from .controller import Controller
 from .graph import DURATION_BOUNDS, PoseGraph
-from .synthesis import Controller, Problem, Synthesis, summarize
+from .problem import Problem
+from .synthesis import Synthesis, summarize
 from .trials import Trials
 
 WEIGHT_TOLERANCE = 1e-9  # |sum of weights - 1| below this counts as summing to one

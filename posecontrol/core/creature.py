@@ -63,7 +63,7 @@ class Creature:
     fall_pitch: float | None = None  # rad: the root tilted further than this has fallen
     fall_height: float | None = None  # m: the root's head lower than this has fallen
     # rad: the root turned further than this from its start pitch has fallen; None allows
-    # any turn (an objective that asks for one, see synthesis.fall_rules_for)
+    # any turn (an objective that asks for one, see problem.fall_rules_for)
     fall_turn: float | None = DEFAULT_FALL_TURN
     description: str = ""
 

@@ -17,11 +17,13 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .blend import ControllerSpace
+from .controller import Controller
 from .graph import PoseGraph
 from .objectives import MEASURES, Objective, spearman
+from .problem import Problem, is_cyclic
 from .recipes import Recipe
 from .search import SearchSettings, synthesize
-from .synthesis import Controller, Problem, Synthesis, held_on, is_cyclic, rebase
+from .synthesis import Synthesis, held_on, rebase
 from .trials import Trials
 from .variations import STEPS, Similarity, sensitivity
 

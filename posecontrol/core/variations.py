@@ -34,8 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .controller import Controller
 from .objectives import MEASURES
-from .synthesis import Controller, Problem, is_cyclic
+from .problem import Problem, is_cyclic
 
 PALETTE_SIZE = 9  # the paper's Figure 11: a 3 x 3 grid
 SIMILARITY = 0.30  # the paper: within +-30 % of the nominal speed
@@ -100,7 +101,7 @@ class Variation:
     fell: bool
     edge: str = ""  # what ended the exploration: "band", "fell", "range" (never failed)
     failed_at: float = np.inf  # the nearest normalized distance found dissimilar
-    gait_check: dict | None = None  # synthesis.Problem.robustness; None for one-off motions
+    gait_check: dict | None = None  # problem.Problem.robustness; None for one-off motions
 
     def summary(self, nominal: np.ndarray, space) -> dict:
         change = (self.vector - nominal) / space.span

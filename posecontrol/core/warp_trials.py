@@ -10,7 +10,7 @@ exists, so the host only launches the graph once per step. The output has the la
 float32 is not C MuJoCo's float64, and contacts that sit at the edge of touching (a foot
 resting flat on the ground) open and close differently, so trajectories part over time:
 this backend ranks candidates in a search, and the result is always re-simulated on the CPU
-reference (``synthesis.Problem``). The gait checks (``run_variants``) run there too.
+reference (``problem.Problem``). The gait checks (``run_variants``) run there too.
 
 Needs the extras (``requirements-extras.txt``); without them this module still imports and
 ``WarpSimulator`` raises ImportError saying what to install.

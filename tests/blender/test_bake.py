@@ -8,7 +8,7 @@ from blenderkit import HOPPER, draw_rig
 
 from posecontrol.blender import bake, poselib, synthesis
 from posecontrol.blender.rig import read_rig
-from posecontrol.core.synthesis import simulate_controller
+from posecontrol.core.controller import simulate_controller
 
 MODES = {"leg.L": "QUATERNION", "shin.L": "AXIS_ANGLE", "leg.R": "ZXY", "shin.R": "XYZ"}
 

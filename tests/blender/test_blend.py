@@ -11,8 +11,8 @@ from blenderkit import keys, matches_motion, same
 from posecontrol.blender import blend as blend_ui
 from posecontrol.blender import synthesis
 from posecontrol.core.blend import DesignSpace
+from posecontrol.core.controller import Controller, simulate_controller
 from posecontrol.core.objectives import distance, speed
-from posecontrol.core.synthesis import Controller, simulate_controller
 
 
 def _palette(ob):

@@ -6,7 +6,7 @@ from testkit import REPO
 
 from posecontrol.blender import cli as blender_cli
 from posecontrol.blender import render
-from posecontrol.core.synthesis import gait_check_text
+from posecontrol.core.problem import gait_check_text
 
 
 def test_run_blend_render_then_bake_through_the_cli_callback(blank, tmp_path, capsys):

@@ -13,7 +13,7 @@ from posecontrol.blender import panels, synthesis
 from posecontrol.blender.creatures import build_armature
 from posecontrol.blender.poselib import apply_pose
 from posecontrol.blender.rig import RigError, read_rig
-from posecontrol.core.synthesis import simulate_controller
+from posecontrol.core.controller import simulate_controller
 
 # Two kicks that tumble the hopper head over heels (three turns in 3 s; found by trying 300
 # random two-state graphs with tools at hand, not tuned against these tests).

@@ -9,10 +9,10 @@ import pytest
 from blenderkit import keys, matches_motion, same
 
 from posecontrol.blender import bake, blend, families, panels, poselib
+from posecontrol.core.controller import Controller, simulate_controller
 from posecontrol.core.families import Family
 from posecontrol.core.objectives import speed
 from posecontrol.core.scheduled import keyed, schedule
-from posecontrol.core.synthesis import Controller, simulate_controller
 
 PATH = "posecontrol.design.family_speed"
 

@@ -7,7 +7,7 @@ from blenderkit import HOPPER, draw_rig, keys
 
 from posecontrol.blender import background, bake, poselib, synthesis
 from posecontrol.blender.rig import read_rig
-from posecontrol.core.synthesis import Controller, simulate_controller
+from posecontrol.core.controller import Controller, simulate_controller
 
 
 def _walker(horizon=0.6):

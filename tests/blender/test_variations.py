@@ -8,8 +8,8 @@ import pytest
 from blenderkit import keys, same
 
 from posecontrol.blender import bake, synthesis
+from posecontrol.core.controller import Controller, simulate_controller
 from posecontrol.core.objectives import speed
-from posecontrol.core.synthesis import Controller, simulate_controller
 
 
 def _palette(ob):

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from posecontrol.core.blend import BlendError, ControllerSpace, DesignSpace, blend, combine
+from posecontrol.core.controller import simulate_controller
 from posecontrol.core.kinematic import compare, interpolate
-from posecontrol.core.synthesis import simulate_controller
 from posecontrol.core.variations import explore
 
 

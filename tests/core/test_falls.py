@@ -13,6 +13,7 @@ from testkit import EXAMPLES
 
 from posecontrol.core import graph as graphs
 from posecontrol.core import recipes
+from posecontrol.core.controller import Controller, gait_check
 from posecontrol.core.creature import (
     DEFAULT_FALL_TURN,
     Creature,
@@ -23,17 +24,9 @@ from posecontrol.core.creature import (
 from posecontrol.core.creatures import luxo
 from posecontrol.core.mjcf import build_model
 from posecontrol.core.objectives import Objective
+from posecontrol.core.problem import Problem, fall_rules_for, gait_check_text, is_cyclic
 from posecontrol.core.recipes import RecipeError, Start
-from posecontrol.core.synthesis import (
-    Controller,
-    Problem,
-    divergence_fields,
-    fall_rules_for,
-    gait_check,
-    gait_check_text,
-    is_cyclic,
-    run_recipe,
-)
+from posecontrol.core.synthesis import divergence_fields, run_recipe
 from posecontrol.core.trials import Simulator, diagnose_divergence, fallen_frames, first_fall
 
 

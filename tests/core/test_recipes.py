@@ -317,7 +317,7 @@ local_trials = 8
 
 
 def test_the_blend_check_simulates_the_blends_with_the_base(tmp_path):
-    from posecontrol.core.synthesis import BLEND_SAMPLES, Problem
+    from posecontrol.core.problem import BLEND_SAMPLES, Problem
 
     recipe = recipes.load(write(tmp_path, GOOD))
     problem = Problem(recipe.creature, recipe.graph, recipe.objective, 1.0, threads=1)

@@ -9,8 +9,8 @@ import pytest
 from posecontrol.core import graph as g
 from posecontrol.core import recipes
 from posecontrol.core.objectives import Objective, airborne_time
+from posecontrol.core.problem import Problem
 from posecontrol.core.recipes import Start
-from posecontrol.core.synthesis import Problem
 
 
 def _problem(creature, start):

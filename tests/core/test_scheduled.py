@@ -11,10 +11,11 @@ import pytest
 from testkit import EXAMPLES
 
 from posecontrol.core import recipes
+from posecontrol.core.controller import simulate_controller
 from posecontrol.core.families import Family, FamilyRangeError, optimize_from
 from posecontrol.core.objectives import Objective
 from posecontrol.core.scheduled import keyed, parse_keys, schedule
-from posecontrol.core.synthesis import run_recipe, simulate_controller
+from posecontrol.core.synthesis import run_recipe
 
 
 @pytest.fixture(scope="module")

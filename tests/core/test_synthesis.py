@@ -7,9 +7,10 @@ import pytest
 from testkit import EXAMPLES
 
 from posecontrol.core import recipes
+from posecontrol.core.controller import simulate_controller
 from posecontrol.core.mjcf import build_model
 from posecontrol.core.objectives import base_centre, uprightness
-from posecontrol.core.synthesis import run_recipe, simulate_controller
+from posecontrol.core.synthesis import run_recipe
 
 RECIPE = EXAMPLES / "walker_recover.toml"
 

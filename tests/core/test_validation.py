@@ -20,11 +20,12 @@ from testkit import GOOD_RECIPE
 
 from posecontrol.core import cost, recipes
 from posecontrol.core import validation as v
+from posecontrol.core.controller import Controller, simulate_controller
 from posecontrol.core.graph import GraphError, ParameterSpace, cyclic
 from posecontrol.core.mjcf import build_model
 from posecontrol.core.recipes import RecipeError
 from posecontrol.core.search import EVAL_CHUNK, SearchSettings, synthesize
-from posecontrol.core.synthesis import Controller, run_recipe, simulate_controller
+from posecontrol.core.synthesis import run_recipe
 from posecontrol.core.trials import Simulator
 from posecontrol.core.validation import ControllerError, FieldError, FlagError
 

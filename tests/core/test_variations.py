@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from posecontrol.core.synthesis import Problem
+from posecontrol.core.problem import Problem
 from posecontrol.core.variations import (
     DISTINCT,
     STEPS,

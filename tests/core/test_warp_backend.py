@@ -21,10 +21,11 @@ from testkit import EXAMPLES, REPO
 from posecontrol.core import recipes
 from posecontrol.core import validation as v
 from posecontrol.core.backends import backend_simulator
+from posecontrol.core.controller import simulate_controller
 from posecontrol.core.creatures import walker
 from posecontrol.core.graph import cyclic
 from posecontrol.core.mjcf import build_model
-from posecontrol.core.synthesis import run_recipe, simulate_controller
+from posecontrol.core.synthesis import run_recipe
 from posecontrol.core.trials import Simulator
 
 needs_warp = pytest.mark.skipif(
