@@ -22,8 +22,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import bmesh  # noqa: E402 (the bpy module puts bmesh on the path)
 
 import posecontrol.blender as extension  # noqa: E402
+from posecontrol.blender.creature import describe_bone  # noqa: E402
 from posecontrol.blender.creatures import add_skin  # noqa: E402
-from posecontrol.blender.rig import describe_bone, read_rig  # noqa: E402
+from posecontrol.blender.rig import read_rig  # noqa: E402
 
 BONES = [  # name, parent, head, tail, Z axis to roll to, Limit Rotation range (deg) or None
     ("body", None, (0.0, 0, 0.55), (0.5, 0, 0.6), (0, -1, 0), None),

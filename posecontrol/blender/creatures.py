@@ -9,7 +9,7 @@ from pathlib import Path
 
 import bmesh
 import bpy
-from bpy.props import EnumProperty, FloatProperty, FloatVectorProperty, StringProperty
+from bpy.props import EnumProperty, FloatVectorProperty, StringProperty
 from bpy_extras.io_utils import ExportHelper
 from mathutils import Vector
 
@@ -18,22 +18,11 @@ from ..core.creature import Creature
 from ..core.creatures import bundled
 from ..core.mjcf import to_mjcf
 from ..core.recipes import Recipe
-from .rig import NORMAL, RigError, armature_poll, read_rig, store_fall_rules
+from .channels import NORMAL
+from .creature import store_fall_rules
+from .rig import RigError, armature_poll, read_rig
 from .skins import add_skin
 from .synthesis import store_recipe
-
-
-class CreatureSettings:
-    """The creature's side of ``ob.posecontrol`` (assembled in ``props``)."""
-
-    creature_name: StringProperty(name="Creature", description="Name stored with results; "
-                                  "empty: the object's name")
-    description: StringProperty(name="Description")
-    timestep: FloatProperty(name="Timestep", default=0.004, min=1e-4, max=0.02,
-                            precision=4, unit="TIME_ABSOLUTE")
-    friction: FloatProperty(name="Friction", default=1.0, min=0.0)
-    # the fall rules are rig.FallRuleSettings
-
 
 # The recipe each bundled creature comes with from the Add menu: its graph (poses as pose
 # assets, timing), objective and search, so Synthesize Motion at once does what `run` does.

@@ -16,8 +16,14 @@ from bpy.props import (
 
 from ..core.graph import Arc, GraphError, PoseGraph, State, unwind
 from . import poselib
-from .rig import Rig, RigError, armature_poll, armature_poll_with, read_rig
-from .rig import _f as typed  # float32 properties and keys as the decimals typed
+from .rig import (
+    Rig,
+    RigError,
+    armature_poll,
+    armature_poll_with,
+    read_rig,
+    typed,  # float32 properties and keys as the decimals typed
+)
 
 
 class POSECONTROL_PG_state(bpy.types.PropertyGroup):

@@ -6,7 +6,8 @@ import bpy
 
 from . import bake
 from .background import Work, running
-from .rig import RigError, describe_bone, read_rig
+from .creature import describe_bone
+from .rig import RigError, read_rig
 from .synthesis import JOBS
 
 

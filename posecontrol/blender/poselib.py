@@ -13,7 +13,8 @@ import bpy
 from bpy_extras import anim_utils
 from mathutils import Euler, Quaternion, Vector
 
-from .rig import Channel, Rig
+from .channels import Channel
+from .rig import Rig
 
 _PATH = re.compile(
     r'^pose\.bones\["(.+)"\]\.(rotation_quaternion|rotation_euler|rotation_axis_angle)$')

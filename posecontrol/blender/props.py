@@ -1,7 +1,8 @@
 """Properties stored in the .blend, assembled here: each concept's module defines its part
-(``rig``: per-bone link settings and the fall rules; ``creatures``: the creature's settings;
-``graph``: the states; ``synthesis``: objective, search and results; ``variations``, ``blend`` and
-``families``: their sides of ``design``), and ``props`` puts them on ``ob.posecontrol``.
+(``creature``: per-bone link settings, the creature's settings, the fall rules and the
+ground; ``graph``: the states; ``synthesis``: objective, search and results; ``bake``: the
+bake's options; ``variations``, ``blend`` and ``families``: their sides of ``design``), and
+``props`` puts them on ``ob.posecontrol``.
 
 Registered first, so that operators and panels find ``ob.posecontrol``.
 """
@@ -13,10 +14,9 @@ from bpy.props import PointerProperty
 
 from .bake import BakeSettings
 from .blend import BlendSettings
-from .creatures import CreatureSettings
+from .creature import CreatureSettings, FallRuleSettings, PlacementSettings, POSECONTROL_PG_bone
 from .families import FamilySettings
 from .graph import GraphSettings, POSECONTROL_PG_state
-from .rig import FallRuleSettings, PlacementSettings, POSECONTROL_PG_bone
 from .synthesis import POSECONTROL_PG_result, SynthesisSettings
 from .variations import PaletteSettings, POSECONTROL_PG_variation
 

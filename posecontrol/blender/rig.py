@@ -8,10 +8,9 @@ its size in the scene and walks along the armature's +x). The ground is the rig'
 (the lowest point of its bones at rest) unless ``ob.posecontrol.ground_object`` names an
 object, whose top (highest bounding-box point) is the ground then.
 
-Each link hinges about one axis of its bone: local X or Z when the bone's roll puts that
-axis along the plane normal (``Channel.hinge_axis``); joint ranges are read from that axis of
-a Local-Space Limit Rotation constraint or of the bone's IK limits, and a limit on another
-axis is refused naming the hinge axis. Keys are written in each bone's own rotation mode.
+Each link hinges about one axis of its bone (``channels``); joint ranges are read from that
+axis of a Local-Space Limit Rotation constraint or of the bone's IK limits, and a limit on
+another axis is refused naming the hinge axis. The settings read are ``creature``'s.
 
 ``read_rig`` reads everything once into a frozen ``Rig`` (the creature plus how each link's
 angle maps onto its pose bone's channels); the rest of the extension works on that.
@@ -23,181 +22,23 @@ import math
 import re
 from dataclasses import dataclass, replace
 
-import bpy
-import numpy as np
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, PointerProperty
-from mathutils import Euler, Matrix, Quaternion, Vector
+from mathutils import Vector
 
-from ..core.creature import (
-    DEFAULT_FALL_TURN,
-    RESTING_CONTACT,
-    ROOT_JOINTS,
-    Creature,
-    CreatureError,
-    Link,
-    resting_contacts,
-)
+from ..core.creature import ROOT_JOINTS, Creature, CreatureError, Link, resting_contacts
 from ..core.creatures import pd_gains
+from .channels import Channel, read_channel
 
 PLANE_TOLERANCE = 1e-3  # m: a bone's ends may leave the x/z plane by this much
 MIN_LENGTH = 1e-3  # m: shorter bones cannot be links
-AXIS_TOLERANCE = 1e-4  # |cos| off 1 for a bone axis to count as the hinge axis
 PLACEMENT_TOLERANCE = 1e-4  # tilt (|cos| off 1) and scale mismatch an armature may have
 DENSITY = 1000.0  # kg / m^3, for bones without a mass of their own (about water)
 RADIUS_FRACTION = 0.1  # of the bone's length, for bones without a radius of their own
 DEFAULT_RANGE = (-math.pi / 2, math.pi / 2)  # rad, for bones without rotation limits
 SUPPORTED_CONSTRAINTS = {"LIMIT_ROTATION"}
-NORMAL = Vector((0.0, 1.0, 0.0))  # the hinge axis in armature space
-
-
-class POSECONTROL_PG_bone(bpy.types.PropertyGroup):
-    mass: FloatProperty(name="Mass", description="Link mass; 0: from the capsule's volume "
-                        "at the density of water", min=0.0, soft_max=100.0, unit="MASS")
-    radius: FloatProperty(name="Radius", description="Collision capsule radius; 0: a tenth "
-                          "of the bone's length", min=0.0, soft_max=1.0, unit="LENGTH")
-    ground_contact: EnumProperty(
-        name="May Touch Ground",
-        description="Whether this link may touch the ground; any other link touching it is "
-                    "a fall",
-        items=[("AUTO", "At Rest", "Yes if the link touches the ground at rest (its lowest "
-                f"point within {RESTING_CONTACT * 1000:.0f} mm of the rig's), else no"),
-               ("YES", "Yes", "A foot or base: touching the ground is fine"),
-               ("NO", "No", "Touching the ground means the creature fell")],
-        default="AUTO")
-    use_gains: BoolProperty(name="Custom Gains", description="Use these PD gains instead "
-                            "of defaults scaled by the carried mass and lever")
-    kp: FloatProperty(name="Stiffness (kp)", description="N m / rad", min=1e-6, default=100.0)
-    kd: FloatProperty(name="Damping (kd)", description="N m s / rad", min=0.0, default=5.0)
-    torque_limit: FloatProperty(name="Torque Limit", description="N m", min=1e-6,
-                                default=100.0)
-    rotor_inertia: FloatProperty(name="Rotor Inertia", description="kg m^2: armature "
-                                 "inertia that steadies stiff gains on light links",
-                                 min=0.0, default=0.0, precision=4)
-
-
-MIN_FALL_ANGLE = math.radians(1.0)  # rad: a fall rule tighter than this falls standing still
-MIN_FALL_HEIGHT = 1e-3  # m
-
-
-class FallRuleSettings:
-    """When a creature has fallen, on ``ob.posecontrol`` (assembled in ``props``); the links
-    that may touch the ground are per bone (``POSECONTROL_PG_bone.ground_contact``)."""
-
-    use_fall_pitch: BoolProperty(name="Fall Pitch", description="The root tilting further "
-                                 "than this is a fall")
-    fall_pitch: FloatProperty(name="Fall Pitch", default=1.2, min=MIN_FALL_ANGLE,
-                              soft_max=math.pi, unit="ROTATION")
-    use_fall_height: BoolProperty(name="Fall Height", description="The root's head lower "
-                                  "than this is a fall")
-    fall_height: FloatProperty(name="Fall Height", default=0.5, min=MIN_FALL_HEIGHT,
-                               unit="LENGTH")
-    use_fall_turn: BoolProperty(
-        name="Fall Turn", default=True,
-        description="The root turning further than this from its start is a fall (a "
-                    "cartwheel or a flip); an Uprightness objective turns it off")
-    fall_turn: FloatProperty(name="Fall Turn", default=DEFAULT_FALL_TURN, min=MIN_FALL_ANGLE,
-                             soft_max=2 * math.pi, unit="ROTATION")
-
-
-def store_fall_rules(settings, creature: Creature) -> None:
-    """``creature``'s fall rules on the armature's settings (a rule that is off keeps the
-    value shown, for when the user turns it on)."""
-    for rule in ("fall_pitch", "fall_height", "fall_turn"):
-        value = getattr(creature, rule)
-        setattr(settings, f"use_{rule}", value is not None)
-        if value is not None:
-            setattr(settings, rule, value)
 
 
 class RigError(ValueError):
     """An armature that cannot be a creature; the message names the bone and the problem."""
-
-
-class PlacementSettings:
-    """Where the creature stands (assembled into ``ob.posecontrol`` in ``props``)."""
-
-    ground_object: PointerProperty(
-        name="Ground", type=bpy.types.Object,
-        description="The object whose top is the ground; empty: the rig's rest floor (the "
-                    "lowest point of its bones at rest)")
-
-
-ROTATION_PROPS = {"QUATERNION": "rotation_quaternion", "AXIS_ANGLE": "rotation_axis_angle"}
-
-
-@dataclass(frozen=True)
-class Channel:
-    """How one link's joint angle appears on its pose bone, in the bone's own rotation mode."""
-
-    bone: str  # Blender bone name
-    link: str  # creature link name (an identifier)
-    mode: str  # "EULER": the hinge is the bone's local ``axis``; "QUATERNION": no bone axis is
-    axis: int  # local axis index (0 = X, 2 = Z) along the hinge when mode is EULER
-    sign: float  # angle = sign * rotation about local ``axis``
-    hinge: tuple[float, float, float]  # the hinge axis in bone-local coordinates
-    to_local: tuple  # 3x3 rows: armature-space vectors into the pose bone's location space
-    rotation_mode: str = "QUATERNION"  # the pose bone's: QUATERNION, AXIS_ANGLE or an order
-
-    @property
-    def hinge_axis(self) -> str | None:
-        """The bone axis the link hinges about ("X" or "Z"), or None when none is."""
-        return "XYZ"[self.axis] if self.mode == "EULER" else None
-
-    @property
-    def rotation_path(self) -> str:
-        prop = ROTATION_PROPS.get(self.rotation_mode, "rotation_euler")
-        return f'pose.bones["{self.bone}"].{prop}'
-
-    @property
-    def location_path(self) -> str:
-        return f'pose.bones["{self.bone}"].location'
-
-    def quaternion(self, angle: float) -> Quaternion:
-        return Quaternion(Vector(self.hinge), angle)
-
-    def rotation_values(self, angle: float, compatible=None) -> list[tuple[int, float]]:
-        """(array index, value) pairs that put this bone at ``angle`` (rad) about +y, in
-        the bone's rotation mode; ``compatible``: the previous Euler, for continuity."""
-        mode = self.rotation_mode
-        if mode == "QUATERNION":
-            return list(enumerate(self.quaternion(angle)))
-        if mode == "AXIS_ANGLE":
-            return [(0, angle)] + [(i + 1, self.hinge[i]) for i in range(3)]
-        if self.mode == "EULER":
-            return [(self.axis, self.sign * angle)]
-        euler = self.quaternion(angle).to_euler(mode, *(() if compatible is None
-                                                         else (compatible,)))
-        return list(enumerate(euler))
-
-    def rotation_series(self, angles) -> dict[int, np.ndarray]:
-        """{array index: values} for a series of angles (rad), as ``rotation_values`` gives
-        them one at a time; an Euler decomposition follows the previous frame's."""
-        a = np.asarray(angles, dtype=float)
-        mode = self.rotation_mode
-        if mode == "QUATERNION":
-            s = np.sin(0.5 * a)
-            return {0: np.cos(0.5 * a), **{i + 1: s * self.hinge[i] for i in range(3)}}
-        if mode == "AXIS_ANGLE":
-            return {0: a, **{i + 1: np.full_like(a, self.hinge[i]) for i in range(3)}}
-        if self.mode == "EULER":
-            return {self.axis: self.sign * a}
-        rows, previous = [], None
-        for angle in a:
-            values = [v for _, v in self.rotation_values(float(angle), previous)]
-            previous = Euler(values, mode)
-            rows.append(values)
-        return dict(enumerate(np.asarray(rows).T))
-
-    def set_angle(self, pbone, angle: float) -> None:
-        """Pose the bone at ``angle`` in its own rotation mode."""
-        prop = getattr(pbone, self.rotation_path.rsplit(".", 1)[1])
-        for index, value in self.rotation_values(angle):
-            prop[index] = value
-
-    def location_values(self, dx: float, dz: float) -> list[float]:
-        """Pose-bone location that moves the head by (dx, 0, dz) in armature space."""
-        m = Matrix(self.to_local)
-        return list(m @ Vector((dx, 0.0, dz)))
 
 
 @dataclass(frozen=True)
@@ -231,7 +72,7 @@ class Rig:
         return self.root.location_values(dx / self.scale, dz / self.scale + self.ground)
 
 
-def _f(value: float) -> float:
+def typed(value: float) -> float:
     """A float32 property as the decimal it was typed as (0.95, not 0.949999988)."""
     return float(f"{value:.7g}")
 
@@ -242,10 +83,10 @@ def _angle(value: float) -> float:
     degrees = math.degrees(value)
     if abs(degrees - round(degrees, 1)) < 1e-4:
         return math.radians(round(degrees, 1))
-    return _f(value)
+    return typed(value)
 
 
-FALL_RULES = {"fall_pitch": ("Fall Pitch", _angle), "fall_height": ("Fall Height", _f),
+FALL_RULES = {"fall_pitch": ("Fall Pitch", _angle), "fall_height": ("Fall Height", typed),
               "fall_turn": ("Fall Turn", _angle)}
 
 
@@ -274,24 +115,11 @@ def link_name(bone_name: str) -> str:
     return name
 
 
-def _channel(pbone, link: str) -> Channel:
-    bone = pbone.bone
-    m3 = bone.matrix_local.to_3x3()
-    hinge = m3.transposed() @ NORMAL  # orthonormal: the inverse is the transpose
-    mode, axis, sign = "QUATERNION", -1, 1.0
-    for i in (0, 2):
-        if abs(abs(hinge[i]) - 1.0) < AXIS_TOLERANCE:
-            mode, axis, sign = "EULER", i, math.copysign(1.0, hinge[i])
-    to_local = m3.transposed() if bone.use_local_location else Matrix.Identity(3)
-    return Channel(bone.name, link, mode, axis, sign, tuple(hinge),
-                   tuple(tuple(row) for row in to_local), pbone.rotation_mode)
-
-
 ROLL_FIX = ("set the bone's roll so its X or Z axis lies along the plane normal +y (Edit "
             "Mode, front view: Armature > Bone Roll > Recalculate Roll > View Axis)")
 
 
-def _limited_axes(source, prefix: str) -> list[str]:
+def limited_axes(source, prefix: str) -> list[str]:
     return [a for a in "xyz" if getattr(source, f"{prefix}{a}")]
 
 
@@ -304,7 +132,7 @@ def _limits(pbone, channel: Channel) -> tuple[float, float] | None:
     for con in pbone.constraints:
         if con.type != "LIMIT_ROTATION" or con.mute:
             continue
-        axes = _limited_axes(con, "use_limit_")
+        axes = limited_axes(con, "use_limit_")
         if not axes:
             continue
         if letter is None:
@@ -323,7 +151,7 @@ def _limits(pbone, channel: Channel) -> tuple[float, float] | None:
                 f"{', '.join(others)}, but {hinge}; limit {letter.upper()} instead")
         if found is None:
             found = getattr(con, f"min_{letter}"), getattr(con, f"max_{letter}")
-    axes = _limited_axes(pbone, "use_ik_limit_")
+    axes = limited_axes(pbone, "use_ik_limit_")
     if axes and letter is None:
         raise RigError(f"bone {pbone.name!r}: IK limits cannot set a joint range: no axis of "
                        f"the bone is its hinge; {ROLL_FIX}")
@@ -335,7 +163,7 @@ def _limits(pbone, channel: Channel) -> tuple[float, float] | None:
         found = getattr(pbone, f"ik_min_{letter}"), getattr(pbone, f"ik_max_{letter}")
     if found is None:
         return None
-    lo, hi = sorted((channel.sign * _f(found[0]), channel.sign * _f(found[1])))
+    lo, hi = sorted((channel.sign * typed(found[0]), channel.sign * typed(found[1])))
     return (lo, hi)
 
 
@@ -352,7 +180,7 @@ def _placement(ob) -> tuple[float, float]:
         raise RigError(f"armature {ob.name!r} has scale {tuple(round(v, 4) for v in scale)}: "
                        "only a uniform, positive scale is honoured; apply the scale "
                        "(Ctrl A > Scale) or make it uniform")
-    size = _f(sum(scale) / 3.0)
+    size = typed(sum(scale) / 3.0)
     ground_ob = ob.posecontrol.ground_object
     if ground_ob is None:
         return size, None
@@ -418,7 +246,7 @@ def read_rig(ob) -> Rig:
     scale, ground = _placement(ob)
 
     def xz(v: Vector) -> tuple[float, float]:
-        return (_f(v.x * scale), _f(v.z * scale))
+        return (typed(v.x * scale), typed(v.z * scale))
 
     # Sizes first: automatic gains depend on the masses they carry. The creature lives at
     # its size in the scene (the object's scale); custom radii are in the rig's units.
@@ -426,10 +254,10 @@ def read_rig(ob) -> Rig:
     for bone in arm.bones:
         s = bone.posecontrol
         length = bone.length * scale
-        radius[bone.name] = (_f(s.radius * scale) if s.radius > 0
+        radius[bone.name] = (typed(s.radius * scale) if s.radius > 0
                              else max(RADIUS_FRACTION * length, 0.005))
         r = radius[bone.name]
-        mass[bone.name] = _f(s.mass) if s.mass > 0 else DENSITY * math.pi * r * r * (
+        mass[bone.name] = typed(s.mass) if s.mass > 0 else DENSITY * math.pi * r * r * (
             length + 4.0 * r / 3.0)
     total = sum(mass.values())
     lowest = min(min(b.head_local.z, b.tail_local.z) * scale - radius[b.name]
@@ -441,7 +269,7 @@ def read_rig(ob) -> Rig:
     for bone in arm.bones:
         pbone = ob.pose.bones[bone.name]
         s = bone.posecontrol
-        channel = _channel(pbone, names[bone.name])
+        channel = read_channel(pbone, names[bone.name])
         channels.append(channel)
         fields = dict(name=names[bone.name], parent=names[bone.parent.name] if bone.parent
                       else None, head=xz(bone.head_local), tail=xz(bone.tail_local),
@@ -456,8 +284,8 @@ def read_rig(ob) -> Rig:
             lever = scale * max(max((b.head_local - bone.head_local).length,
                                     (b.tail_local - bone.head_local).length) for b in sub)
             if s.use_gains:
-                fields.update(kp=_f(s.kp), kd=_f(s.kd), torque_limit=_f(s.torque_limit),
-                              armature=_f(s.rotor_inertia))
+                fields.update(kp=typed(s.kp), kd=typed(s.kd), torque_limit=typed(s.torque_limit),
+                              armature=typed(s.rotor_inertia))
             else:
                 fields.update(pd_gains(supported, lever),
                               armature=0.002 * supported * lever * lever)
@@ -467,8 +295,8 @@ def read_rig(ob) -> Rig:
         creature = Creature(
             settings.creature_name or ob.name,
             tuple(links),
-            timestep=_f(settings.timestep),
-            friction=_f(settings.friction),
+            timestep=typed(settings.timestep),
+            friction=typed(settings.friction),
             description=settings.description,
             **rules,
         )
@@ -555,37 +383,3 @@ def armature_poll_with(items, message: str):
         return True
 
     return poll
-
-
-def describe_bone(ob, bone_name: str) -> list[tuple[str, str]]:
-    """(icon, line) pairs for the Bone panel: the link's hinge axis, joint range and whether
-    it may touch the ground, or why the rig cannot be read."""
-    try:
-        rig = read_rig(ob)
-    except RigError as exc:
-        return [("ERROR", str(exc))]
-    channel = next(c for c in rig.channels if c.bone == bone_name)
-    link = rig.creature.link(channel.link)
-    lines = []
-    if link.parent is None:
-        lines.append(("EMPTY_AXIS", "Root link: moves freely in the x/z plane"))
-    elif channel.hinge_axis:
-        turn = "" if channel.sign > 0 else " (negated)"  # the axis points to -y
-        lines.append(("ORIENTATION_LOCAL", f"Hinge: the bone's {channel.hinge_axis} axis{turn};"
-                                            " limit it in Local Space"))
-    else:
-        lines.append(("ERROR", f"Hinge: no bone axis (roll); {ROLL_FIX}"))
-    if link.parent is not None:
-        lo, hi = (math.degrees(a) for a in link.joint_range)
-        pbone = ob.pose.bones[bone_name]
-        limited = (any(c.type == "LIMIT_ROTATION" and not c.mute for c in pbone.constraints)
-                   or _limited_axes(pbone, "use_ik_limit_"))
-        lines.append(("CON_ROTLIMIT", f"Range: {lo:.0f}° to {hi:.0f}°"
-                      + ("" if limited else " (default: no limit set)")))
-    setting = ob.data.bones[bone_name].posecontrol.ground_contact
-    how = "" if setting != "AUTO" else " (touches it at rest)" if (
-        link.ground_contact_allowed) else " (clear of it at rest)"
-    lines.append(("CHECKMARK" if link.ground_contact_allowed else "INFO",
-                  ("May touch the ground" if link.ground_contact_allowed
-                   else "Touching the ground is a fall") + how))
-    return lines

@@ -52,8 +52,8 @@ from .rig import (
     checked_rig,
     read_rig,
     rig_changes,
+    typed,
 )
-from .rig import _f as typed
 
 GAIT_CHECKS = [("NONE", "Not Checked", "The graph does not cycle: a one-off motion"),
                ("PASSED", "Passed", "Stays up for twice the horizon, and at half the timestep"),

@@ -159,7 +159,7 @@ def test_a_limit_on_a_non_hinge_axis_is_refused_naming_the_hinge(blank):
 
 
 def test_bone_panel_lines_name_the_hinge_range_and_ground(blank):
-    from posecontrol.blender.rig import describe_bone
+    from posecontrol.blender.creature import describe_bone
 
     ob = draw_rig(HOPPER)
     _roll(ob, "leg.L", (0, -1, 0))
