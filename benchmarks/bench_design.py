@@ -22,7 +22,8 @@ def bench_slider_rebake(*, creature: str = "walker", horizon: float = 5.0, trial
     import bpy
 
     from posecontrol import blender
-    from posecontrol.blender import blend, synthesis
+    from posecontrol.blender import blend
+    from posecontrol.blender.controller import stored_controller
     from posecontrol.core.blend import ControllerSpace
 
     if not hasattr(bpy.types.Object, "posecontrol"):
@@ -34,7 +35,7 @@ def bench_slider_rebake(*, creature: str = "walker", horizon: float = 5.0, trial
     s = ob.posecontrol
     s.horizon, s.threads = horizon, 1
     bpy.ops.posecontrol.synthesize(trials=trials)
-    nominal = synthesis.stored_controller(s.results[0])
+    nominal = stored_controller(s.results[0])
     d = s.design
     rng = np.random.default_rng(0)
     with ControllerSpace(nominal) as cs:

@@ -12,6 +12,7 @@ def _modules():
         background,
         blend,
         cli,
+        controller,
         creatures,
         families,
         graph,
@@ -21,8 +22,8 @@ def _modules():
         variations,
     )
 
-    return (props, background, creatures, graph, synthesis, variations, blend, families,
-            panels, cli)
+    return (props, background, creatures, graph, synthesis, controller, variations, blend,
+            families, panels, cli)
 
 
 def register():

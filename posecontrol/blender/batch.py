@@ -39,6 +39,8 @@ def _bake_open_file(source: Path, save_as: Path, *, trials, seed, threads, fps) 
 
     from ..core.progress import ProgressPrinter
     from . import synthesis as synthesis_ui
+    from .controller import outcome_line
+    from .recipes import read_request
 
     armatures = [ob for ob in bpy.data.objects
                  if ob.type == "ARMATURE" and len(ob.posecontrol.states)]
@@ -55,7 +57,7 @@ def _bake_open_file(source: Path, save_as: Path, *, trials, seed, threads, fps) 
             ob.posecontrol.seed = seed
         if threads is not None:
             ob.posecontrol.threads = threads
-        request = synthesis_ui.read_request(ob, trials=trials)
+        request = read_request(ob, trials=trials)
         job = synthesis_ui.Job(request, echo=ProgressPrinter(f"{source.name} {ob.name}"))
         job.run()
         if job.error is not None:
@@ -64,7 +66,7 @@ def _bake_open_file(source: Path, save_as: Path, *, trials, seed, threads, fps) 
         summary = job.synthesis.summary
         baked.append({"armature": ob.name, "action": result.action.name,
                       "controller": result.controller.name,
-                      "outcome": synthesis_ui.outcome_line(result, summary),
+                      "outcome": outcome_line(result, summary),
                       "score": summary.get("score"), "fell": summary.get("fell"),
                       "diverged": summary.get("diverged"),
                       "gait_check_text": result.gait_text,

@@ -80,6 +80,7 @@ def build_scene(synthesis, recipe=None, *, fps: int = 25, register=None):
     from . import synthesis as synthesis_ui
     from .bake import frame_times
     from .creatures import add_stage, build_armature
+    from .recipes import store_recipe
     from .render import bundled_look
     from .rig import read_rig
 
@@ -94,7 +95,7 @@ def build_scene(synthesis, recipe=None, *, fps: int = 25, register=None):
     add_stage(ob)
     warning = None
     if recipe is not None and recipe.graph.topology in ("cyclic", "linear"):
-        synthesis_ui.store_recipe(ob, recipe)
+        store_recipe(ob, recipe)
     elif recipe is not None:
         warning = (f"scene.blend holds the result but not the {recipe.graph.topology} graph "
                    "of a derived recipe: re-synthesize it with 'posecontrol run'")
@@ -147,6 +148,8 @@ def cmd_bake(args) -> int:
 
     from ..core.progress import ProgressPrinter
     from . import synthesis as synthesis_ui
+    from .controller import outcome_line
+    from .recipes import read_request
 
     blend = Path(args.blend)
     if not blend.is_file():
@@ -168,7 +171,7 @@ def cmd_bake(args) -> int:
         ob.posecontrol.seed = args.seed
     if args.threads is not None:
         ob.posecontrol.threads = args.threads
-    request = synthesis_ui.read_request(ob, trials=args.trials)
+    request = read_request(ob, trials=args.trials)
     job = synthesis_ui.Job(request, echo=ProgressPrinter(ob.name))
     job.cancel = args.cancel  # Ctrl-C here is the Esc of the panel
     job.run()
@@ -186,7 +189,7 @@ def cmd_bake(args) -> int:
     summary = {**job.synthesis.summary, "gait_check_text": result.gait_text,
                "blend": str(target), "armature": ob.name, "action": result.action.name,
                "controller": result.controller.name}
-    print(f"posecontrol: {ob.name} {synthesis_ui.outcome_line(result, job.synthesis.summary)}",
+    print(f"posecontrol: {ob.name} {outcome_line(result, job.synthesis.summary)}",
           file=sys.stderr)
     for warning in filter(None, result.warnings.split("\n")):
         print(f"posecontrol: warning: {warning}", file=sys.stderr)

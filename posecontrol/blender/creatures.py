@@ -20,9 +20,9 @@ from ..core.mjcf import to_mjcf
 from ..core.recipes import Recipe
 from .channels import NORMAL
 from .creature import store_fall_rules
+from .recipes import store_recipe
 from .rig import RigError, armature_poll, read_rig
 from .skins import add_skin
-from .synthesis import store_recipe
 
 # The recipe each bundled creature comes with from the Add menu: its graph (poses as pose
 # assets, timing), objective and search, so Synthesize Motion at once does what `run` does.

@@ -24,8 +24,8 @@ from ..core.scheduled import schedule
 from .background import BackgroundOperator, Work, poll_idle
 from .bake import ValueKeys, fcurve_in, rewrite, sample_value
 from .blend import controller_from_json, is_suspended, new_token, suspended
+from .controller import result_poll, stored_controller
 from .rig import RigError, armature_poll_with, checked_rig
-from .synthesis import result_poll, stored_controller
 
 FAMILY_MEASURES = {"GAIT": "speed", "LEAP": "leap"}
 FAMILY_SEARCH_OBJECTIVES = {"GAIT": "speed", "LEAP": "distance"}

@@ -1,8 +1,8 @@
 """Properties stored in the .blend, assembled here: each concept's module defines its part
 (``creature``: per-bone link settings, the creature's settings, the fall rules and the
-ground; ``graph``: the states; ``synthesis``: objective, search and results; ``bake``: the
-bake's options; ``variations``, ``blend`` and ``families``: their sides of ``design``), and
-``props`` puts them on ``ob.posecontrol``.
+ground; ``graph``: the states; ``recipes``: objective and search; ``controller``: the
+results; ``bake``: the bake's options; ``variations``, ``blend`` and ``families``: their
+sides of ``design``), and ``props`` puts them on ``ob.posecontrol``.
 
 Registered first, so that operators and panels find ``ob.posecontrol``.
 """
@@ -14,10 +14,11 @@ from bpy.props import PointerProperty
 
 from .bake import BakeSettings
 from .blend import BlendSettings
+from .controller import POSECONTROL_PG_result, ResultSettings
 from .creature import CreatureSettings, FallRuleSettings, PlacementSettings, POSECONTROL_PG_bone
 from .families import FamilySettings
 from .graph import GraphSettings, POSECONTROL_PG_state
-from .synthesis import POSECONTROL_PG_result, SynthesisSettings
+from .recipes import RecipeSettings
 from .variations import PaletteSettings, POSECONTROL_PG_variation
 
 
@@ -27,7 +28,7 @@ class POSECONTROL_PG_design(PaletteSettings, BlendSettings, FamilySettings,
 
 
 class POSECONTROL_PG_settings(CreatureSettings, FallRuleSettings, PlacementSettings,
-                              GraphSettings, SynthesisSettings, BakeSettings,
+                              GraphSettings, RecipeSettings, ResultSettings, BakeSettings,
                               bpy.types.PropertyGroup):
     """Per armature (``ob.posecontrol``): the creature, its graph, objective and search, the
     results, and design through selection."""

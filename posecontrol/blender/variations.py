@@ -32,9 +32,9 @@ from ..core.trials import Trials
 from ..core.variations import Palette, Similarity, explore
 from . import bake, blend
 from .background import BackgroundOperator, Work, poll_idle
+from .controller import result_poll, stored_controller
 from .creatures import build_armature
 from .rig import Rig, RigError, armature_poll_with, read_rig, rig_changes
-from .synthesis import result_poll, stored_controller
 
 GRID_COLUMNS = 3
 CELL_MARGIN = 0.3  # of the creature's size, between neighbouring cells

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 from blenderkit import HOPPER, draw_rig
 
-from posecontrol.blender import bake, poselib, synthesis
+from posecontrol.blender import bake, poselib
+from posecontrol.blender.controller import stored_controller
+from posecontrol.blender.recipes import read_request
 from posecontrol.blender.rig import read_rig
 from posecontrol.core.controller import simulate_controller
 
@@ -42,7 +44,7 @@ def test_bones_keep_their_rotation_mode_and_keys_evaluate_to_the_core(blank):
     assert bpy.ops.posecontrol.synthesize(trials=6) == {"FINISHED"}
     assert {b: ob.pose.bones[b].rotation_mode for b in MODES} == MODES  # nothing switched
     action = ob.posecontrol.results[0].action
-    trials = simulate_controller(synthesis.stored_controller(ob.posecontrol.results[0]))
+    trials = simulate_controller(stored_controller(ob.posecontrol.results[0]))
     at = bake.frame_times(trials.times[-1], 25)
     want = bake.sample(trials.times, trials.qpos[0], at)
     rig = read_rig(ob)
@@ -99,15 +101,15 @@ def test_a_gait_bakes_as_one_cycling_period_from_a_chosen_frame(blank):
     s.use_cycle, s.use_start_frame, s.start_frame, s.set_frame_range = True, True, 37, True
     scene = bpy.context.scene
     scene.render.fps = 24  # a 0.4 s period is 9.6 frames: the cycle closes between frames
-    options = bake.BakeOptions.read(s, synthesis.read_request(ob).recipe.graph)
+    options = bake.BakeOptions.read(s, read_request(ob).recipe.graph)
     assert options == bake.BakeOptions(start=37.0, period=pytest.approx(0.4),
                                        set_frame_range=True)
-    graph = synthesis.read_request(ob).recipe.graph
+    graph = read_request(ob).recipe.graph
     assert bake.cycle_note(s, graph, 0.3).startswith("; the horizon is shorter than one period")
 
     assert bpy.ops.posecontrol.synthesize(trials=6) == {"FINISHED"}
     result = s.results[0]
-    trials = simulate_controller(synthesis.stored_controller(result))
+    trials = simulate_controller(stored_controller(result))
     rig = read_rig(ob)
     for fc in poselib.fcurves(result.action):
         (cycles,) = [m for m in fc.modifiers if m.type == "CYCLES"]
@@ -170,7 +172,7 @@ def test_a_moved_rig_gives_the_same_motion_in_its_own_frame(blank):
     for ob in (at_origin, placed):
         bpy.context.view_layer.objects.active = ob
         assert bpy.ops.posecontrol.synthesize(trials=6) == {"FINISHED"}
-    controllers = [synthesis.stored_controller(ob.posecontrol.results[0])
+    controllers = [stored_controller(ob.posecontrol.results[0])
                    for ob in (at_origin, placed)]
     a, b = (simulate_controller(c) for c in controllers)
     np.testing.assert_allclose(a.qpos, b.qpos, atol=1e-6)  # the same simulation

@@ -9,7 +9,7 @@ import pytest
 from blenderkit import keys, matches_motion, same
 
 from posecontrol.blender import blend as blend_ui
-from posecontrol.blender import synthesis
+from posecontrol.blender.controller import stored_controller
 from posecontrol.core.blend import DesignSpace
 from posecontrol.core.controller import Controller, simulate_controller
 from posecontrol.core.objectives import distance, speed
@@ -66,10 +66,10 @@ def test_keep_adds_a_result_and_replace_recentres_on_it(luxo):
     assert bpy.ops.posecontrol.design_keep() == {"FINISHED"}
     assert len(s.results) == 2
     kept = s.results[1]
-    stored = synthesis.stored_controller(kept)
+    stored = stored_controller(kept)
     assert [st.pose for st in stored.graph.states] == [st.pose for st in blend.graph.states]
     assert [a.duration for a in stored.graph.arcs] == [a.duration for a in blend.graph.arcs]
-    assert stored.graph.states != synthesis.stored_controller(mine).graph.states
+    assert stored.graph.states != stored_controller(mine).graph.states
     entries = [a for a in bpy.data.actions if "(synthesized 2)" in a.name]
     assert len(entries) == 3 and all(a.asset_data is not None for a in entries)
     assert kept.distance == pytest.approx(float(distance(simulate_controller(stored))[0]),

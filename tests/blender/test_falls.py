@@ -10,8 +10,10 @@ import pytest
 from blenderkit import HOPPER, draw_rig, keys
 
 from posecontrol.blender import panels, synthesis
+from posecontrol.blender.controller import stored_controller
 from posecontrol.blender.creatures import build_armature
 from posecontrol.blender.poselib import apply_pose
+from posecontrol.blender.recipes import read_request
 from posecontrol.blender.rig import RigError, read_rig
 from posecontrol.core.controller import simulate_controller
 
@@ -81,7 +83,7 @@ def _draw(panel, ob, **context):
 
 def _synthesize(ob):
     """Synthesize as the operator does; (result entry, report level, report line)."""
-    job = synthesis.Job(synthesis.read_request(ob))
+    job = synthesis.Job(read_request(ob))
     job.run()
     assert job.error is None
     status, level, message = synthesis.apply_job(bpy.context, job)
@@ -91,7 +93,7 @@ def _synthesize(ob):
 
 def _turn(result) -> float:
     """How far (rad) the result's root turned from its start, in the core's simulation."""
-    pitch = simulate_controller(synthesis.stored_controller(result)).qpos[0, :, 2]
+    pitch = simulate_controller(stored_controller(result)).qpos[0, :, 2]
     return float(np.max(np.abs(pitch - pitch[0])))
 
 

@@ -14,8 +14,9 @@ from mathutils import Quaternion
 from testkit import REPO
 
 from posecontrol.blender import cli as blender_cli
-from posecontrol.blender import poselib, synthesis
+from posecontrol.blender import poselib
 from posecontrol.blender.graph import graph_from_settings
+from posecontrol.blender.recipes import read_request
 from posecontrol.blender.rig import read_rig
 from posecontrol.core import recipes
 from posecontrol.core.graph import GraphError
@@ -115,7 +116,7 @@ def test_a_pose_off_the_hinge_is_refused_naming_the_bone(blank):
     s = ob.posecontrol
     s.states[2].pose = asset
     with pytest.raises(GraphError, match=r"state 'C': pose asset 'twisted': bone 'shin_r'"):
-        synthesis.read_request(ob)
+        read_request(ob)
     with pytest.raises(RuntimeError, match=r"state 'C': .* bone 'shin_r'"):
         bpy.ops.posecontrol.synthesize(trials=4)  # the error reaches the user as a report
     assert not len(s.results)
@@ -137,7 +138,7 @@ def test_an_asset_of_another_armature_is_refused(blank):
     assert bpy.ops.posecontrol.state_add() == {"FINISHED"}
     walker.posecontrol.states[0].pose = hopper.posecontrol.states[0].pose
     with pytest.raises(GraphError, match=r"state 'A': .* none of the joint bones of 'walker'"):
-        synthesis.read_request(walker)
+        read_request(walker)
 
 
 def test_a_state_whose_asset_was_deleted_is_an_error_naming_it(blank):
@@ -146,7 +147,7 @@ def test_a_state_whose_asset_was_deleted_is_an_error_naming_it(blank):
     s = ob.posecontrol
     bpy.data.actions.remove(s.states[1].pose)
     with pytest.raises(GraphError, match=r"state 'B' has no pose asset"):
-        synthesis.read_request(ob)
+        read_request(ob)
     with pytest.raises(RuntimeError, match=r"state 'B' has no pose asset"):
         bpy.ops.posecontrol.synthesize(trials=4)
     assert not len(s.results)
@@ -160,7 +161,7 @@ def test_a_fresh_add_menu_creature_holds_its_recipes_graph(blank, creature):
     assert bpy.ops.posecontrol.add_creature(creature=creature) == {"FINISHED"}
     ob = bpy.context.active_object
     recipe = recipes.load(REPO / "examples" / RECIPES[creature])
-    got = synthesis.read_request(ob).recipe
+    got = read_request(ob).recipe
     assert got.graph.states == recipe.graph.states  # names, poses from the pose assets
     assert got.graph.start == recipe.graph.start and got.graph.topology == "cyclic"
     # durations as a float property holds them: a period of 0.6 s split in three is
@@ -204,7 +205,7 @@ def test_run_blend_then_synthesizing_the_saved_scene_reproduces_it(blank, tmp_pa
         assert item.pose is not None and item.pose.asset_data is not None
         np.testing.assert_allclose(poselib.read_pose(ob, rig, item.pose), state.pose,
                                    atol=1e-6)
-    start = synthesis.read_request(ob).recipe.start
+    start = read_request(ob).recipe.start
     assert start.pitch == recipe.start.pitch
     np.testing.assert_array_equal(start.joint_vector(rig.creature),
                                   recipe.start.joint_vector(rig.creature))

@@ -6,6 +6,8 @@ import pytest
 from blenderkit import HOPPER, draw_rig, keys
 
 from posecontrol.blender import background, bake, poselib, synthesis
+from posecontrol.blender.controller import stored_controller
+from posecontrol.blender.recipes import Request, read_request
 from posecontrol.blender.rig import read_rig
 from posecontrol.core.controller import Controller, simulate_controller
 
@@ -98,7 +100,7 @@ def test_bake_parity_with_the_core_trajectory(blank, fps):
     scene.frame_start = 10
     assert bpy.ops.posecontrol.synthesize(trials=8) == {"FINISHED"}
     result = ob.posecontrol.results[0]
-    controller = synthesis.stored_controller(result)
+    controller = stored_controller(result)
     trials = simulate_controller(controller)
     rig = read_rig(ob)
     at = bake.frame_times(controller.horizon, fps)
@@ -136,7 +138,7 @@ def test_bake_of_a_quaternion_rig_matches_mujoco(blank):
         assert bpy.ops.posecontrol.state_add() == {"FINISHED"}  # the rest pose, twice
         s.states[-1].duration = 0.2
     assert bpy.ops.posecontrol.synthesize(trials=6) == {"FINISHED"}
-    controller = synthesis.stored_controller(s.results[0])
+    controller = stored_controller(s.results[0])
     trials = simulate_controller(controller)
     rig = read_rig(ob)
     scene = bpy.context.scene
@@ -170,7 +172,7 @@ def test_cancel_leaves_the_scene_unchanged(blank):
     ob = _walker(horizon=2.0)
     before = (sorted(a.name for a in bpy.data.actions), sorted(t.name for t in bpy.data.texts),
               len(ob.posecontrol.results))
-    job = synthesis.Job(synthesis.read_request(ob, trials=4000))
+    job = synthesis.Job(read_request(ob, trials=4000))
     synthesis.JOBS[ob.name] = job
     job.start()
     job.cancel.set()
@@ -186,7 +188,7 @@ def test_cancel_leaves_the_scene_unchanged(blank):
 
 def test_reloading_the_file_cancels_a_running_search(blank):
     ob = _walker(horizon=2.0)
-    job = synthesis.Job(synthesis.read_request(ob, trials=100000))
+    job = synthesis.Job(read_request(ob, trials=100000))
     synthesis.JOBS[ob.name] = job
     job.start()
     bpy.ops.wm.read_homefile(app_template="")
@@ -195,8 +197,8 @@ def test_reloading_the_file_cancels_a_running_search(blank):
 
 def test_worker_errors_reach_the_user(blank):
     ob = _walker()
-    job = synthesis.Job(synthesis.read_request(ob))
-    job.request = synthesis.Request(ob.name, job.request.rig,
+    job = synthesis.Job(read_request(ob))
+    job.request = Request(ob.name, job.request.rig,
                                     job.request.recipe.__class__(**{
                                         **job.request.recipe.__dict__, "horizon": -1.0}))
     job.run()

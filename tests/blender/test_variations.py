@@ -7,7 +7,8 @@ import bpy
 import pytest
 from blenderkit import keys, same
 
-from posecontrol.blender import bake, synthesis
+from posecontrol.blender import bake
+from posecontrol.blender.controller import stored_controller
 from posecontrol.core.controller import Controller, simulate_controller
 from posecontrol.core.objectives import speed
 
@@ -28,7 +29,7 @@ def test_palette_shows_nine_labelled_similar_copies_in_their_own_collection(luxo
     assert len(copies) == 9 and len(labels) == 9
     assert not any(o.name in coll.objects for o in (ob, *ob.children))  # main one stays out
 
-    nominal = synthesis.stored_controller(ob.posecontrol.results[0])
+    nominal = stored_controller(ob.posecontrol.results[0])
     v0 = float(speed(simulate_controller(nominal))[0])
     assert d.nominal_value == pytest.approx(v0, abs=1e-6)
     lo, hi = 0.7 * v0, 1.3 * v0  # the default criterion: within 30 % of the nominal's speed

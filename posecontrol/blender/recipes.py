@@ -1,0 +1,171 @@
+"""The armature's recipe (``core.recipes`` in Blender): the objective, horizon and search
+settings on ``ob.posecontrol``, read with the rig and the graph into a core ``Recipe``
+(``read_request``, on the main thread), and a recipe written back onto an armature
+(``store_recipe``), so that Synthesize Motion redoes it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
+
+from ..core.objectives import Objective
+from ..core.recipes import Recipe, Start, fixed_period
+from ..core.search import SearchSettings
+from . import poselib
+from .graph import graph_from_settings, read_start_joints, state_poses, store_graph
+from .rig import Rig, read_rig, typed
+
+OBJECTIVES = [("distance", "Distance", "Travel as far forward as possible"),
+              ("speed", "Speed", "Highest mean forward speed"),
+              ("stop", "Stop", "Stop as soon as possible"),
+              ("uprightness", "Uprightness", "End upright (getting up)"),
+              ("cycle_speed", "Slowest Cycle Speed",
+               "Speed of the slowest whole cycle after the first (the durations must be fixed)"),
+              # Last, so that the enum values saved in existing .blend files keep their meaning.
+              ("getting_up", "Getting Up",
+               "Shoulders high through the trial and standing by the fall rules at its end")]
+FALLS = [("penalize", "Penalize", "A fall scores its progress minus a penalty"),
+         ("reject", "Reject", "Local search never accepts a fall"),
+         ("ignore", "Ignore", "Falls do not matter")]
+METHODS = [("anneal", "Annealing", "Simulated annealing (the paper's choice)"),
+           ("greedy", "Greedy", "Accept only improvements"),
+           ("cma", "CMA-ES", "Covariance matrix adaptation")]
+
+
+class RecipeSettings:
+    """Objective, horizon and search: the recipe's side of ``ob.posecontrol`` (assembled in
+    ``props``; the graph and the start pose and pitch are ``graph``'s)."""
+
+    # objective
+    objective: EnumProperty(name="Objective", items=OBJECTIVES, default="distance")
+    falls: EnumProperty(name="Falls", items=FALLS, default="penalize")
+    fall_penalty: FloatProperty(name="Fall Penalty", default=1.0, min=0.0)
+    energy_weight: FloatProperty(name="Energy Weight", default=0.0, min=0.0,
+                                 description="Score units per kJ of actuator work")
+    slide_weight: FloatProperty(name="Slide Weight", default=0.0, min=0.0,
+                                description="Score units per m a planted foot slides on the "
+                                "ground (steps beat a shuffle)")
+    airborne_weight: FloatProperty(name="Airborne Weight", default=0.0, min=0.0,
+                                   description="Score units per s with no foot on the "
+                                   "ground (a walk: none; a get-up: feet down soon, a low hop)")
+    strike_weight: FloatProperty(name="Strike Weight", default=0.0, min=0.0,
+                                 description="Score units per m/s by which the fastest strike "
+                                 "on the ground exceeds Strike Limit (a link striking at v "
+                                 "sinks up to v times the timestep)")
+    strike_limit: FloatProperty(name="Strike Limit", default=0.0, min=0.0, unit="VELOCITY",
+                                description="Strikes up to this speed cost nothing")
+    gait_check: BoolProperty(name="Gait Check", default=True,
+                             description="A cyclic graph's result must also stay upright for "
+                             "twice the horizon and travel as far at half the timestep")
+    horizon: FloatProperty(name="Horizon", default=5.0, min=0.1, soft_max=30.0,
+                           unit="TIME_ABSOLUTE", description="Simulated seconds per trial")
+    # search
+    random_trials: IntProperty(name="Random Trials", default=100, min=0,
+                               description="Generate-and-test: random controllers tried")
+    keep: IntProperty(name="Keep", default=10, min=1,
+                      description="Best random controllers refined by local search")
+    local_trials: IntProperty(name="Local Trials", default=400, min=0,
+                              description="Modify-and-test trials")
+    method: EnumProperty(name="Method", items=METHODS, default="anneal")
+    batch: IntProperty(name="Batch", default=4, min=1, max=64)
+    seed: IntProperty(name="Seed", default=0, min=0)
+    # The rest of a recipe's [search] and [start]: without them a saved scene re-synthesized
+    # with other settings than the run that made it (walker_recover's CMA step and starts).
+    cma_sigma: FloatProperty(name="CMA Step", default=0.1, min=1e-6, max=1.0,
+                             description="CMA-ES initial step, as a fraction of each "
+                             "parameter's range")
+    popsize: IntProperty(name="Population", default=0, min=0, max=4096,
+                         description="CMA-ES population (0: twice the batch, at least 4)")
+    restarts: IntProperty(name="Restarts", default=1, min=1, max=10000,
+                          description="Climbs from the best kept controllers in turn, sharing "
+                          "the local trials")
+    random_spread: FloatProperty(name="Random Spread", default=1.0, min=1e-6, max=1.0,
+                                 description="Random poses span this fraction of each joint "
+                                 "range about rest")
+    temperature: FloatProperty(name="Temperature", default=0.0, min=0.0,
+                               description="Initial annealing temperature in score units "
+                               "(0: automatic)")
+    cooling: FloatProperty(name="Cooling", default=1.0e-3, min=1e-9, max=1.0, precision=6,
+                           description="Final annealing temperature as a fraction of the "
+                           "initial one")
+    paper_exact: BoolProperty(name="One at a Time", default=False,
+                              description="One proposal at a time, as in the paper")
+    start_samples: IntProperty(name="Start Samples", default=1, min=1, max=10000,
+                               description="Score each controller from this many starts, the "
+                               "worst counting (1: the exact start only)")
+    start_pitch_jitter: FloatProperty(name="Start Pitch Jitter", default=0.0, min=0.0,
+                                      max=3.14159, unit="ROTATION",
+                                      description="The starts' pitches spread this far either "
+                                      "way of the start pitch")
+    threads: IntProperty(name="Threads", default=0, min=0, max=64,
+                         description="Simulation threads (0: one per core)")
+
+
+
+@dataclass(frozen=True)
+class Request:
+    object_name: str
+    rig: Rig
+    recipe: Recipe
+    trials: int | None = None  # total budget override
+    threads: int | None = None
+    object_uid: int = 0  # the armature's session_uid: found again if it is renamed meanwhile
+    states: tuple = ()  # graph.state_poses when the request was read
+
+
+def read_request(ob, *, trials: int | None = None) -> Request:
+    """Everything synthesis needs from ``ob``, as plain data; raises RigError/GraphError."""
+    rig = read_rig(ob)
+    s = ob.posecontrol
+    graph = graph_from_settings(s, rig)
+    recipe = Recipe(
+        name=ob.name,
+        path=None,
+        creature=rig.creature,
+        graph=graph,
+        objective=Objective(kind=s.objective, energy_weight=typed(s.energy_weight),
+                            slide_weight=typed(s.slide_weight),
+                            airborne_weight=typed(s.airborne_weight), falls=s.falls,
+                            strike_weight=typed(s.strike_weight),
+                            strike_limit=typed(s.strike_limit),
+                            fall_penalty=typed(s.fall_penalty),
+                            cycle_s=fixed_period(graph) if s.objective == "cycle_speed" else 0.0),
+        search=SearchSettings(random_trials=s.random_trials, keep=s.keep,
+                              local_trials=s.local_trials, method=s.method, batch=s.batch,
+                              seed=s.seed, cma_sigma=typed(s.cma_sigma), popsize=s.popsize,
+                              restarts=s.restarts, random_spread=typed(s.random_spread),
+                              temperature=typed(s.temperature) or None,
+                              cooling=typed(s.cooling), paper_exact=s.paper_exact),
+        horizon=typed(s.horizon),
+        start=Start(pitch=typed(s.start_pitch), joints=read_start_joints(ob, rig),
+                    samples=s.start_samples, pitch_jitter=typed(s.start_pitch_jitter)),
+        validate_gait=s.gait_check and graph.topology == "cyclic",
+    )
+    return Request(ob.name, rig, recipe, trials or None, s.threads or None,
+                   object_uid=ob.session_uid, states=state_poses(s))
+
+
+def store_recipe(ob, recipe) -> None:
+    """The recipe's graph (poses as new pose assets), objective and search on the armature,
+    so that Synthesize Motion redoes the recipe."""
+    s = ob.posecontrol
+    o, sr = recipe.objective, recipe.search
+    s.objective, s.falls, s.fall_penalty = o.kind, o.falls, o.fall_penalty
+    s.energy_weight, s.slide_weight = o.energy_weight, o.slide_weight
+    s.airborne_weight = o.airborne_weight
+    s.strike_weight, s.strike_limit = o.strike_weight, o.strike_limit
+    s.horizon, s.start_pitch = recipe.horizon, recipe.start.pitch
+    s.gait_check = recipe.validate_gait
+    s.random_trials, s.keep, s.local_trials = sr.random_trials, sr.keep, sr.local_trials
+    s.method, s.batch, s.seed = sr.method, sr.batch, sr.seed
+    s.cma_sigma, s.popsize, s.restarts = sr.cma_sigma, sr.popsize, sr.restarts
+    s.random_spread, s.cooling, s.paper_exact = sr.random_spread, sr.cooling, sr.paper_exact
+    s.temperature = sr.temperature or 0.0
+    s.start_samples, s.start_pitch_jitter = recipe.start.samples, recipe.start.pitch_jitter
+    rig = read_rig(ob)
+    store_graph(ob, rig, recipe.graph)
+    start = recipe.start.joint_vector(rig.creature)
+    s.start_pose = poselib.write_pose(ob, rig, poselib.unique_action_name(
+        f"{ob.name} start"), start) if start.any() else None
