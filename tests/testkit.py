@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
+
+import numpy as np
+
+from posecontrol.core.creature import Creature, Link
+from posecontrol.core.mjcf import build_model
+from posecontrol.core.trials import Simulator
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "examples"
@@ -29,3 +36,49 @@ kind = "distance"
 random_trials = 4
 local_trials = 4
 """
+
+
+def absurd_head(lamp: Creature) -> Creature:
+    """Luxo with a head actuator far too stiff for its inertia at this timestep."""
+    links = tuple(replace(link, kp=1e9, torque_limit=1e9, kd=0.0, armature=0.0)
+                  if link.name == "head" else link for link in lamp.links)
+    return replace(lamp, links=links)
+
+
+# The rod and the wheel: contact measures on constructed motions with a known answer.
+G = 9.81  # m/s^2
+RADIUS = 0.03  # m, the rod's
+
+
+def rod(friction: float = 1.0) -> Creature:
+    """A straight 0.6-m rod lying on the ground, one capsule; a creature needs an actuated
+    link, so a light one sits inside it, clear of the ground."""
+    return Creature("rod", (
+        Link("rod", None, (0.0, RADIUS), (0.6, RADIUS), RADIUS, 4.0),
+        Link("core", "rod", (0.3, RADIUS), (0.31, RADIUS), 0.01, 0.01,
+             joint_range=(-0.5, 0.5), kp=10.0, kd=0.1, torque_limit=5.0),
+    ), friction=friction)
+
+
+def wheel() -> Creature:
+    """A 10-cm disc: in the x/z plane, a capsule a millimetre long is a circle."""
+    return Creature("wheel", (
+        Link("rim", None, (0.0, 0.1), (0.001, 0.1), 0.1, 1.0),
+        Link("hub", "rim", (0.0, 0.1), (0.001, 0.1), 0.01, 0.01,
+             joint_range=(-0.5, 0.5), kp=10.0, kd=0.1, torque_limit=5.0),
+    ))
+
+
+def trial_from_rest(creature: Creature, seconds: float, *, vx: float = 0.0,
+                    pitch_rate: float = 0.0, lift: float = 0.0):
+    """One trial of the creature from rest on the ground, given a push and a lift."""
+    cm = build_model(creature)
+    init = cm.initial_state()
+    qpos, qvel = init[cm.qpos_slice], init[cm.qvel_slice]
+    qpos[1] += lift
+    qvel[0], qvel[2] = vx, pitch_rate
+    init[cm.qpos_slice], init[cm.qvel_slice] = qpos, qvel
+    with Simulator(cm, threads=1, initial_state=init) as sim:
+        nstep = sim.frame_count(seconds)
+        trials = sim.run(np.zeros((1, nstep, cm.model.nu)))
+    return trials, cm

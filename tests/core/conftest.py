@@ -8,7 +8,11 @@ import numpy as np
 import pytest
 from testkit import REPO
 
-from posecontrol.core.creature import Creature, Link
+from posecontrol.core.creature import (
+    Creature,
+    Link,
+)
+from posecontrol.core.creatures import BUNDLED, pd_gains
 
 
 def make_small_creature(**arm) -> Creature:
@@ -40,3 +44,21 @@ def rng():
 @pytest.fixture
 def repo() -> Path:
     return REPO
+
+
+def odd_creature() -> Creature:
+    """Values with more digits than a short decimal: gains as a fresh rig would get them."""
+    base = Link("base", None, (-0.1, 0.03), (0.1, 0.03), 0.03, 1.0,
+                ground_contact_allowed=True)
+    arm = Link("arm", "base", (0.0, 0.06), (0.0, 0.36), 1 / 47, 0.3 + 1 / 9,
+               joint_range=(-1 / 3, 2 / 3), armature=1 / 700, **pd_gains(1.7, 0.33))
+    return Creature("odd", (base, arm))
+
+
+CREATURES = {**{name: make for name, make in BUNDLED.items()}, "odd": odd_creature}
+
+
+@pytest.fixture(params=sorted(CREATURES))
+def creature(request) -> Creature:
+    """Each bundled creature, and one whose values have more digits than a short decimal."""
+    return CREATURES[request.param]()

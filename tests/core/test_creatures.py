@@ -4,10 +4,11 @@ detector, and the recipe's keyframe sketch already walks (it is where search cli
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from testkit import EXAMPLES
 
 from posecontrol.core import recipes
-from posecontrol.core.creatures import walker
+from posecontrol.core.creatures import bundled, walker
 from posecontrol.core.mjcf import build_model
 from posecontrol.core.trials import Simulator
 
@@ -65,3 +66,16 @@ def test_the_walk_recipes_sketch_walks():
     assert np.abs(trials.qpos[0, :, 2]).max() < 0.5
     feet = _feet(cm)
     assert (trials.endpoints[0][:, feet][..., 2].min() - 0.05) > -0.02
+
+
+def test_bundled_creatures_have_the_papers_structure():
+    walker = bundled("walker")
+    assert len(walker.links) == 7 and len(walker.actuated) == 6
+    cheetah = bundled("cheetah")
+    assert len(cheetah.links) == 7 and len(cheetah.actuated) == 6
+    luxo = bundled("luxo")
+    assert luxo.root.name == "base" and luxo.root.ground_contact_allowed
+    assert 1.0 < luxo.total_mass < 10.0
+    assert 40.0 < walker.total_mass < 120.0
+    with pytest.raises(KeyError, match="walker"):
+        bundled("unicorn")

@@ -12,6 +12,7 @@ import pytest
 from testkit import EXAMPLES, GOOD_RECIPE
 
 from posecontrol.core import recipes
+from posecontrol.core.problem import Problem
 from posecontrol.core.recipes import RecipeError
 from posecontrol.core.search import better
 from posecontrol.core.synthesis import run_recipe
@@ -317,7 +318,7 @@ local_trials = 8
 
 
 def test_the_blend_check_simulates_the_blends_with_the_base(tmp_path):
-    from posecontrol.core.problem import BLEND_SAMPLES, Problem
+    from posecontrol.core.problem import BLEND_SAMPLES
 
     recipe = recipes.load(write(tmp_path, GOOD))
     problem = Problem(recipe.creature, recipe.graph, recipe.objective, 1.0, threads=1)
@@ -337,3 +338,15 @@ def test_the_blend_check_simulates_the_blends_with_the_base(tmp_path):
         assert guarded_fell[1] and guarded_fell[0] == fell[0]
     finally:
         problem.close()
+
+
+def test_a_recipe_can_allow_any_turn_or_set_its_own(tmp_path):
+    text = (EXAMPLES / "luxo_hop.toml").read_text()
+    for setting, expected in (("false", None), ("2.5", 2.5)):
+        path = tmp_path / f"hop_{setting}.toml"
+        path.write_text(text.replace("[recipe]\n", f"[recipe]\nfall_turn = {setting}\n", 1))
+        assert recipes.load(path).creature.fall_turn == expected
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace("[recipe]\n", "[recipe]\nfall_turn = -1\n", 1))
+    with pytest.raises(RecipeError, match="recipe.fall_turn"):
+        recipes.load(path)

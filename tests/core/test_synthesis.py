@@ -2,15 +2,22 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from testkit import EXAMPLES
 
 from posecontrol.core import recipes
-from posecontrol.core.controller import simulate_controller
+from posecontrol.core.controller import gait_check, simulate_controller
+from posecontrol.core.graph import linear
 from posecontrol.core.mjcf import build_model
-from posecontrol.core.objectives import base_centre, uprightness
+from posecontrol.core.objectives import (
+    base_centre,
+    uprightness,
+)
 from posecontrol.core.synthesis import run_recipe
+from posecontrol.core.trials import Simulator
 
 RECIPE = EXAMPLES / "walker_recover.toml"
 
@@ -47,8 +54,6 @@ def test_the_fixed_final_pose_stands_by_itself():
     """Held from an upright start, even tipped 0.2 rad either way, the final pose stands."""
     recipe = recipes.load(RECIPE)
     cm = build_model(recipe.creature)
-    from posecontrol.core.graph import linear
-    from posecontrol.core.trials import Simulator
 
     final = recipe.graph.states[-1].pose
     hold = linear(recipe.creature.joint_names, ["D"], [], {"D": final})
@@ -85,3 +90,33 @@ def test_same_seed_same_recovery():
     b = run_recipe(recipe, trials=20, threads=2)
     assert np.array_equal(a.search.best.vector, b.search.best.vector)
     assert a.summary["score"] == b.summary["score"]
+
+
+def test_run_recipe_checks_every_gait_and_says_so_when_the_best_fails(tmp_path):
+    # Without the search's gate (validate_gait = false) the check still runs on the result.
+    text = (EXAMPLES / "luxo_hop.toml").read_text()
+    path = tmp_path / "hop.toml"
+    path.write_text(text.replace("[recipe]\n", "[recipe]\nvalidate_gait = false\n", 1))
+    recipe = recipes.load(path)
+    assert not recipe.validate_gait
+    result = run_recipe(recipe, trials=12, threads=1)
+    summary = result.summary
+    assert summary["gait_check"] == gait_check(result.controller)
+    failed = [w for w in summary["warnings"] if "gait check" in w]
+    assert bool(failed) == (not summary["gait_check"]["passed"])
+    json.dumps(summary, allow_nan=False)
+    linear = run_recipe(recipes.load(EXAMPLES / "luxo_recover_front.toml"), trials=4,
+                        threads=1)
+    assert linear.summary["gait_check"] is None
+
+
+@pytest.mark.parametrize("name", ["luxo_hop", "cheetah_bound", "walker_walk"])
+def test_a_bundled_result_stays_on_top_of_the_ground(name):
+    """A small-budget result of each creature: no link goes 5 mm into the ground, and the
+    summary says so with all the contact fields."""
+    result = run_recipe(recipes.load(EXAMPLES / f"{name}.toml"), trials=40, threads=2)
+    s = result.summary
+    assert s["penetration_max_m"] < 0.005
+    assert s["slip_m"] >= 0.0 and s["body_length_m"] > 0.0
+    assert len(s["cycle_advance_m"]) >= 1
+    assert all(f["duration_s"] > 0 for f in s["flights"])

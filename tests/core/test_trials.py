@@ -2,15 +2,27 @@
 
 from __future__ import annotations
 
+import json
+import math
+from dataclasses import replace
+
 import mujoco
 import numpy as np
 import pytest
+from testkit import absurd_head
 
 from posecontrol.core import graph as g
-from posecontrol.core.creatures import bundled
+from posecontrol.core.creature import (
+    DEFAULT_FALL_TURN,
+    Creature,
+    Link,
+    resting_contacts,
+)
+from posecontrol.core.creatures import bundled, luxo
 from posecontrol.core.mjcf import build_model
 from posecontrol.core.objectives import DIVERGED_SCORE, Objective
-from posecontrol.core.trials import Simulator
+from posecontrol.core.synthesis import divergence_fields
+from posecontrol.core.trials import Simulator, diagnose_divergence, fallen_frames, first_fall
 
 
 def plain_loop(cm, init, ctrl):
@@ -190,3 +202,135 @@ def test_one_diverging_trial_leaves_the_others_alone():
     assert scores[2] == DIVERGED_SCORE
     assert np.all(scores[[0, 1, 3]] > DIVERGED_SCORE)
     np.testing.assert_array_equal(trials.qpos[0], trials.qpos[3])
+
+
+# -- falls -------------------------------------------------------------------------------
+
+def inchworm(**rules) -> Creature:
+    """A hand-drawn rig like the issue's: four segments lying flat, every one on the ground
+    at rest (so a rig marks every one as allowed to touch), no fall rules of its own."""
+    gains = {"joint_range": (-1.5, 1.5), "kp": 20.0, "kd": 0.5, "torque_limit": 10.0,
+             "armature": 0.002}
+    xs = [0.0, 0.15, 0.30, 0.45, 0.60]
+    links = [Link("seg0", None, (xs[0], 0.03), (xs[1], 0.03), 0.03, 0.3,
+                  ground_contact_allowed=True)]
+    for i in range(1, 4):
+        links.append(Link(f"seg{i}", f"seg{i - 1}", (xs[i], 0.03), (xs[i + 1], 0.03), 0.03,
+                          0.3, ground_contact_allowed=True, **gains))
+    return Creature("inchworm", tuple(links), **rules)
+
+
+def tossed(cm, spin: float, height: float = 1.5):
+    """A start state in the air, the root spinning at ``spin`` rad/s: a somersault."""
+    state = cm.initial_state()
+    m = cm.model
+    state[cm.qpos_slice][m.jnt_qposadr[m.joint("root_z").id]] += height
+    state[cm.qvel_slice][m.jnt_dofadr[m.joint("root_pitch").id]] = spin
+    return state
+
+
+def run_still(creature: Creature, seconds: float, state=None):
+    cm = build_model(creature)
+    with Simulator(cm, threads=1) as sim:
+        ctrl = np.zeros((1, sim.frame_count(seconds), cm.model.nu))
+        return cm, sim.run(ctrl, state)
+
+
+def test_a_rig_where_every_link_may_touch_still_falls_when_it_cartwheels():
+    worm = inchworm()
+    assert resting_contacts(worm) == ("seg0", "seg1", "seg2", "seg3")
+    assert worm.fall_turn == DEFAULT_FALL_TURN and worm.fall_pitch is None
+    cm = build_model(worm)
+    _, trials = run_still(worm, 1.0, tossed(cm, spin=8.0))
+    turned = np.abs(trials.root[0, :, 2] - trials.root[0, 0, 2])
+    assert turned.max() > math.pi  # it went over
+    assert trials.fell[0]
+    fall = trials.fall_frame[0]
+    # The fall is the moment it turned past a quarter turn, not later when it landed.
+    assert turned[fall] > DEFAULT_FALL_TURN >= turned[fall - 1]
+
+
+def test_tilt_is_an_orientation_and_the_turn_counts_every_revolution():
+    pitch = np.linspace(0.0, 2 * math.pi, 101)[None, :]  # one full flip, upright at the end
+    no_contact = np.zeros((1, 101, 4), dtype=bool)
+    height = np.ones((1, 101))
+    tilt_only = replace(luxo(), fall_turn=None)  # fall_pitch 1 rad
+    down = fallen_frames(tilt_only, pitch, no_contact, height)[0]
+    assert down[50] and not down[0] and not down[-1]  # upside down mid-flip, upright after
+    down = fallen_frames(luxo(), pitch, no_contact, height)[0]
+    assert down[-1]  # the turn rule: a flip is a fall even though it lands upright
+    assert down[np.argmax(pitch[0] > DEFAULT_FALL_TURN):].all()
+
+
+def test_a_get_up_must_hold_inside_the_trial():
+    """Up for the whole hold is a get-up; up only in the last moments of the horizon is not
+    (search flung the walker upright at the very end when the hold could run past it)."""
+    down = np.ones((3, 20), dtype=bool)
+    down[0, 12:] = False  # up for the last 8 frames, a full hold of 5
+    down[1, 17:] = False  # up for the last 3 frames only
+    down[2, 5:12] = False  # up for 7 frames, then down again
+    fell, fall_frame = first_fall(down, hold_frames=5)
+    assert fell.tolist() == [False, True, True]
+    assert fall_frame.tolist() == [20, 0, 12]
+
+
+def reaching_arm(allowed: bool) -> Creature:
+    """A base on the ground and an arm that can bend down far enough to touch it."""
+    return Creature("reacher", (
+        Link("base", None, (-0.25, 0.03), (0.25, 0.03), 0.03, 3.0,
+             ground_contact_allowed=True),
+        Link("arm", "base", (0.0, 0.06), (0.0, 0.36), 0.02, 0.2, joint_range=(-2.2, 2.2),
+             kp=30.0, kd=0.6, torque_limit=10.0, armature=0.002,
+             ground_contact_allowed=allowed),
+    ))
+
+
+@pytest.mark.parametrize("allowed", [False, True])
+def test_a_link_that_does_not_rest_on_the_ground_touching_it_is_a_fall(allowed):
+    creature = reaching_arm(allowed)
+    assert resting_contacts(creature) == ("base",)
+    cm = build_model(creature)
+    with Simulator(cm, threads=1) as sim:
+        ctrl = np.full((1, sim.frame_count(1.5), 1), 2.2)  # swing the arm down to the ground
+        trials = sim.run(ctrl)
+    arm_touched = trials.touching[0, :, 1]
+    assert arm_touched.any()
+    assert trials.fell[0] != allowed
+    if not allowed:
+        assert trials.fall_frame[0] == np.argmax(arm_touched)
+
+
+# -- divergence named --------------------------------------------------------------------
+
+def test_a_diverged_simulation_names_the_joint_that_blew_up():
+    creature = absurd_head(luxo())
+    cm = build_model(creature)
+    with Simulator(cm, threads=1) as sim:
+        # Holding still is enough: the spring overshoots the head's sag under gravity.
+        trials = sim.run(np.zeros((1, sim.frame_count(1.0), cm.model.nu)))
+    assert trials.diverged[0]
+    diagnosis = diagnose_divergence(trials, cm)
+    assert diagnosis["joint"] == "head" and diagnosis["stiffest_actuator"] == "head"
+    assert diagnosis["at_s"] < 0.1
+    assert "head" in diagnosis["what"]
+    fields = divergence_fields(trials, cm)
+    assert fields["diverged"] and fields["distance_m"] is None and fields["score"] is None
+    json.dumps(fields, allow_nan=False)
+
+
+def test_a_nan_desired_angle_is_named_by_its_actuator_and_time():
+    cm = build_model(luxo())
+    with Simulator(cm, threads=1) as sim:
+        ctrl = np.zeros((1, sim.frame_count(1.0), cm.model.nu))
+        ctrl[0, 100:, 1] = np.nan
+        trials = sim.run(ctrl)
+    assert trials.diverged[0] and trials.fell[0]
+    diagnosis = diagnose_divergence(trials, cm)
+    assert diagnosis["kind"] == "ctrl" and diagnosis["joint"] == "upper_arm"
+    assert diagnosis["at_s"] == pytest.approx(100 * cm.model.opt.timestep)
+    assert "upper_arm" in diagnosis["what"]
+
+
+def test_a_calm_lamp_is_not_diverged():
+    cm, trials = run_still(luxo(), 1.0)
+    assert not trials.diverged[0] and diagnose_divergence(trials, cm) is None

@@ -1,0 +1,90 @@
+"""Stored controllers: old ones load with today's fall rules, and the gait check says when and
+how a gait falls or blows up."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import pytest
+from testkit import absurd_head
+
+from posecontrol.core import graph as graphs
+from posecontrol.core.controller import Controller, gait_check
+from posecontrol.core.creature import (
+    DEFAULT_FALL_TURN,
+    Creature,
+)
+from posecontrol.core.creatures import luxo
+from posecontrol.core.problem import Problem, gait_check_text, is_cyclic
+
+
+def test_fall_rules_round_trip_and_old_controllers_without_them_load():
+    lamp = replace(luxo(), fall_turn=2.0)
+    assert Creature.from_dict(json.loads(json.dumps(lamp.to_dict()))) == lamp
+    off = replace(lamp, fall_turn=None)
+    assert Creature.from_dict(json.loads(json.dumps(off.to_dict()))).fall_turn is None
+
+    graph = graphs.cyclic(lamp.joint_names, ["A", "B"], 0.3, {})
+    old = Controller(luxo(), graph, 1.0).to_dict()
+    del old["creature"]["fall_turn"]  # written before the rule existed
+    loaded = Controller.from_dict(old)
+    assert loaded.creature.fall_turn == DEFAULT_FALL_TURN  # old results get the safe default
+    assert loaded.creature.fall_pitch == luxo().fall_pitch
+
+
+def leaning_lamp_controller(horizon: float) -> Controller:
+    """Luxo holding a pose that overbalances it: it topples a while after the start."""
+    lamp = luxo()
+    graph = graphs.cyclic(lamp.joint_names, ["A", "B"], 0.5,
+                          {"A": [1.3, 1.0, 0.0], "B": [1.3, 1.0, 0.0]})
+    return Controller(lamp, graph, horizon)
+
+
+def test_the_gait_check_says_when_a_gait_falls_after_the_horizon():
+    probe = leaning_lamp_controller(3.0)
+    problem = Problem(probe.creature, probe.graph, probe.objective, probe.horizon, threads=1)
+    try:
+        long = problem.simulate(problem.space.value)
+    finally:
+        problem.close()
+    assert long.fell[0]
+    fell_at = float(long.times[long.fall_frame[0]])
+    horizon = 0.75 * fell_at  # it stays up for the horizon, not for twice it
+    controller = leaning_lamp_controller(horizon)
+    problem = Problem(controller.creature, controller.graph, controller.objective, horizon,
+                      threads=1)
+    try:
+        assert not problem.simulate(problem.space.value).fell[0]
+    finally:
+        problem.close()
+    check = gait_check(controller)
+    assert check["fell_2x_horizon"] and not check["passed"]
+    assert check["fell_at_s"] == pytest.approx(fell_at, abs=1e-9)
+    assert horizon < check["fell_at_s"] < check["horizon_s"] == pytest.approx(2 * horizon)
+    assert gait_check_text(check) == f"falls at {fell_at:.1f} s"
+
+
+def test_the_gait_check_passes_a_standing_gait_and_skips_a_one_off_motion():
+    lamp = luxo()
+    standing = Controller(lamp, graphs.cyclic(lamp.joint_names, ["A", "B"], 0.4, {}), 1.0)
+    check = gait_check(standing)
+    assert check["passed"] and check["fell_at_s"] is None
+    assert gait_check_text(check) == "stays up for 2× horizon ✓"
+    one_off = Controller(lamp, graphs.linear(lamp.joint_names, ["A", "B"], [0.4], {}), 1.0)
+    assert not is_cyclic(one_off.graph) and gait_check(one_off) is None
+    unwound = graphs.unwind(standing.graph, 2, [], then="cycle")
+    assert is_cyclic(unwound) and not is_cyclic(graphs.unwind(standing.graph, 2, [],
+                                                              then="hold"))
+
+
+def test_a_gait_check_that_diverges_says_where_and_fails():
+    creature = absurd_head(luxo())
+    controller = Controller(creature, graphs.cyclic(creature.joint_names, ["A", "B"], 0.4, {}),
+                            1.0)
+    check = gait_check(controller)
+    assert check["diverged"] and not check["passed"]
+    assert check["half_step_distance_change"] is None
+    assert check["divergence"]["joint"] == "head"
+    assert gait_check_text(check).startswith("diverges at ") and "head" in gait_check_text(check)
+    json.dumps(check, allow_nan=False)
