@@ -7,8 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
+from posecontrol.core import graph as g
 from posecontrol.core.creature import Creature, Link
 from posecontrol.core.mjcf import build_model
+from posecontrol.core.objectives import Objective
+from posecontrol.core.problem import Problem
 from posecontrol.core.trials import Simulator
 
 REPO = Path(__file__).resolve().parents[1]
@@ -82,3 +85,11 @@ def trial_from_rest(creature: Creature, seconds: float, *, vx: float = 0.0,
         nstep = sim.frame_count(seconds)
         trials = sim.run(np.zeros((1, nstep, cm.model.nu)))
     return trials, cm
+
+
+def arm_swing_problem(creature, start):
+    """The small creature swinging its arm up and down, scored on uprightness (falls ignored),
+    from ``start``: a problem whose trials stand on the base."""
+    graph = g.linear(creature.joint_names, ["A", "B"], [0.3], {"A": [0.5], "B": [-0.5]})
+    return Problem(creature, graph, Objective("uprightness", falls="ignore"), 1.0, start,
+                   threads=1)

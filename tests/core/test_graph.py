@@ -1,4 +1,5 @@
-"""Pose-control graphs: flattening, bounds, schedules for every topology, validation."""
+"""Pose-control graphs: flattening, bounds, schedules for every topology, mirrored states,
+validation."""
 
 from __future__ import annotations
 
@@ -292,3 +293,64 @@ def test_a_held_chain_runs_on_from_the_base_and_holds_from_its_own_values():
     np.testing.assert_allclose(held.targets(times), stop.targets(times))
     # and the two share one parameter space, so they blend
     assert running_on.parameter_space(RANGES).names == held.parameter_space(RANGES).names
+
+
+# -- mirrored states (symmetric gaits) ---------------------------------------------------
+
+WALK_JOINTS = ("waist", "thigh_l", "shin_l", "thigh_r", "shin_r")
+WALK_RANGES = np.array([[-1.0, 1.0], [-1.6, 0.6], [0.0, 2.4], [-1.6, 0.6], [0.0, 2.4]])
+WALK_A = (0.1, -0.5, 0.9, 0.2, 0.3)
+WALK_B = (0.0, 0.1, 0.2, -0.4, 0.7)
+
+
+def walk(**poses) -> PoseGraph:
+    return g.cyclic(WALK_JOINTS, ["A", "B", "C", "D"], [0.2, 0.3, 0.2, 0.3],
+                    {"A": WALK_A, "B": WALK_B, **poses}, mirror={"C": "A", "D": "B"})
+
+
+def test_mirrored_states_swap_the_legs_and_keep_the_rest():
+    graph = walk()
+    poses = dict(zip([s.name for s in graph.states], graph.poses()))
+    np.testing.assert_array_equal(poses["C"], (0.1, 0.2, 0.3, -0.5, 0.9))
+    np.testing.assert_array_equal(poses["D"], (0.0, -0.4, 0.7, 0.1, 0.2))
+
+
+def test_search_sees_only_the_originals_and_moves_the_mirrors_with_them():
+    graph = walk()
+    space = graph.parameter_space(WALK_RANGES)
+    assert all(n.startswith(("pose[A]", "pose[B]", "time[A->", "time[B->")) for n in space.names)
+    assert len(space) == 2 * len(WALK_JOINTS) + 2
+    vector = space.value.copy()
+    vector[space.names.index("pose[A].thigh_l")] = -1.0
+    vector[space.names.index("time[B->C]")] = 0.45
+    moved = graph.with_vector(space, vector)
+    assert moved.state("C").pose[WALK_JOINTS.index("thigh_r")] == -1.0
+    assert moved.arc_from("D").duration == pytest.approx(0.45)  # D is held as long as B
+    assert moved.arc_from("C").duration == pytest.approx(0.2)
+    # The schedule runs A, B, then the same two with the legs swapped.
+    t = np.array([0.1, 0.7])  # in A, then in C (A lasts 0.2 s, B 0.45 s)
+    np.testing.assert_array_equal(moved.targets(t)[1], moved.state("C").pose)
+
+
+def test_a_mirrored_graph_survives_storage():
+    graph = walk()
+    again = PoseGraph.from_dict(graph.to_dict())
+    assert again == graph
+    space = graph.parameter_space(WALK_RANGES)
+    assert again.parameter_space(WALK_RANGES).names == space.names
+
+
+def test_bad_mirrors_are_refused_with_the_state():
+    with pytest.raises(GraphError, match="'C' mirrors 'A': give it no pose"):
+        walk(C=WALK_A)
+    with pytest.raises(GraphError, match="'E' is not a state"):
+        g.cyclic(WALK_JOINTS, ["A", "B"], 0.5, {"A": WALK_A}, mirror={"E": "A"})
+    with pytest.raises(GraphError, match="left/right joints"):
+        g.cyclic(("hip", "knee"), ["A", "B"], 0.5, mirror={"B": "A"})
+    with pytest.raises(GraphError, match="itself a mirror"):
+        g.cyclic(WALK_JOINTS, ["A", "B", "C"], 0.6, mirror={"B": "A", "C": "B"})
+
+
+def test_blender_side_names_pair_up():
+    swap = g.mirror_permutation(("Spine", "Thigh.L", "Thigh.R", "Shin_L", "Shin_R"))
+    np.testing.assert_array_equal(swap, [0, 2, 1, 4, 3])

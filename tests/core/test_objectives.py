@@ -7,13 +7,14 @@ import math
 
 import numpy as np
 import pytest
-from testkit import RADIUS, G, rod, trial_from_rest, wheel
+from testkit import RADIUS, G, arm_swing_problem, rod, trial_from_rest, wheel
 
 from posecontrol.core.creatures import walker
 from posecontrol.core.graph import cyclic, linear, unwind
 from posecontrol.core.objectives import (
     DIVERGED_SCORE,
     Objective,
+    airborne_time,
     body_length,
     contact_slip,
     cycle_advance,
@@ -27,6 +28,7 @@ from posecontrol.core.objectives import (
     strike_speed,
     uprightness,
 )
+from posecontrol.core.recipes import Start
 from posecontrol.core.trials import Trials
 
 DT = 0.01
@@ -464,3 +466,35 @@ def test_cycle_advance_is_the_travel_over_each_cycle():
     assert cycle_advance(trials, chain)[0] == pytest.approx([0.15] * 4, abs=1e-9)
     once = linear(creature.joint_names, ["A", "B"], [0.5])
     assert cycle_advance(trials, once)[0] == pytest.approx([0.6], abs=1e-9)
+
+
+def test_airborne_time_counts_frames_with_no_foot_down(small_creature):
+    creature = small_creature()
+    problem = arm_swing_problem(creature, Start())
+    trials = problem.simulate(np.zeros(len(problem.space)))  # stands still on its base
+    problem.close()
+    allowed = np.array([link.ground_contact_allowed for link in creature.links])
+    assert airborne_time(trials, allowed)[0] == 0.0  # the base stays on the ground
+    trials.touching[0, 10:60] = False  # 50 frames in the air
+    dt = trials.times[1]
+    assert airborne_time(trials, allowed)[0] == pytest.approx(50 * dt)
+    assert airborne_time(trials, allowed, until=np.array([29]))[0] == pytest.approx(20 * dt)
+    plain = Objective("distance").score(trials, allowed)
+    walk = Objective("distance", airborne_weight=2.0).score(trials, allowed)
+    assert walk[0] == pytest.approx(plain[0] - 2.0 * 50 * dt)
+
+
+def test_a_target_speed_scores_the_miss(small_creature):
+    creature = small_creature()
+    problem = arm_swing_problem(creature, Start())
+    trials = problem.simulate(np.zeros(len(problem.space)))
+    problem.close()
+    allowed = np.array([link.ground_contact_allowed for link in creature.links])
+    moved = trials.com[0, -1, 0] - trials.com[0, 0, 0]
+    speed = moved / trials.times[-1]
+    aim = Objective("speed", target=0.7)
+    assert aim.score(trials, allowed)[0] == pytest.approx(-abs(speed - 0.7))
+    assert aim.to_dict()["target"] == 0.7
+    assert Objective(**aim.to_dict()) == aim
+    with pytest.raises(ValueError, match=r"\[objective.target\] must be a finite number"):
+        Objective("speed", target=float("nan"))

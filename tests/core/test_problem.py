@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from testkit import EXAMPLES
+from testkit import EXAMPLES, arm_swing_problem
 
 from posecontrol.core import graph as graphs
 from posecontrol.core import recipes
@@ -85,3 +85,23 @@ def test_a_start_lying_down_keeps_its_start():
     turned = np.abs(trials.root[0, :, 2] - trials.root[0, 0, 2])
     assert turned.max() < DEFAULT_FALL_TURN
     assert trials.fell[0] and trials.fall_frame[0] == 0  # still down: it never got up
+
+
+# -- scored from several starts ----------------------------------------------------------
+
+def test_a_controller_scores_its_worst_start(small_creature, rng):
+    creature = small_creature()
+    spread = Start(pitch=0.3, samples=3, pitch_jitter=0.2)
+    np.testing.assert_allclose(spread.pitches(), [0.1, 0.3, 0.5])
+    robust = arm_swing_problem(creature, spread)
+    vectors = robust.space.sample(rng, 4, poses_only=False)
+    scores, fell = robust.evaluate(vectors)
+    each = []
+    for pitch in spread.pitches():
+        single = arm_swing_problem(creature, Start(pitch=float(pitch)))
+        each.append(single.evaluate(vectors)[0])
+        single.close()
+    robust.close()
+    np.testing.assert_allclose(scores, np.min(each, axis=0))
+    assert not np.allclose(each[0], each[2])  # the starts do differ
+    assert fell.shape == (4,)

@@ -350,3 +350,61 @@ def test_a_recipe_can_allow_any_turn_or_set_its_own(tmp_path):
     path.write_text(text.replace("[recipe]\n", "[recipe]\nfall_turn = -1\n", 1))
     with pytest.raises(RecipeError, match="recipe.fall_turn"):
         recipes.load(path)
+
+
+# -- [graph] mirror and fixed_timing -----------------------------------------------------
+
+def _mirrored_recipe(tmp_path, graph_lines: str):
+    path = tmp_path / "r.toml"
+    path.write_text(
+        '[recipe]\ncreature = "walker"\n[graph]\ntopology = "cyclic"\n'
+        'states = ["A", "B", "C", "D"]\ndurations = [0.2, 0.23, 0.2, 0.23]\n' + graph_lines)
+    return path
+
+
+def test_recipe_mirror_and_fixed_timing(tmp_path):
+    r = recipes.load(_mirrored_recipe(tmp_path,
+                                      'mirror = { C = "A", D = "B" }\nfixed_timing = true\n'))
+    space = r.graph.parameter_space(r.creature.joint_ranges)
+    assert len(space) == 12 and not any(n.startswith("time[") for n in space.names)
+    r = recipes.load(_mirrored_recipe(tmp_path, 'mirror = { C = "A", D = "B" }\n'))
+    assert len(r.graph.parameter_space(r.creature.joint_ranges)) == 14
+
+
+@pytest.mark.parametrize("lines, message", [
+    ('mirror = ["C", "A"]\n', r"\[graph.mirror\] must be a table"),
+    ('mirror = { C = "X" }\n', "'X', which is not a state"),
+    ('fixed_timing = "yes"\n', r"\[graph.fixed_timing\] must be true or false"),
+])
+def test_recipe_refuses_bad_mirror_or_timing(tmp_path, lines, message):
+    with pytest.raises(recipes.RecipeError, match=message):
+        recipes.load(_mirrored_recipe(tmp_path, lines))
+
+
+def test_the_from_timing_recipe_gives_no_poses(repo):
+    r = recipes.load(repo / "examples" / "walker_walk_from_timing.toml")
+    assert not np.any(r.graph.poses())  # all at rest: search starts from the timing alone
+    assert [s.mirror_of for s in r.graph.states] == [None, None, "A", "B"]
+
+
+# -- [start]: a spread of starts ---------------------------------------------------------
+
+def test_the_recovery_spreads_its_starts_and_its_search_starts_from_no_sketch(repo):
+    r = recipes.load(repo / "examples" / "walker_recover.toml")
+    np.testing.assert_allclose(r.start.pitches(), [-1.67, -1.62, -1.57, -1.52, -1.47])
+    search = recipes.load(repo / "examples" / "walker_recover_search.toml")
+    assert not any(np.any(s.pose) for s in search.graph.states if s.modifiable)  # no sketch
+    assert search.start.pitch == r.start.pitch and search.graph.states[-1] == r.graph.states[-1]
+
+
+@pytest.mark.parametrize("table, message", [
+    ("samples = 0", r"\[start.samples\] must be an integer between 1"),
+    ("samples = 3", "needs a pitch_jitter"),
+    ("pitch_jitter = -0.1", r"\[start.pitch_jitter\] must be in \[0"),
+])
+def test_bad_start_spread_is_refused(tmp_path, table, message):
+    path = tmp_path / "r.toml"
+    path.write_text(f'[recipe]\ncreature = "luxo"\n[start]\n{table}\n'
+                    '[graph]\ntopology = "cyclic"\nstates = ["A", "B"]\nperiod = 0.5\n')
+    with pytest.raises(recipes.RecipeError, match=message):
+        recipes.load(path)

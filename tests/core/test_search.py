@@ -9,6 +9,7 @@ import pytest
 
 from posecontrol.core import graph as g
 from posecontrol.core import recipes
+from posecontrol.core.graph import ParameterSpace
 from posecontrol.core.search import SearchSettings, better, synthesize
 from posecontrol.core.synthesis import run_recipe
 
@@ -302,3 +303,18 @@ def test_a_passing_start_is_never_traded_for_a_worse_passing_controller(method):
     result = synthesize(space, evaluate, settings, start=start, check=check)
     assert result.validated is True
     np.testing.assert_array_equal(result.best.vector, start)
+
+
+def test_cma_returns_the_passing_start_when_every_move_is_worse():
+    space = ParameterSpace(("a", "b"), np.zeros(2), np.ones(2), np.full(2, 0.05),
+                           np.array([0.5, 0.5]))
+    start = np.array([0.5, 0.5])
+
+    def evaluate(x):
+        return -np.abs(x - start).sum(axis=1), np.zeros(len(x), bool)  # best at the start
+
+    settings = SearchSettings(random_trials=1, keep=1, local_trials=64, method="cma",
+                              popsize=8, seed=3)
+    result = synthesize(space, evaluate, settings, start=start, check=lambda x: True)
+    np.testing.assert_array_equal(result.best.vector, start)
+    assert result.validated
