@@ -408,3 +408,10 @@ def test_bad_start_spread_is_refused(tmp_path, table, message):
                     '[graph]\ntopology = "cyclic"\nstates = ["A", "B"]\nperiod = 0.5\n')
     with pytest.raises(recipes.RecipeError, match=message):
         recipes.load(path)
+
+
+def test_the_walker_recovery_starts_lying_on_its_back():
+    recipe = recipes.load(EXAMPLES / "walker_recover.toml")
+    assert recipe.start.pitch == pytest.approx(-1.57)
+    assert recipe.graph.topology == "linear" and len(recipe.graph.states) == 4
+    assert [s.modifiable for s in recipe.graph.states] == [True, True, True, False]

@@ -1,4 +1,5 @@
-"""Figure 9: the walker, lying on its back, gets up and stays standing on its feet."""
+"""Synthesis from a recipe: Figure 9 (the walker, lying on its back, gets up and stays standing
+on its feet, the same by seed), every result's gait check and its contact with the ground."""
 
 from __future__ import annotations
 
@@ -41,13 +42,6 @@ def _standing(trials, cm):
 @pytest.fixture(scope="module")
 def synthesis():
     return run_recipe(recipes.load(RECIPE), trials=60, threads=2)
-
-
-def test_it_starts_lying_on_its_back():
-    recipe = recipes.load(RECIPE)
-    assert recipe.start.pitch == pytest.approx(-1.57)
-    assert recipe.graph.topology == "linear" and len(recipe.graph.states) == 4
-    assert [s.modifiable for s in recipe.graph.states] == [True, True, True, False]
 
 
 def test_the_fixed_final_pose_stands_by_itself():
