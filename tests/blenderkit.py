@@ -1,11 +1,14 @@
-"""Helpers the Blender tests share: hand-drawn rigs and reading an action's keys."""
+"""Helpers the Blender tests share: hand-drawn rigs, synthesizing one as the operator does,
+and reading an action's keys."""
 
 from __future__ import annotations
 
 import bpy
 import numpy as np
 
-from posecontrol.blender import bake, poselib
+from posecontrol.blender import bake, poselib, synthesis
+from posecontrol.blender.poselib import apply_pose
+from posecontrol.blender.recipes import read_request
 from posecontrol.blender.rig import read_rig
 
 
@@ -62,3 +65,43 @@ def matches_motion(action, ob, trials, horizon: float | None = None, prefix: str
     got = keys(action, prefix)
     return got.keys() == want.keys() and all(
         np.allclose(got[k][:, 1], want[k], atol=1e-5) for k in want)
+
+
+# Two kicks that tumble the hopper head over heels (three turns in 3 s; found by trying 300
+# random two-state graphs with tools at hand, not tuned against these tests).
+TUMBLE = ((-1.53, -0.05, -1.0, 1.48), (1.25, 1.45, 0.33, 0.05))
+TUMBLE_S = 0.43  # s per state
+
+
+def hopper_with_poses(poses, duration=0.3, horizon=1.5):
+    """The hand-drawn hopper with a cyclic graph of ``poses`` that synthesis keeps as drawn
+    (no trials): what the gait check and the fall rules see is exactly that motion."""
+    ob = draw_rig(HOPPER)
+    rig = read_rig(ob)
+    for pose in poses:
+        apply_pose(ob, rig, pose)
+        assert bpy.ops.posecontrol.state_add() == {"FINISHED"}
+    s = ob.posecontrol
+    for state in s.states:
+        state.duration = duration
+    s.random_trials = s.local_trials = 0
+    s.horizon, s.threads = horizon, 1
+    return ob
+
+
+def synthesize_now(ob):
+    """Synthesize as the operator does; (result entry, report level, report line)."""
+    job = synthesis.Job(read_request(ob))
+    job.run()
+    assert job.error is None
+    status, level, message = synthesis.apply_job(bpy.context, job)
+    assert status == "FINISHED"
+    return ob.posecontrol.results[-1], level, message
+
+
+def roll_bone(ob, bone, z_axis):
+    """Roll ``bone`` so its local Z axis points along ``z_axis``."""
+    bpy.context.view_layer.objects.active = ob
+    bpy.ops.object.mode_set(mode="EDIT")
+    ob.data.edit_bones[bone].align_roll(z_axis)
+    bpy.ops.object.mode_set(mode="OBJECT")

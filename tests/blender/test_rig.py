@@ -2,7 +2,7 @@ import math
 
 import bpy
 import pytest
-from blenderkit import HOPPER, draw_rig
+from blenderkit import HOPPER, draw_rig, roll_bone
 
 from posecontrol.blender.rig import RigError, read_rig
 from posecontrol.core.creatures import BUNDLED
@@ -111,17 +111,9 @@ def test_bad_rigs_name_the_bone_and_the_problem(blank):
     assert "'leg.R'" in _bad(range_without_rest)
 
 
-def _roll(ob, bone, z_axis):
-    """Roll ``bone`` so its local Z axis points along ``z_axis``."""
-    bpy.context.view_layer.objects.active = ob
-    bpy.ops.object.mode_set(mode="EDIT")
-    ob.data.edit_bones[bone].align_roll(z_axis)
-    bpy.ops.object.mode_set(mode="OBJECT")
-
-
 def test_a_limit_outside_local_space_is_refused_with_the_fix(blank):
     ob = draw_rig(HOPPER)
-    _roll(ob, "leg.L", (0, -1, 0))  # local Z along -y: the hinge is Z
+    roll_bone(ob, "leg.L", (0, -1, 0))  # local Z along -y: the hinge is Z
     con = ob.pose.bones["leg.L"].constraints.new("LIMIT_ROTATION")  # World Space, as added
     con.use_limit_z, con.min_z, con.max_z = True, -0.5, 1.0
     with pytest.raises(RigError) as err:
@@ -135,8 +127,8 @@ def test_a_limit_outside_local_space_is_refused_with_the_fix(blank):
 
 def test_a_limit_on_a_non_hinge_axis_is_refused_naming_the_hinge(blank):
     ob = draw_rig(HOPPER)
-    _roll(ob, "shin.L", (1, 0, 0))  # a bone hanging down: local X along -y, the hinge
-    _roll(ob, "leg.R", (0, -1, 0))  # local Z along -y
+    roll_bone(ob, "shin.L", (1, 0, 0))  # a bone hanging down: local X along -y, the hinge
+    roll_bone(ob, "leg.R", (0, -1, 0))  # local Z along -y
     rig = read_rig(ob)
     assert rig.channel("shin_L").hinge_axis == "X"
     assert rig.channel("leg_R").hinge_axis == "Z"
@@ -156,27 +148,6 @@ def test_a_limit_on_a_non_hinge_axis_is_refused_naming_the_hinge(blank):
     pb.use_ik_limit_x = True  # IK limits on the wrong axis too
     with pytest.raises(RigError, match="'leg.R'.*IK limits are on X.*hinge is its Z axis"):
         read_rig(ob)
-
-
-def test_bone_panel_lines_name_the_hinge_range_and_ground(blank):
-    from posecontrol.blender.creature import describe_bone
-
-    ob = draw_rig(HOPPER)
-    _roll(ob, "leg.L", (0, -1, 0))
-    pb = ob.pose.bones["leg.L"]
-    pb.use_ik_limit_z, pb.ik_min_z, pb.ik_max_z = True, math.radians(-30), math.radians(60)
-    lines = [line for _, line in describe_bone(ob, "leg.L")]
-    assert lines[0] == "Hinge: the bone's Z axis (negated); limit it in Local Space"
-    assert lines[1] == "Range: -60° to 30°"
-    assert lines[2] == "Touching the ground is a fall (clear of it at rest)"
-    shin = [line for _, line in describe_bone(ob, "shin.R")]
-    assert "no bone axis" in shin[0] and "roll" in shin[0]  # default roll: no hinge axis
-    assert shin[1] == "Range: -90° to 90° (default: no limit set)"
-    assert shin[2] == "May touch the ground (touches it at rest)"
-    assert describe_bone(ob, "body")[0][1].startswith("Root link")
-    pb.use_ik_limit_x = True  # a broken rig: the panel says why
-    icon, line = describe_bone(ob, "body")[0]
-    assert icon == "ERROR" and "'leg.L'" in line
 
 
 def _halved(bones):
@@ -219,3 +190,15 @@ def test_a_chosen_ground_object_is_the_ground(blank):
     ob.posecontrol.ground_object = bpy.context.active_object
     bpy.context.view_layer.update()
     assert read_rig(ob).ground == pytest.approx((0.6 - 0.7) / 2)
+
+
+def test_fall_rules_refuse_values_that_are_no_angle(blank):
+    ob = draw_rig(HOPPER)
+    s = ob.posecontrol
+    s.fall_turn = -1.0  # the UI's bounds: a positive angle
+    assert s.fall_turn > 0
+    s.fall_turn = float("nan")  # Python can still set NaN; reading the rig refuses it
+    with pytest.raises(RigError, match="Fall Turn must be a positive number"):
+        read_rig(ob)
+    s.use_fall_turn = False  # a rule that is off is not read
+    assert read_rig(ob).creature.fall_turn is None

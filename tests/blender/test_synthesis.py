@@ -1,9 +1,10 @@
 import json
+import math
 
 import bpy
 import numpy as np
 import pytest
-from blenderkit import HOPPER, draw_rig, keys
+from blenderkit import HOPPER, TUMBLE, TUMBLE_S, draw_rig, hopper_with_poses, keys, synthesize_now
 
 from posecontrol.blender import background, bake, poselib, synthesis
 from posecontrol.blender.controller import stored_controller
@@ -204,3 +205,35 @@ def test_worker_errors_reach_the_user(blank):
     job.run()
     status, level, message = background.finish(bpy.context, job, synthesis.apply_job)
     assert status == "CANCELLED" and level == "ERROR" and "failed" in message
+
+
+# -- fall rules as synthesis sees them ---------------------------------------------------
+
+def _turn(result) -> float:
+    """How far (rad) the result's root turned from its start, in the core's simulation."""
+    pitch = simulate_controller(stored_controller(result)).qpos[0, :, 2]
+    return float(np.max(np.abs(pitch - pitch[0])))
+
+
+def test_a_hand_drawn_rig_that_cartwheels_has_fallen_by_default(blank):
+    ob = hopper_with_poses(TUMBLE, duration=TUMBLE_S)
+    for bone in ob.data.bones:  # every link may touch the ground: only turning can fall
+        bone.posecontrol.ground_contact = "YES"
+    assert read_rig(ob).creature.fall_turn == pytest.approx(math.pi / 2)
+
+    tumbled, level, message = synthesize_now(ob)
+    assert _turn(tumbled) > 2 * math.pi  # it really goes head over heels
+    assert tumbled.fell and tumbled.gait_outcome == "FAILED" and not tumbled.trusted
+    assert 0 < tumbled.gait_fell_at < 1.0 and tumbled.gait_text.startswith("falls at")
+    assert level == "WARNING" and "do not trust" in message and "falls at" in message
+
+    # the same motion with the rule off is no fall: the turn was the reason
+    ob.posecontrol.use_fall_turn = False
+    assert read_rig(ob).creature.fall_turn is None
+    spun, _, _ = synthesize_now(ob)
+    assert not spun.fell and _turn(spun) > 2 * math.pi
+
+    # an objective that asks the root to turn (getting up) turns the rule off too
+    ob.posecontrol.use_fall_turn, ob.posecontrol.objective = True, "uprightness"
+    getting_up, _, _ = synthesize_now(ob)
+    assert not getting_up.fell
