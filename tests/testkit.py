@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from posecontrol.core.trials import Simulator
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLES = REPO / "examples"
+HOP = (EXAMPLES / "luxo_hop.toml").as_posix()  # the hop recipe, as a flag or in a TOML file
 
 # A small valid Luxo recipe that the recipe and validation tests vary one key at a time.
 GOOD_RECIPE = """
@@ -93,3 +95,19 @@ def arm_swing_problem(creature, start):
     graph = g.linear(creature.joint_names, ["A", "B"], [0.3], {"A": [0.5], "B": [-0.5]})
     return Problem(creature, graph, Objective("uprightness", falls="ignore"), 1.0, start,
                    threads=1)
+
+
+def strict_json(text: str) -> dict:
+    def refuse(constant):
+        raise ValueError(f"{constant} is not strict JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def sweep_spec(tmp_path, text: str, name: str = "hop.toml") -> Path:
+    """A sweep file ``name`` in ``tmp_path`` whose HOP (and ../luxo_leap_medium.toml) are the
+    bundled recipes."""
+    path = tmp_path / name
+    path.write_text(text.replace("HOP", HOP).replace("../luxo_leap_medium.toml", (
+        EXAMPLES / "luxo_leap_medium.toml").as_posix()))
+    return path

@@ -1,7 +1,11 @@
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import bpy
+import pytest
 from testkit import REPO
 
 from posecontrol.blender import cli as blender_cli
@@ -117,3 +121,21 @@ def test_register_unregister_twice_through_the_root_entry(registered):
         for name in [m for m in sys.modules if m.startswith("posecontrol_entry")]:
             del sys.modules[name]
         registered.register()
+
+
+@pytest.mark.parametrize("argv, named", [
+    (["bake", "missing.blend", "--armature", "Walker"], ["missing.blend", "no such .blend"]),
+    (["bake", "folder.blend", "--armature", "Walker"], ["folder.blend", "folder"]),
+    (["bake", "missing.blend", "--armature", "Walker", "--fps", "0"], ["--fps", "0"]),
+    (["bake", "missing.blend", "--armature", "Walker", "--seed", "-1"], ["--seed", "-1"]),
+])
+def test_bake_refuses_bad_input_in_one_line(tmp_path, argv, named):
+    (tmp_path / "folder.blend").mkdir()
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.run([sys.executable, "-m", "posecontrol", *argv], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    message = proc.stderr.strip().splitlines()[-1]
+    for name in named:
+        assert name in message, f"{name!r} not in {message!r}"

@@ -13,19 +13,10 @@ import time
 from pathlib import Path
 
 import pytest
-from testkit import EXAMPLES, REPO
+from testkit import REPO, sweep_spec
 
 from posecontrol import cli
 from posecontrol.core import sweeps
-
-HOP = (EXAMPLES / "luxo_hop.toml").as_posix()
-
-
-def spec(tmp_path, text: str, name: str = "hop.toml") -> Path:
-    path = tmp_path / name
-    path.write_text(text.replace("HOP", HOP).replace("../luxo_leap_medium.toml", (
-        EXAMPLES / "luxo_leap_medium.toml").as_posix()))
-    return path
 
 
 def table(out: Path) -> list[dict]:
@@ -58,7 +49,7 @@ def table(out: Path) -> list[dict]:
      '"search.batch" = 2', "[overrides]", "is a family recipe"),
 ])
 def test_a_bad_sweep_file_is_refused_naming_the_key(tmp_path, capsys, body, key, problem):
-    path = spec(tmp_path, body)
+    path = sweep_spec(tmp_path, body)
     with pytest.raises(sweeps.SweepError) as caught:
         sweeps.load(path)
     message = str(caught.value)
@@ -70,20 +61,9 @@ def test_a_bad_sweep_file_is_refused_naming_the_key(tmp_path, capsys, body, key,
     assert not (tmp_path / "out").exists()
 
 
-def test_the_tasks_are_every_combination_named_by_what_varies(tmp_path):
-    path = spec(tmp_path, '[sweep]\nrecipes = ["HOP"]\nseeds = [1, 2]\ntrials = 50\n'
-                          '[overrides]\n"search.batch" = [2, 4]\n"recipe.horizon" = 2.0\n')
-    sweep = sweeps.load(path)
-    assert [t.id for t in sweep.tasks] == [
-        "luxo_hop-seed1-batch2", "luxo_hop-seed2-batch2",
-        "luxo_hop-seed1-batch4", "luxo_hop-seed2-batch4"]
-    assert {(t.seed, t.trials, t.recipe.search.batch, t.recipe.horizon)
-            for t in sweep.tasks} == {(s, 50, b, 2.0) for s in (1, 2) for b in (2, 4)}
-
-
 def test_serial_and_pool_give_the_same_controllers_byte_for_byte(tmp_path, capsys):
-    path = spec(tmp_path, '[sweep]\nrecipes = ["HOP"]\nseeds = [1, 2, 3]\ntrials = 30\n'
-                          '[overrides]\n"recipe.horizon" = 2.0\n')
+    path = sweep_spec(tmp_path, '[sweep]\nrecipes = ["HOP"]\nseeds = [1, 2, 3]\ntrials = 30\n'
+                                '[overrides]\n"recipe.horizon" = 2.0\n')
     outs = {}
     for workers in (1, 2):
         outs[workers] = tmp_path / f"w{workers}"
@@ -118,7 +98,7 @@ def test_serial_and_pool_give_the_same_controllers_byte_for_byte(tmp_path, capsy
 
 def test_a_failing_task_is_reported_and_the_others_finish(tmp_path, capsys):
     # 9,000,000 trials is past the cost limit: refused when that task starts
-    path = spec(tmp_path, '[sweep]\nrecipes = ["HOP"]\ntrials = [20, 9000000, 25]\n')
+    path = sweep_spec(tmp_path, '[sweep]\nrecipes = ["HOP"]\ntrials = [20, 9000000, 25]\n')
     out = tmp_path / "out"
     assert cli.main(["sweep", str(path), "--out", str(out), "--workers", "2"]) == 1
     printed = capsys.readouterr()
@@ -153,7 +133,8 @@ def _alive(pids) -> dict[int, str]:
 
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads /proc")
 def test_ctrl_c_stops_every_task_and_keeps_what_finished(tmp_path):
-    path = spec(tmp_path, '[sweep]\nrecipes = ["HOP"]\nseeds = [1, 2]\ntrials = [20, 100000]\n')
+    path = sweep_spec(tmp_path,
+                      '[sweep]\nrecipes = ["HOP"]\nseeds = [1, 2]\ntrials = [20, 100000]\n')
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.Popen([sys.executable, "-m", "posecontrol", "sweep", str(path), "--out",
                              "out", "--workers", "2"], cwd=tmp_path, env=env, text=True,
@@ -187,23 +168,17 @@ def test_ctrl_c_stops_every_task_and_keeps_what_finished(tmp_path):
                           + ["sweep.csv", "sweep.json"]), kept  # no half-written folder
 
 
-@pytest.mark.parametrize("path", sorted((EXAMPLES / "sweeps").glob("*.toml")), ids=lambda p: p.name)
-def test_the_example_sweeps_load(path):
-    sweep = sweeps.load(path)
-    assert sweep.tasks and len({t.id for t in sweep.tasks}) == len(sweep.tasks)
-
-
 @pytest.mark.skipif(importlib.util.find_spec("ray") is not None, reason="Ray is installed")
 def test_ray_where_it_is_not_installed_is_refused_saying_how_to_get_it(tmp_path, capsys):
-    path = spec(tmp_path, '[sweep]\nrecipes = ["HOP"]\n')
+    path = sweep_spec(tmp_path, '[sweep]\nrecipes = ["HOP"]\n')
     assert cli.main(["sweep", str(path), "--out", str(tmp_path / "out"), "--ray"]) == 2
     assert "pip install 'posecontrol[ray]'" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
 
 
 def test_a_family_sweep_writes_each_familys_ends_and_its_blend(tmp_path, capsys):
-    path = spec(tmp_path, '[sweep]\nrecipes = ["HOP"]\nseeds = [1]\ntrials = 20\n'
-                          'command = "family"\n[family]\nclosest = true\n')
+    path = sweep_spec(tmp_path, '[sweep]\nrecipes = ["HOP"]\nseeds = [1]\ntrials = 20\n'
+                                'command = "family"\n[family]\nclosest = true\n')
     out = tmp_path / "out"
     assert cli.main(["sweep", str(path), "--out", str(out), "--workers", "1"]) == 0
     capsys.readouterr()

@@ -1,4 +1,5 @@
-"""The command line, run as a user would: python -m posecontrol ..."""
+"""The commands (run, simulate, mjcf, family, figure12), run as a user would:
+python -m posecontrol ..., or cli.main in this process."""
 
 from __future__ import annotations
 
@@ -9,8 +10,9 @@ import sys
 
 import numpy as np
 import pytest
-from testkit import EXAMPLES, REPO
+from testkit import EXAMPLES, HOP, REPO, strict_json
 
+from posecontrol import cli
 from posecontrol.cli import main
 
 SUMMARY_KEYS = {"recipe", "creature", "score", "trials", "wall_s", "sim_s", "distance_m",
@@ -146,3 +148,41 @@ def test_cli_figure12_out_writes_the_picture_beside_the_controllers(tmp_path, ca
     assert {p.name for p in out.glob("*.json")} >= {"A.json", "B.json", "C.json", "E.json",
                                                     "summary.json"}
     assert json.loads((out / "summary.json").read_text())["picture"] == summary["picture"]
+
+
+def test_divergence_exits_3_naming_what_and_when_with_strict_json(
+        tmp_path, controller_json, monkeypatch, capsys):
+    data = json.loads(controller_json.read_text())
+    for link in data["creature"]["links"]:
+        if link["name"] == "head":  # far too stiff for its inertia: the solver blows up
+            link.update(kp=1e9, torque_limit=1e9, kd=0.0, armature=0.0)
+    (tmp_path / "stiff.json").write_text(json.dumps(data))
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["simulate", "stiff.json", "--out", "sim"]) == cli.EXIT_DIVERGED
+    captured = capsys.readouterr()
+    summary = strict_json(captured.out.splitlines()[-1])
+    assert summary["diverged"] and summary["score"] is None
+    assert "head" in summary["divergence"]["what"]
+    error = captured.err.strip().splitlines()[-1]
+    assert "diverged at" in error and " s" in error and "head" in error
+    # The result is kept, in strict JSON; MuJoCo's warnings are in it and on stderr.
+    assert strict_json((tmp_path / "sim" / "summary.json").read_text())["diverged"]
+    assert summary["mujoco_warning_count"] >= 1
+    assert "MuJoCo" in captured.err and "Traceback" not in captured.err
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+
+
+def test_a_failing_after_run_hook_keeps_the_search_result(tmp_path, capsys):
+    def broken_blend(args, recipe, synthesis, out):
+        raise RuntimeError("Blender could not save scene.blend")
+
+    def extension(sub):
+        sub.choices["run"].set_defaults(after_run=[broken_blend])
+
+    out = tmp_path / "hop"
+    assert cli.main(["run", HOP, "--out", str(out), "--trials", "20", "--threads", "1"],
+                     extensions=[extension]) == 1
+    message = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "could not save scene.blend" in message and str(out) in message
+    assert (out / "controller.json").is_file()
+    assert "could not save" in json.loads((out / "summary.json").read_text())["warnings"][-1]
