@@ -9,7 +9,7 @@ PYTHON := $(VENV)/bin/python
 PYTHON311 := $(VENV311)/bin/python
 PYTHON_EXTRAS := $(VENV_EXTRAS)/bin/python
 # The tests that need the optional extras (requirements-extras.txt); they skip without them.
-EXTRAS_TESTS := tests/extras tests/core/test_warp_backend.py
+EXTRAS_TESTS := tests/extras tests/core/test_warp_trials.py
 DEMO_OUT ?= out/demo
 
 .PHONY: demo test lint test-core test-311 test-blender test-extras bench results venv venv311 \
