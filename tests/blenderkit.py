@@ -6,7 +6,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from posecontrol.blender import bake, poselib, synthesis
+from posecontrol.blender import bake, poselib, render, synthesis
 from posecontrol.blender.poselib import apply_pose
 from posecontrol.blender.recipes import read_request
 from posecontrol.blender.rig import read_rig
@@ -105,3 +105,11 @@ def roll_bone(ob, bone, z_axis):
     bpy.ops.object.mode_set(mode="EDIT")
     ob.data.edit_bones[bone].align_roll(z_axis)
     bpy.ops.object.mode_set(mode="OBJECT")
+
+
+def not_empty(path) -> float:
+    """Fraction of an image's pixels that differ from its most common colour (0: blank)."""
+    rgba = render.read_pixels(path)
+    flat = rgba[..., :3].reshape(-1, 3).round(2)
+    _, counts = np.unique(flat, axis=0, return_counts=True)
+    return float(1.0 - counts.max() / len(flat))

@@ -153,7 +153,8 @@ def _render_animation(scene) -> None:
         bpy.ops.render.render(animation=True, scene=scene.name)
 
 
-def _pixels(path: Path) -> np.ndarray:
+def read_pixels(path: Path) -> np.ndarray:
+    """An image file's pixels, (height, width, RGBA) floats, bottom row first."""
     image = bpy.data.images.load(str(path))
     try:
         width, height = image.size
@@ -200,7 +201,7 @@ def filmstrip(scene, ob, path: Path, *, count: int = 10, resolution=(1600, 400))
         parts = render_frames(scene, tmp, frames=[int(f) for f in frames])
         canvas = np.ones((resolution[1], resolution[0], 4), dtype=np.float32)
         for k, part in enumerate(parts):
-            rgba = _pixels(part)
+            rgba = read_pixels(part)
             alpha = rgba[..., 3:4] * (0.35 + 0.65 * (k + 1) / len(parts))
             canvas[..., :3] = rgba[..., :3] * alpha + canvas[..., :3] * (1.0 - alpha)
             part.unlink()
@@ -219,11 +220,3 @@ def filmstrip(scene, ob, path: Path, *, count: int = 10, resolution=(1600, 400))
         scene.frame_set(current)
         bpy.data.objects.remove(cam)
         bpy.data.cameras.remove(cam_data)
-
-
-def not_empty(path: Path) -> float:
-    """Fraction of pixels that differ from the image's most common colour (0: blank)."""
-    rgba = _pixels(path)
-    flat = rgba[..., :3].reshape(-1, 3).round(2)
-    values, counts = np.unique(flat, axis=0, return_counts=True)
-    return float(1.0 - counts.max() / len(flat))

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import bpy
 import pytest
+from blenderkit import not_empty
 from testkit import REPO
 
 from posecontrol.blender import cli as blender_cli
@@ -25,8 +26,8 @@ def test_run_blend_render_then_bake_through_the_cli_callback(blank, tmp_path, ca
     assert blend.exists() and (out / "controller.json").exists()
     frames = sorted((out / "frames").glob("*.png"))
     assert len(frames) == summary["frame_count"] >= 5
-    assert render.not_empty(frames[0]) > 0.01  # the creature and the ground are in view
-    assert render.not_empty(Path(summary["strobe"])) > 0.01
+    assert not_empty(frames[0]) > 0.01  # the creature and the ground are in view
+    assert not_empty(Path(summary["strobe"])) > 0.01
     if summary["clip"]:
         assert Path(summary["clip"]).stat().st_size > 1000
     assert (summary["render_engine"], summary["render_resolution"]) == ("workbench", [160, 90])

@@ -114,7 +114,7 @@ def test_a_bundled_scene_shows_the_skins_colours_in_workbench_and_cycles(blank, 
         scene.cycles.samples = 4
     scene.render.filepath = str(tmp_path / "frame.png")
     bpy.ops.render.render(write_still=True)
-    rgb = render._pixels(tmp_path / "frame.png")[..., :3]
+    rgb = render.read_pixels(tmp_path / "frame.png")[..., :3]
     tan = (rgb[..., 0] - rgb[..., 2] > 0.1) & (rgb.max(axis=-1) < 0.97)
     assert tan.mean() > 0.02  # the cheetah's coat (a few % of the frame), not grey or burnt
     if engine == "cycles":  # a dim sky (the top rows; pixels run bottom-up), not a white glare
