@@ -9,13 +9,7 @@ from __future__ import annotations
 import math
 
 import bpy
-from bpy.props import (
-    BoolProperty,
-    EnumProperty,
-    FloatProperty,
-    PointerProperty,
-    StringProperty,
-)
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, PointerProperty, StringProperty
 
 from ..core.creature import DEFAULT_FALL_TURN, RESTING_CONTACT, Creature
 from .rig import ROLL_FIX, RigError, limited_axes, read_rig

@@ -8,10 +8,7 @@ import numpy as np
 import pytest
 from testkit import REPO
 
-from posecontrol.core.creature import (
-    Creature,
-    Link,
-)
+from posecontrol.core.creature import Creature, Link
 from posecontrol.core.creatures import BUNDLED, pd_gains
 
 

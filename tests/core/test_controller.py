@@ -11,10 +11,7 @@ from testkit import absurd_head
 
 from posecontrol.core import graph as graphs
 from posecontrol.core.controller import Controller, gait_check
-from posecontrol.core.creature import (
-    DEFAULT_FALL_TURN,
-    Creature,
-)
+from posecontrol.core.creature import DEFAULT_FALL_TURN, Creature
 from posecontrol.core.creatures import luxo
 from posecontrol.core.problem import Problem, gait_check_text, is_cyclic
 

@@ -8,11 +8,7 @@ from dataclasses import replace
 
 import pytest
 
-from posecontrol.core.creature import (
-    Creature,
-    CreatureError,
-    Link,
-)
+from posecontrol.core.creature import Creature, CreatureError, Link
 from posecontrol.core.creatures import luxo
 from posecontrol.core.mjcf import to_mjcf
 

@@ -12,9 +12,7 @@ from testkit import G, rod, trial_from_rest
 
 from posecontrol.core.creatures import BUNDLED, bundled
 from posecontrol.core.mjcf import build_model, to_mjcf
-from posecontrol.core.objectives import (
-    penetration,
-)
+from posecontrol.core.objectives import penetration
 from posecontrol.core.trials import Simulator
 
 NAMED_TAGS = ("body", "joint", "geom", "site", "camera", "light", "material", "texture")

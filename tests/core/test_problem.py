@@ -10,9 +10,7 @@ from testkit import EXAMPLES, arm_swing_problem
 from posecontrol.core import graph as graphs
 from posecontrol.core import recipes
 from posecontrol.core.controller import Controller
-from posecontrol.core.creature import (
-    DEFAULT_FALL_TURN,
-)
+from posecontrol.core.creature import DEFAULT_FALL_TURN
 from posecontrol.core.creatures import luxo
 from posecontrol.core.objectives import Objective
 from posecontrol.core.problem import Problem, fall_rules_for

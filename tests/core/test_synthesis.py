@@ -13,10 +13,7 @@ from posecontrol.core import recipes
 from posecontrol.core.controller import gait_check, simulate_controller
 from posecontrol.core.graph import linear
 from posecontrol.core.mjcf import build_model
-from posecontrol.core.objectives import (
-    base_centre,
-    uprightness,
-)
+from posecontrol.core.objectives import base_centre, uprightness
 from posecontrol.core.synthesis import run_recipe
 from posecontrol.core.trials import Simulator
 

@@ -12,12 +12,7 @@ import pytest
 from testkit import absurd_head
 
 from posecontrol.core import graph as g
-from posecontrol.core.creature import (
-    DEFAULT_FALL_TURN,
-    Creature,
-    Link,
-    resting_contacts,
-)
+from posecontrol.core.creature import DEFAULT_FALL_TURN, Creature, Link, resting_contacts
 from posecontrol.core.creatures import bundled, luxo
 from posecontrol.core.mjcf import build_model
 from posecontrol.core.objectives import DIVERGED_SCORE, Objective
