@@ -25,6 +25,16 @@ POSE_STEP = 0.05  # of the joint range: the paper's modify-and-test delta for an
 DURATION_STEP = 0.05  # of the original duration: the paper's delta for transition times
 DURATION_BOUNDS = (0.25, 2.5)  # of the original duration, for search and blends
 MAX_SEGMENTS = 100_000  # transitions scheduled within one horizon; more is a typo, not a gait
+# A transition that falls within this of a simulation step happens on that step. Blender stores
+# durations in single precision: a recipe's period / 3 reads back 3e-9 s late, and without the
+# slack the switch slipped by a whole step and the Add menu's Luxo hopped 0.25 m, not 1.8 m.
+SWITCH_SLACK = 1e-6  # s, far below any timestep
+
+
+def segment_at(starts: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """Index of the segment (from ``PoseGraph.segments``) in force at each time."""
+    which = np.searchsorted(np.asarray(starts), np.asarray(times) + SWITCH_SLACK, side="right")
+    return np.clip(which - 1, 0, len(starts) - 1)
 
 
 class GraphError(ValueError):
@@ -189,12 +199,11 @@ class PoseGraph:
     def targets(self, times: np.ndarray) -> np.ndarray:
         """Desired pose at each time (s): piecewise constant, switching at each transition."""
         times = np.asarray(times, dtype=float)
-        horizon = float(times.max()) + 1e-9 if times.size else 0.0
+        horizon = float(times.max()) + 2 * SWITCH_SLACK if times.size else 0.0
         starts, visited = self.segments(horizon)
         index = {s.name: i for i, s in enumerate(self.states)}
         poses = self.poses()[[index[n] for n in visited]]
-        which = np.searchsorted(starts, times, side="right") - 1
-        return poses[np.clip(which, 0, len(visited) - 1)]
+        return poses[segment_at(starts, times)]
 
     # -- flattening ------------------------------------------------------------------------
     def parameter_space(self, joint_ranges: np.ndarray) -> ParameterSpace:

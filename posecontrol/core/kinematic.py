@@ -27,7 +27,7 @@ import mujoco
 import numpy as np
 
 from .creature import CreatureModel
-from .graph import PoseGraph
+from .graph import SWITCH_SLACK, PoseGraph, segment_at
 from .trials import CONTACT_TOLERANCE, Trials
 
 
@@ -41,10 +41,10 @@ class KinematicMotion:
 
 def phase(graph: PoseGraph, times: np.ndarray) -> np.ndarray:
     """Segment index + fraction of the way through it, at each time (s)."""
-    horizon = float(np.max(times)) + 1e-9
+    horizon = float(np.max(times)) + 2 * SWITCH_SLACK
     starts, visited = graph.segments(horizon)
     durations = [graph.arc_from(n).duration if graph.arc_from(n) else np.inf for n in visited]
-    which = np.clip(np.searchsorted(starts, times, side="right") - 1, 0, len(starts) - 1)
+    which = segment_at(starts, times)
     d = np.asarray(durations)[which]
     frac = np.where(np.isfinite(d), (times - starts[which]) / d, 0.0)
     return which + np.clip(frac, 0.0, 1.0)

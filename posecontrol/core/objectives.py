@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import validation as v
+from .graph import SWITCH_SLACK
 from .trials import Trials
 
 KINDS = ("distance", "speed", "stop", "uprightness", "getting_up", "cycle_speed")
@@ -377,11 +378,12 @@ def body_length(creature) -> float:
 def cycle_frames(graph, times: np.ndarray) -> np.ndarray:
     """Frames at which the graph's schedule (re-)enters its start state, or a copy of it
     made by ``unwind`` (``STATE@k``): the starts of its cycles (each hop of a hop graph)."""
-    starts, visited = graph.segments(float(times[-1]) + 1e-9)
+    starts, visited = graph.segments(float(times[-1]) + 2 * SWITCH_SLACK)
     home = graph.start.split("@")[0]
     dt = times[1] - times[0] if len(times) > 1 else 1.0
     entries = [t for t, name in zip(starts, visited, strict=True) if name.split("@")[0] == home]
-    return np.rint(np.asarray(entries, dtype=float) / dt).astype(int)
+    # The first frame on or after each entry, as PoseGraph.targets switches.
+    return np.ceil((np.asarray(entries, dtype=float) - SWITCH_SLACK) / dt).astype(int)
 
 
 def cycle_advance(trials: Trials, graph) -> list[list[float]]:

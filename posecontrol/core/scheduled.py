@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .families import Family, FamilyRangeError, FamilySolution
+from .graph import SWITCH_SLACK, segment_at
 from .trials import Trials
 
 ValueSource = float | Callable[[float], float] | tuple[Sequence[float], Sequence[float]]
@@ -183,7 +184,7 @@ def schedule(family: Family, value: ValueSource, *, horizon: float | None = None
     horizon = float(family.nominal.horizon if horizon is None else horizon)
     nstep = sim.frame_count(horizon)
     times = np.arange(nstep) * sim.dt  # exactly Simulator.controls' clock
-    end = float(times.max()) + 1e-9  # exactly PoseGraph.targets' horizon
+    end = float(times.max()) + 2 * SWITCH_SLACK  # exactly PoseGraph.targets' horizon
     graph0 = family.nominal.graph
 
     solves = simulations = 0
@@ -222,8 +223,7 @@ def schedule(family: Family, value: ValueSource, *, horizon: float | None = None
         name = arc.target
 
     # PoseGraph.targets + Simulator.controls, with the poses of the visits.
-    which = np.clip(np.searchsorted(np.array(starts), times, side="right") - 1, 0,
-                    len(starts) - 1)
+    which = segment_at(np.array(starts), times)
     ranges = family.nominal.creature.joint_ranges
     ctrl = np.clip(np.array(poses, dtype=float)[which], ranges[:, 0], ranges[:, 1])
     trials = sim.run(ctrl[None])

@@ -188,6 +188,19 @@ def test_synthesize_on_a_fresh_walker_is_the_recipes_run(blank):
     assert result.distance > 0.3  # the sketch steps forward; from rest poses it falls
 
 
+def test_synthesize_on_a_fresh_luxo_is_the_recipes_run_despite_single_precision(blank):
+    """The Luxo's 0.6-s period splits into durations that Blender holds only to float32; at the
+    recipe's own budget the search meets durations on the step grid, where that used to tell."""
+    bpy.ops.posecontrol.add_creature(creature="luxo")
+    ob = bpy.context.active_object
+    ob.posecontrol.threads = 1
+    assert bpy.ops.posecontrol.synthesize(trials=500) == {"FINISHED"}
+    result = ob.posecontrol.results[0]
+    run = run_recipe(recipes.load(REPO / "examples" / "luxo_hop.toml"), trials=500, threads=1)
+    assert (result.score, result.distance) == pytest.approx(
+        (run.summary["score"], run.summary["distance_m"]), rel=1e-6)
+
+
 @pytest.mark.parametrize("recipe_file", ["walker_walk.toml", "walker_recover.toml"])
 def test_run_blend_then_synthesizing_the_saved_scene_reproduces_it(blank, tmp_path, capsys,
                                                                     recipe_file):

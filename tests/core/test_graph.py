@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from testkit import EXAMPLES
 
 from posecontrol.core import graph as g
 from posecontrol.core.graph import Arc, GraphError, PoseGraph, State
@@ -293,6 +294,25 @@ def test_a_held_chain_runs_on_from_the_base_and_holds_from_its_own_values():
     np.testing.assert_allclose(held.targets(times), stop.targets(times))
     # and the two share one parameter space, so they blend
     assert running_on.parameter_space(RANGES).names == held.parameter_space(RANGES).names
+
+
+def test_durations_read_back_in_single_precision_switch_on_the_same_steps():
+    """Blender stores durations as float32: period / 3 comes back 3e-9 s late, and the graph
+    must still switch on the step the recipe's float64 duration switches on."""
+    from dataclasses import replace
+
+    from posecontrol.core.recipes import load
+
+    recipe = load(EXAMPLES / "luxo_hop.toml")
+    graph = replace(recipe.graph, states=tuple(  # the recipe's poses are left to the search
+        replace(state, pose=(0.1 * i,) * len(state.pose))
+        for i, state in enumerate(recipe.graph.states)))
+    single = replace(graph, arcs=tuple(replace(a, duration=float(np.float32(a.duration)))
+                                       for a in graph.arcs))
+    dt = recipe.creature.timestep
+    times = np.arange(int(round(recipe.horizon / dt)) + 1) * dt
+    assert [a.duration for a in single.arcs] != [a.duration for a in graph.arcs]
+    np.testing.assert_array_equal(single.targets(times), graph.targets(times))
 
 
 # -- mirrored states (symmetric gaits) ---------------------------------------------------
