@@ -56,6 +56,10 @@ class RecipeSettings:
                                  "sinks up to v times the timestep)")
     strike_limit: FloatProperty(name="Strike Limit", default=0.0, min=0.0, unit="VELOCITY",
                                 description="Strikes up to this speed cost nothing")
+    pitch_margin: FloatProperty(name="Pitch Margin", default=0.0, min=0.0, max=1.5,
+                                subtype="ANGLE", unit="ROTATION",
+                                description="Search calls a fall this much before the tilt "
+                                "limit, so the gait keeps room for a leap or a blend")
     gait_check: BoolProperty(name="Gait Check", default=True,
                              description="A cyclic graph's result must also stay upright for "
                              "twice the horizon and travel as far at half the timestep")
@@ -131,6 +135,7 @@ def read_request(ob, *, trials: int | None = None) -> Request:
                             strike_weight=typed(s.strike_weight),
                             strike_limit=typed(s.strike_limit),
                             fall_penalty=typed(s.fall_penalty),
+                            pitch_margin=typed(s.pitch_margin),
                             cycle_s=fixed_period(graph) if s.objective == "cycle_speed" else 0.0),
         search=SearchSettings(random_trials=s.random_trials, keep=s.keep,
                               local_trials=s.local_trials, method=s.method, batch=s.batch,
@@ -156,6 +161,7 @@ def store_recipe(ob, recipe) -> None:
     s.energy_weight, s.slide_weight = o.energy_weight, o.slide_weight
     s.airborne_weight = o.airborne_weight
     s.strike_weight, s.strike_limit = o.strike_weight, o.strike_limit
+    s.pitch_margin = o.pitch_margin
     s.horizon, s.start_pitch = recipe.horizon, recipe.start.pitch
     s.gait_check = recipe.validate_gait
     s.random_trials, s.keep, s.local_trials = sr.random_trials, sr.keep, sr.local_trials

@@ -1,6 +1,7 @@
 """A family value animated over time: the controller follows it state by state (section 4).
 
-A Luxo speed family at a tiny budget: a 1.2-s hop (40 trials) to a faster one found from it."""
+A Luxo speed family at a tiny budget: a 1.2-s annealed hop, timing free (40 trials), to a
+faster one found from it."""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from posecontrol.core.synthesis import run_recipe
 
 @pytest.fixture(scope="module")
 def family():
-    recipe = replace(recipes.load(EXAMPLES / "luxo_hop.toml"), horizon=1.2)
+    recipe = replace(recipes.load(EXAMPLES / "luxo_hop_anneal.toml"), horizon=1.2)
     nominal = run_recipe(recipe, trials=40, threads=1).controller
     fast = optimize_from(nominal, Objective(kind="speed", falls="reject"), directions=6,
                          local_trials=6, threads=1)
