@@ -106,6 +106,41 @@ def airborne_time(trials: Trials, allowed: np.ndarray, until: np.ndarray | None 
     return airborne.sum(axis=1) * float(trials.times[1] - trials.times[0])
 
 
+MIN_SWING_S = 0.1  # s off the ground for a foot's lift to count as a step, not a bounce
+
+
+def foot_lift(trials: Trials, allowed: np.ndarray, until: np.ndarray | None = None,
+              min_swing_s: float = MIN_SWING_S) -> np.ndarray:
+    """(nbatch,) m: how high the feet (the links allowed on the ground) lift in a step, for
+    the foot that lifts less: per foot, the median over its swings (each spell of at least
+    ``min_swing_s`` off the ground, up to frame ``until``) of the highest its lower end rose
+    above the lowest that end came in the trial, which on firm ground is where it stands.
+
+    0 for a foot that never leaves the ground (a skate, a one-footed hop); a shuffle's
+    1-2 cm, a walk's 5 cm or more. The median, not the peak: one high kick is not a gait.
+    """
+    z = trials.endpoints[..., 2][:, :, allowed].min(axis=-1)  # (nbatch, nframe, nfeet)
+    off = ~trials.touching[:, :, allowed]
+    nbatch, nframe, nfeet = z.shape
+    if until is not None:
+        off &= (np.arange(nframe)[None, :] <= until[:, None])[..., None]
+    rise = z - z.min(axis=1, keepdims=True)
+    shortest = max(1, round(min_swing_s / float(trials.times[1] - trials.times[0])))
+    padded = np.zeros((nbatch, nframe + 2, nfeet), dtype=np.int8)
+    padded[:, 1:-1] = off
+    edges = np.diff(padded, axis=1)  # +1 at a lift-off, -1 one past the touch-down
+    out = np.zeros(nbatch)
+    for b in range(nbatch):
+        per_foot = []
+        for f in range(nfeet):
+            ups, downs = np.flatnonzero(edges[b, :, f] == 1), np.flatnonzero(edges[b, :, f] == -1)
+            peaks = [rise[b, i:j, f].max() for i, j in zip(ups, downs, strict=True)
+                     if j - i >= shortest]
+            per_foot.append(float(np.median(peaks)) if peaks else 0.0)
+        out[b] = min(per_foot, default=0.0)
+    return out
+
+
 def strike_speed(trials: Trials, until: np.ndarray | None = None) -> np.ndarray:
     """The fastest (m/s) any link came down in a step that ended with it on the ground.
 
@@ -180,13 +215,17 @@ class Objective:
     # score units per m/s by which the fastest strike on the ground exceeds strike_limit
     strike_weight: float = 0.0
     strike_limit: float = 0.0  # m/s
+    # score units per m by which foot_lift falls short of lift_target (m): a walk's feet
+    # clear the ground, a shuffle's skim it
+    lift_weight: float = 0.0
+    lift_target: float = 0.0
 
     def __post_init__(self):
         v.string(self.kind, "objective.kind", choices=KINDS)
         v.string(self.falls, "objective.falls", choices=FALL_RULES)
         v.string(self.flight_from, "objective.flight_from", choices=FLIGHT_FROM)
         for name in ("energy_weight", "slide_weight", "fall_penalty", "airborne_weight",
-                     "flight_weight", "strike_weight"):
+                     "flight_weight", "strike_weight", "lift_weight"):
             # A weight of inf or nan makes every score non-finite: every trial would tie at
             # DIVERGED_SCORE and the search would learn nothing.
             value = v.number(getattr(self, name), f"objective.{name}", low=0.0,
@@ -197,6 +236,11 @@ class Objective:
         limit = v.number(self.strike_limit, "objective.strike_limit", low=0.0,
                          high=v.MAX_WEIGHT, unit="m/s")
         object.__setattr__(self, "strike_limit", limit)
+        object.__setattr__(self, "lift_target", v.number(
+            self.lift_target, "objective.lift_target", low=0.0, high=v.MAX_WEIGHT, unit="m"))
+        if self.lift_weight and not self.lift_target:
+            raise v.FieldError("objective.lift_weight",
+                               "penalizes a foot lift short of lift_target: set lift_target (m)")
         if self.kind == "cycle_speed":
             # The slowest cycle needs its length; a recipe takes it from the fixed period.
             value = v.positive(self.cycle_s, "objective.cycle_s", high=v.MAX_HORIZON, unit="s")
@@ -262,6 +306,9 @@ class Objective:
         if self.strike_weight:
             excess = np.maximum(0.0, strike_speed(trials, until) - self.strike_limit)
             value = value - self.strike_weight * excess
+        if self.lift_weight:
+            short = np.maximum(0.0, self.lift_target - foot_lift(trials, allowed, until))
+            value = value - self.lift_weight * short
         value = np.where(trials.diverged | ~np.isfinite(value), DIVERGED_SCORE, value)
         return value
 
@@ -275,7 +322,9 @@ class Objective:
                 **({"flight_from": self.flight_from} if self.flight_from != "anywhere" else {}),
                 **({"pitch_margin": self.pitch_margin} if self.pitch_margin else {}),
                 **({"strike_weight": self.strike_weight} if self.strike_weight else {}),
-                **({"strike_limit": self.strike_limit} if self.strike_limit else {})}
+                **({"strike_limit": self.strike_limit} if self.strike_limit else {}),
+                **({"lift_weight": self.lift_weight, "lift_target": self.lift_target}
+                   if self.lift_weight else {})}
 
 
 # -- measures: what families are solved for and variations compared by ----------------------

@@ -498,3 +498,49 @@ def test_a_target_speed_scores_the_miss(small_creature):
     assert Objective(**aim.to_dict()) == aim
     with pytest.raises(ValueError, match=r"\[objective.target\] must be a finite number"):
         Objective("speed", target=float("nan"))
+
+
+def _swing(trials, b, link, start_s, duration_s, peak):
+    """Link ``link`` of trial ``b`` lifts off at start_s and lands duration_s later, its
+    lower end rising to ``peak`` above where it stands (a sine arch)."""
+    frames = np.arange(round(start_s / DT), round((start_s + duration_s) / DT) + 1)
+    arch = peak * np.sin(np.pi * (frames - frames[0]) / (frames[-1] - frames[0]))
+    trials.endpoints[b, frames, link, :, 2] += arch[:, None]
+    trials.touching[b, frames[1:-1], link] = True  # set off below
+
+
+def test_foot_lift_is_the_lower_foots_median_step_height():
+    from posecontrol.core.objectives import foot_lift
+
+    both = np.array([True, True])  # the arm stands in for a second foot
+    trials = make_trials(np.stack([steady(0.5), steady(0.5), steady(0.0)]))
+    trials.endpoints[:, :, 1, :, 2] = 0.05  # both ends of the "foot" standing at its radius
+    for b in range(2):
+        for k, peak in enumerate((0.06, 0.10, 0.08)):  # the first foot: median 8 cm
+            _swing(trials, b, 0, 0.1 + 0.6 * k, 0.3, peak)
+        for k, peak in enumerate((0.03, 0.02, 0.04)):  # the second: median 3 cm
+            _swing(trials, b, 1, 0.4 + 0.6 * k, 0.3, peak)
+    _swing(trials, 1, 1, 1.9, 0.05, 0.3)  # trial 1: a 5-cs bounce as high as a knee
+    off = trials.touching.copy()
+    trials.touching[:] = ~off  # on the ground except in the swings
+    np.testing.assert_allclose(foot_lift(trials, both), [0.03, 0.03, 0.0], atol=1e-3)
+    # The first foot alone; the third trial's foot never left the ground.
+    np.testing.assert_allclose(foot_lift(trials, ALLOWED), [0.08, 0.08, 0.0], atol=1e-3)
+    # Only swings before ``until``: the first foot's first, then its first two.
+    until = np.array([50, 120, 200])
+    np.testing.assert_allclose(foot_lift(trials, ALLOWED, until), [0.06, 0.08, 0.0],
+                               atol=1e-3)
+
+
+def test_lift_weight_takes_off_the_shortfall_below_the_target():
+    trials = make_trials(np.stack([steady(0.5), steady(0.5)]))
+    _swing(trials, 0, 0, 0.5, 0.4, 0.02)  # a 2-cm shuffle
+    _swing(trials, 1, 0, 0.5, 0.4, 0.07)  # a 7-cm step
+    trials.touching[:] = ~trials.touching
+    plain = Objective("distance").score(trials, ALLOWED)
+    lifting = Objective("distance", lift_weight=10.0, lift_target=0.05).score(trials, ALLOWED)
+    np.testing.assert_allclose(plain - lifting, [0.3, 0.0], atol=1e-3)
+    with pytest.raises(ValueError, match="lift_target"):
+        Objective("distance", lift_weight=10.0)
+    with pytest.raises(ValueError, match="lift_target"):
+        Objective("distance", lift_weight=10.0, lift_target=-0.05)

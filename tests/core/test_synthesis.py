@@ -109,5 +109,17 @@ def test_a_bundled_result_stays_on_top_of_the_ground(name):
     s = result.summary
     assert s["penetration_max_m"] < 0.005
     assert s["slip_m"] >= 0.0 and s["body_length_m"] > 0.0
+    assert s["foot_lift_m"] >= 0.0
     assert len(s["cycle_advance_m"]) >= 1
     assert all(f["duration_s"] > 0 for f in s["flights"])
+
+
+def test_the_summary_says_how_high_the_feet_lift():
+    """Standing still (the timing recipe's rest pose, unsearched) lifts no foot; the walk
+    sketch as drawn steps with several centimetres of clearance under each foot."""
+    def lift(name):
+        return run_recipe(recipes.load(EXAMPLES / f"{name}.toml"), trials=1,
+                          threads=2).summary["foot_lift_m"]
+
+    assert lift("walker_walk_from_timing") == 0.0
+    assert 0.04 < lift("walker_walk") < 0.2
