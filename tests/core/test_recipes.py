@@ -79,7 +79,7 @@ def test_recipe_loads(path):
 # Recipes whose search needs far more than TRIALS to leave its start: run at full budget by
 # make bench and make results instead.
 LONG_SEARCHES = {
-    "walker_walk_from_timing": "CMA-ES from standing still: 60 (or 400) trials leave it there",
+    "walker_walk_from_timing": "five CMA-ES climbs from random poses: thousands of trials",
 }
 IMPROVING = [pytest.param(p, marks=pytest.mark.skip(reason=LONG_SEARCHES[p.stem]))
              if p.stem in LONG_SEARCHES else p for p in RECIPES]
