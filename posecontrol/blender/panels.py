@@ -160,8 +160,8 @@ class VIEW3D_PT_posecontrol_objective(_Tab, bpy.types.Panel):
         layout.use_property_split = True
         s = context.active_object.posecontrol
         for name in ("objective", "falls", "fall_penalty", "energy_weight", "slide_weight",
-                     "airborne_weight", "strike_weight", "strike_limit", "pitch_margin",
-                     "horizon", "gait_check"):
+                     "airborne_weight", "strike_weight", "strike_limit", "lift_weight",
+                     "lift_target", "pitch_margin", "horizon", "gait_check"):
             layout.prop(s, name)
         layout.separator()
         for name in ("random_trials", "keep", "local_trials", "method", "batch", "seed",

@@ -56,6 +56,11 @@ class RecipeSettings:
                                  "sinks up to v times the timestep)")
     strike_limit: FloatProperty(name="Strike Limit", default=0.0, min=0.0, unit="VELOCITY",
                                 description="Strikes up to this speed cost nothing")
+    lift_weight: FloatProperty(name="Lift Weight", default=0.0, min=0.0,
+                               description="Score units per m by which the lower-stepping "
+                               "foot's median lift falls short of Lift Target")
+    lift_target: FloatProperty(name="Lift Target", default=0.0, min=0.0, unit="LENGTH",
+                               description="How high a stepping foot should lift")
     pitch_margin: FloatProperty(name="Pitch Margin", default=0.0, min=0.0, max=1.5,
                                 subtype="ANGLE", unit="ROTATION",
                                 description="Search calls a fall this much before the tilt "
@@ -136,6 +141,8 @@ def read_request(ob, *, trials: int | None = None) -> Request:
                             strike_limit=typed(s.strike_limit),
                             fall_penalty=typed(s.fall_penalty),
                             pitch_margin=typed(s.pitch_margin),
+                            lift_weight=typed(s.lift_weight),
+                            lift_target=typed(s.lift_target),
                             cycle_s=fixed_period(graph) if s.objective == "cycle_speed" else 0.0),
         search=SearchSettings(random_trials=s.random_trials, keep=s.keep,
                               local_trials=s.local_trials, method=s.method, batch=s.batch,
@@ -162,6 +169,7 @@ def store_recipe(ob, recipe) -> None:
     s.airborne_weight = o.airborne_weight
     s.strike_weight, s.strike_limit = o.strike_weight, o.strike_limit
     s.pitch_margin = o.pitch_margin
+    s.lift_weight, s.lift_target = o.lift_weight, o.lift_target
     s.horizon, s.start_pitch = recipe.horizon, recipe.start.pitch
     s.gait_check = recipe.validate_gait
     s.random_trials, s.keep, s.local_trials = sr.random_trials, sr.keep, sr.local_trials

@@ -201,7 +201,8 @@ def test_synthesize_on_a_fresh_luxo_is_the_recipes_run_despite_single_precision(
         (run.summary["score"], run.summary["distance_m"]), rel=1e-6)
 
 
-@pytest.mark.parametrize("recipe_file", ["walker_walk.toml", "walker_recover.toml"])
+@pytest.mark.parametrize("recipe_file", ["walker_walk.toml", "walker_recover.toml",
+                                         "walker_walk_from_timing.toml", "luxo_hop.toml"])
 def test_run_blend_then_synthesizing_the_saved_scene_reproduces_it(blank, tmp_path, capsys,
                                                                     recipe_file):
     out = tmp_path / "run"
@@ -218,7 +219,12 @@ def test_run_blend_then_synthesizing_the_saved_scene_reproduces_it(blank, tmp_pa
         assert item.pose is not None and item.pose.asset_data is not None
         np.testing.assert_allclose(poselib.read_pose(ob, rig, item.pose), state.pose,
                                    atol=1e-6)
-    start = read_request(ob).recipe.start
+    stored = read_request(ob).recipe
+    assert stored.objective == recipe.objective
+    ranges = rig.creature.joint_ranges
+    assert (stored.graph.parameter_space(ranges).names
+            == recipe.graph.parameter_space(ranges).names)  # mirrored, fixed timing: the same
+    start = stored.start
     assert start.pitch == recipe.start.pitch
     np.testing.assert_array_equal(start.joint_vector(rig.creature),
                                   recipe.start.joint_vector(rig.creature))
