@@ -123,8 +123,9 @@ def test_search_on_warp_is_rechecked_on_the_cpu_reference():
     np.testing.assert_array_equal(result.trials.qpos, again.qpos)  # the result is C's
     assert check["reference_score"] == s["score"]
     assert abs(check["search_score"] - check["reference_score"]) < 1e-3
-    assert s["warnings"] == ["the search ran on MuJoCo Warp's CPU device (no CUDA GPU here), "
-                             "far slower than the mujoco backend: it pays only on a GPU"]
+    # (at 12 trials the hop may also fail its gait check: that warning is not Warp's)
+    assert ("the search ran on MuJoCo Warp's CPU device (no CUDA GPU here), far slower than "
+            "the mujoco backend: it pays only on a GPU") in s["warnings"]
     json.dumps(s, allow_nan=False)
 
 
