@@ -145,7 +145,7 @@ def strike_speed(trials: Trials, until: np.ndarray | None = None) -> np.ndarray:
     """The fastest (m/s) any link came down in a step that ended with it on the ground.
 
     A link arriving at v m/s travels up to v * timestep into the ground before the contact
-    exists (creature.py), so this bounds the visible sinking at any step's phase, where the
+    exists (mjcf.py), so this bounds the visible sinking at any step's phase, where the
     deepest penetration depends on where in its step a link happened to cross z = 0."""
     z = trials.endpoints[..., 2].min(axis=-1)  # (nbatch, nframe, nlinks): lower end centre
     descent = (z[:, :-1] - z[:, 1:]) / float(trials.times[1] - trials.times[0])

@@ -24,7 +24,7 @@ from . import cost
 from .creature import CreatureModel
 from .graph import PoseGraph
 
-# m: a capsule this close to the ground is touching it. The stiff contact (creature.py) holds
+# m: a capsule this close to the ground is touching it. The stiff contact (mjcf.py) holds
 # a resting link within 0.2 mm of z = 0, so 2 mm is touching, while a foot swinging 4 mm
 # above the ground is not planted.
 CONTACT_TOLERANCE = 0.002
