@@ -174,9 +174,7 @@ def cmd_bake_all(args) -> int:
     except KeyboardInterrupt:
         cancelled = True
     finally:
-        close = getattr(executor, "close", None)
-        if close is not None:
-            close()
+        executor.close()
         for _, target, _, _ in jobs:  # a bake that ended after the cancel is not kept
             _staged(Path(target), owner).unlink(missing_ok=True)
     with sigint_held():

@@ -78,6 +78,9 @@ class Serial:
             else:
                 yield Done(index, value, where)
 
+    def close(self) -> None:
+        """Nothing to release: every executor has ``close``, so callers need not ask."""
+
 
 def _exit(signum, frame):
     raise SystemExit(128 + signum)
@@ -110,6 +113,9 @@ class LocalPool:
         self.workers = workers
         self.env = {**SINGLE_THREADED_MATH, **(env or {})}
         self._context = multiprocessing.get_context("spawn")
+
+    def close(self) -> None:
+        """Nothing to release: ``run`` stops its workers before it returns or unwinds."""
 
     def _start(self):
         ours, theirs = self._context.Pipe()

@@ -225,9 +225,7 @@ def cmd_sweep(args) -> int:
     except KeyboardInterrupt:
         cancelled = True
     finally:
-        close = getattr(executor, "close", None)
-        if close is not None:
-            close()
+        executor.close()
     with sigint_held():
         for row in rows:
             if row["status"] == "pending":
