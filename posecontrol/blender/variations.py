@@ -62,10 +62,14 @@ class PaletteSettings:
     tolerance: FloatProperty(name="Similarity", default=0.30, min=0.01, max=1.0,
                              subtype="FACTOR", description="Members keep their speed within "
                              "this fraction of the centre's")
-    upright: BoolProperty(name="Must Not Fall", default=True)
+    upright: BoolProperty(name="Must Not Fall", default=True,
+                          description="Members must not fall; a gait's must also pass the "
+                          "gait check (up for twice the horizon, and at half the timestep)")
     directions_per_round: IntProperty(name="Directions", default=12, min=1, max=64,
                                       description="Random directions explored per round")
-    rounds: IntProperty(name="Rounds", default=4, min=1, max=16)
+    rounds: IntProperty(name="Rounds", default=8, min=1, max=16,
+                        description="Rounds of directions at most: exploring stops once "
+                        "the palette has members on both sides of the centre's speed")
     copy_scale: FloatProperty(name="Copy Size", default=0.33, min=0.05, max=1.0)
     variations: CollectionProperty(type=POSECONTROL_PG_variation)
     collection: PointerProperty(name="Collection", type=bpy.types.Collection)

@@ -142,7 +142,8 @@ def write_palette(staging: Path, out: Path, palette, nominal: Controller, *, thr
     """A palette's files, its contact sheet and palette.json (last) into the staging folder
     of ``result_folder`` for ``out``; returns the summary to print (without the
     sensitivity table palette.json keeps)."""
-    from ..core.variations import contact_sheet, search_space
+    from ..core.figures import contact_sheet
+    from ..core.variations import search_space
 
     summary = palette.save(staging, search_space(nominal))
     summary["contact_sheet"] = str(contact_sheet(palette, staging / "contact_sheet.png",

@@ -7,7 +7,9 @@ from pathlib import Path
 import numpy as np
 
 from .creature import Creature
+from .objectives import MEASURES
 from .trials import CONTACT_TOLERANCE, Trials
+from .variations import Palette, passes
 
 STROBE_INTERVAL = 0.1  # s between drawn poses
 
@@ -145,4 +147,70 @@ def strobe_rows(rows, cm, dt: float, path: str | Path, *, title: str = "",
     fig.suptitle(f"{title}{': ' if title else ''}red: below the ground; orange: a "
                  "ground-allowed end sliding;\npurple: the centre of mass, magenta where in "
                  f"flight it is not falling at g (|a + g| > {NOT_BALLISTIC:g} m/s²)", fontsize=9)
+    return save(fig, path)
+
+
+EDGE_WORDS = {"band": "leaves the band beyond", "fell": "falls beyond",
+              "gait": "fails the gait check beyond",
+              "range": "similar to the range ends"}
+
+
+def contact_sheet(palette: Palette, path: str | Path, *, interval: float = 0.2,
+                  threads: int | None = 1) -> Path:
+    """A 3 x 3 (or smaller) grid, slow to fast: each variation's motion as a strobe of stick
+    figures over the same time span and the same stretch of ground, the nominal's in grey
+    behind it, and under the ground a bar for the distance each travelled. Each cell is
+    titled with its speed relative to the nominal's; slower ones are blue, faster ones red."""
+    from .blend import ControllerSpace
+
+    plt = _pyplot()
+    with ControllerSpace(palette.nominal, threads=threads) as cs:
+        trials = cs.simulate([palette.nominal, *palette.controllers()])
+    n = len(palette.variations)
+    cols = min(3, n)
+    rows = int(np.ceil(n / cols))
+    dt = float(trials.times[1] - trials.times[0])
+    stride = max(1, round(interval / dt))
+    ends = trials.endpoints[:, ::stride]  # (nbatch, nframe', nlinks, 2, 3)
+    travel = trials.com[:, [0, -1], 0]  # (nbatch, 2): where each starts and ends, m
+    xlo = min(float(np.nanmin(ends[..., 0])), float(travel.min())) - 0.1
+    xhi = max(float(np.nanmax(ends[..., 0])), float(travel.max())) + 0.1
+    top = float(np.nanmax(ends[..., 2])) + 0.05
+    # spacing of the distance bars under the ground, m: with equal axes a long, low strip
+    # (the cheetah's) shrinks the height, so keep the bars apart in proportion to the width
+    bar = max(0.06 * top, 0.022 * (xhi - xlo))
+    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 2.0 * rows + 0.4), dpi=100,
+                             squeeze=False)
+    unit = MEASURES[palette.similarity.metric][1]
+    v0 = palette.nominal_value
+    tol = palette.similarity.tolerance
+    cmap = plt.get_cmap("coolwarm")
+    for i, ax in enumerate(axes.ravel()):
+        ax.set_axis_off()
+        if i >= n:
+            continue
+        v = palette.variations[i]
+        ratio = v.value / v0 if v0 else np.nan
+        # Never the pale middle of the map: even a variation close to the nominal's speed
+        # must stand out from the grey nominal behind it.
+        shift = np.clip((ratio - 1.0) / tol, -1.0, 1.0)
+        colour = cmap(0.5 + np.copysign(0.25 + 0.25 * abs(shift), shift))
+        for b, c in ((0, "0.82"), (i + 1, "k" if trials.fell[i + 1] else colour)):
+            for frame in ends[b]:
+                draw_pose(ax, frame, c, 1.1)
+        ax.axhline(0.0, color="0.3", lw=0.8)
+        for row, (b, c) in enumerate(((0, "0.6"), (i + 1, colour))):
+            y = -(row + 1) * 1.4 * bar
+            ax.plot(travel[b], [y, y], color=c, lw=4, solid_capstyle="butt")
+        ax.set_xlim(xlo, xhi)
+        ax.set_ylim(-3.2 * bar, top)
+        ax.set_aspect("equal")
+        ax.set_title(f"{i + 1}: {ratio:.2f}× nominal ({v.value:.2f} {unit})\nreach "
+                     f"{v.reach:.2f}, {EDGE_WORDS.get(v.edge, v.edge)}"
+                     f"{'' if passes(v) else '; fails the gait check'}", fontsize=8,
+                     color="k" if passes(v) else "tab:red")
+    metric = palette.similarity.metric
+    fig.suptitle(f"{palette.nominal.recipe}: {n} variations, slow to fast ({metric}; nominal "
+                 f"{v0:.3f} {unit} in grey, band +-{tol:.0%}; bars: distance in "
+                 f"{trials.times[-1]:.1f} s), seed {palette.seed}", fontsize=9)
     return save(fig, path)

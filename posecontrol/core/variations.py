@@ -42,9 +42,10 @@ PALETTE_SIZE = 9  # the paper's Figure 11: a 3 x 3 grid
 SIMILARITY = 0.30  # the paper: within +-30 % of the nominal speed
 STEPS = np.geomspace(0.05, 4.0, 14)  # normalized distances tried along each direction
 DIRECTIONS_PER_ROUND = 12
-ROUNDS = 4
+ROUNDS = 8  # at most; exploring stops once the palette is ready (_palette_ready)
 BISECTIONS = 5  # halvings of the log gap between the last similar and first dissimilar step:
 #                 the edge to within 1 % of the reach (the steps are 39 % apart)
+LEAN = 0.5  # cosine of each direction with the metric's gradient (its opposite: -LEAN)
 DISTINCT = 0.10  # relative change of the metric an animator tells apart at a glance
 SENSITIVITY_FLOOR = 1e-6  # metric units per parameter unit; below this a parameter is inert
 
@@ -85,6 +86,7 @@ class Sensitivity:
     per_unit: np.ndarray  # |d metric / d parameter|, metric units per parameter unit
     scale: np.ndarray  # parameter units per normalized unit
     nominal_value: float
+    gradient: np.ndarray | None = None  # signed d metric / d parameter (central difference)
 
     def to_dict(self) -> dict:
         return {n: {"per_unit": round(float(p), 6), "scale": round(float(s), 6)}
@@ -99,7 +101,8 @@ class Variation:
     reach: float  # normalized distance stepped out
     value: float  # the similarity metric (m/s for speed)
     fell: bool
-    edge: str = ""  # what ended the exploration: "band", "fell", "range" (never failed)
+    edge: str = ""  # what ended the exploration: "band", "fell", "gait" (fails the gait
+    #                 check further out), "range" (never failed)
     failed_at: float = np.inf  # the nearest normalized distance found dissimilar
     gait_check: dict | None = None  # problem.Problem.robustness; None for one-off motions
 
@@ -145,7 +148,7 @@ class Palette:
             "all_similar": bool(all(lo <= v.value <= hi and not v.fell
                                     for v in self.variations)),
             "directions_tried": self.directions_tried,
-            "gait_check_passed": sum(_passes(v) for v in self.variations),
+            "gait_check_passed": sum(passes(v) for v in self.variations),
             "explored": {"directions": len(self.explored),
                          "slowest": round(min(self.explored, default=np.nan), 4),
                          "fastest": round(max(self.explored, default=np.nan), 4)},
@@ -203,12 +206,14 @@ def sensitivity(problem: Problem, nominal: np.ndarray, similarity: Similarity = 
     if one_sided:
         per_unit = per_side.max(axis=0)
     else:
-        across = probes[1 + n + idx, idx] - probes[1 + idx, idx]
-        per_unit = (np.abs(values[1 + n:] - values[1:1 + n])
-                    / np.where(across > 0, across, np.inf))
+        per_unit = np.abs(values[1 + n:] - values[1:1 + n]) / np.where(
+            probes[1 + n + idx, idx] > probes[1 + idx, idx],
+            probes[1 + n + idx, idx] - probes[1 + idx, idx], np.inf)
+    across = probes[1 + n + idx, idx] - probes[1 + idx, idx]
+    gradient = (values[1 + n:] - values[1:1 + n]) / np.where(across > 0, across, np.inf)
     band = similarity.tolerance * max(abs(v0), 1e-6)
     scale = np.minimum(band / np.maximum(per_unit, SENSITIVITY_FLOOR), space.span)
-    return Sensitivity(space.names, per_unit, scale, v0), len(probes)
+    return Sensitivity(space.names, per_unit, scale, v0, gradient), len(probes)
 
 
 def _edges(problem: Problem, x0: np.ndarray, rays_dir: np.ndarray, steps: np.ndarray,
@@ -263,7 +268,80 @@ def _edges(problem: Problem, x0: np.ndarray, rays_dir: np.ndarray, steps: np.nda
     return reach, vector, value, fallen, hi, why, simulations
 
 
-def _passes(v: Variation) -> bool:
+def _leaning(draws: np.ndarray, sens: Sensitivity, lean: float) -> np.ndarray:
+    """Unit directions in the normalized space, each at cosine ``lean`` to the direction that
+    changes the metric fastest (to first order), the rest of it the draw's own: its opposite
+    then leans as much the other way. Drawn at random alone, in a space of a dozen or more
+    parameters, nearly every direction is orthogonal to that one, and around a gait that
+    sits near its fastest all of them end slower: a palette of nine slower variations."""
+    dirs = draws / np.linalg.norm(draws, axis=1, keepdims=True)
+    if sens.gradient is None or lean <= 0:
+        return dirs
+    along = np.nan_to_num(sens.gradient * sens.scale)  # metric change per normalized unit
+    size = np.linalg.norm(along)
+    if size < SENSITIVITY_FLOOR:
+        return dirs
+    along /= size
+    across = dirs - (dirs @ along)[:, None] * along[None, :]
+    across /= np.maximum(np.linalg.norm(across, axis=1, keepdims=True), 1e-12)
+    return lean * along[None, :] + np.sqrt(1.0 - lean**2) * across
+
+
+def _robust_edges(problem: Problem, x0: np.ndarray, rays_dir: np.ndarray, steps: np.ndarray,
+                  similarity: Similarity, v0: float, bisections: int, reach, vector, value,
+                  fallen, failed_at, why) -> tuple[list, int]:
+    """Pull each direction's variation of a gait back to where it still passes the gait check.
+
+    At the edge of a fall many members stand for the horizon only, or only at this timestep:
+    an animator cannot use them. So the criterion a gait's variation must meet includes the
+    gait check, and a member that fails it is moved back along its direction, to the last
+    step that passes, then bisected (in log distance, as ``_edges`` does) to the edge. Updates
+    the arrays in place (a direction that passes nowhere gets reach 0 and is dropped) and
+    returns each direction's gait check (None where dropped) and the trials simulated.
+    """
+    space = problem.space
+    checks: list = [None] * len(rays_dir)
+    simulations = 0
+
+    def usable(distance: float, d: int):
+        nonlocal simulations
+        x = space.clip(x0 + distance * rays_dir[d])
+        v, f = measure(problem, x, similarity.metric)
+        check = problem.robustness(x)
+        simulations += 3
+        return bool(similarity.accepts(v, f, v0)[0] and check["passed"]), x, v[0], f[0], check
+
+    for d in np.flatnonzero(reach > 0):
+        check = problem.robustness(vector[d])
+        simulations += 2
+        if check["passed"]:
+            checks[d] = check
+            continue
+        lo, hi, found = 0.0, float(reach[d]), None
+        for s in steps[steps < reach[d]][::-1]:
+            ok, *state = usable(float(s), d)
+            if ok:
+                lo, found = float(s), state
+                break
+            hi = float(s)
+        if found is None:
+            reach[d] = 0.0  # the smallest step already fails it: dropped like a first step
+            continue
+        for _ in range(bisections):
+            mid = float(np.sqrt(lo * hi))
+            ok, *state = usable(mid, d)
+            if ok:
+                lo, found = mid, state
+            else:
+                hi = mid
+        reach[d] = lo
+        vector[d], value[d], fallen[d], checks[d] = found
+        failed_at[d], why[d] = hi, "gait"
+    return checks, simulations
+
+
+def passes(v: Variation) -> bool:
+    """Whether a member passes its gait check (a one-off motion's has none to fail)."""
     return v.gait_check is None or bool(v.gait_check["passed"])
 
 
@@ -276,10 +354,10 @@ def _choose(pool: list[Variation], count: int, v0: float) -> list[Variation]:
     directions end at the band's edge: the most different alone would be nine near-equal
     speeds); then the others, passing ones first, by how much they differ."""
     distinct = [v for v in pool if abs(v.value - v0) >= DISTINCT * abs(v0)]
-    chosen = _spread([v for v in distinct if _passes(v)], count, v0)
-    chosen += _spread([v for v in distinct if not _passes(v)], count - len(chosen), v0)
+    chosen = _spread([v for v in distinct if passes(v)], count, v0)
+    chosen += _spread([v for v in distinct if not passes(v)], count - len(chosen), v0)
     rest = sorted((v for v in pool if not any(v is c for c in chosen)),
-                  key=lambda v: (not _passes(v), -abs(v.value - v0)))
+                  key=lambda v: (not passes(v), -abs(v.value - v0)))
     chosen += rest[:count - len(chosen)]
     return sorted(chosen, key=lambda v: v.value)
 
@@ -301,16 +379,18 @@ def _spread(members: list[Variation], count: int, v0: float) -> list[Variation]:
 
 
 def _palette_ready(pool: list[Variation], count: int, v0: float) -> bool:
-    distinct = [v for v in pool if _passes(v) and abs(v.value - v0) >= DISTINCT * abs(v0)]
-    return (len(distinct) >= count and any(v.value > v0 for v in distinct)
-            and any(v.value < v0 for v in distinct))
+    """Enough members that pass and differ, a third of the palette on each side."""
+    distinct = [v for v in pool if passes(v) and abs(v.value - v0) >= DISTINCT * abs(v0)]
+    side = max(1, count // 3)
+    return (len(distinct) >= count and sum(v.value > v0 for v in distinct) >= side
+            and sum(v.value < v0 for v in distinct) >= side)
 
 
 def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
             similarity: Similarity = Similarity(), threads: int | None = 1,
             steps: np.ndarray = STEPS, directions_per_round: int = DIRECTIONS_PER_ROUND,
-            rounds: int = ROUNDS, bisections: int = BISECTIONS, cancel=None,
-            progress=None) -> Palette:
+            rounds: int = ROUNDS, bisections: int = BISECTIONS, lean: float = LEAN,
+            cancel=None, progress=None) -> Palette:
     """A palette of ``count`` similar variations of ``nominal``, deterministic by ``seed``.
 
     ``progress(found, count, simulations)``, if given, is called after each round.
@@ -338,8 +418,7 @@ def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
             if _palette_ready(pool, count, v0) or (cancel is not None and cancel.is_set()):
                 break
             half = -(-directions_per_round // 2)
-            dirs = rng.standard_normal((half, len(space)))
-            dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+            dirs = _leaning(rng.standard_normal((half, len(space))), sens, lean)
             # Each direction with its opposite: where one side slows the motion the other
             # usually speeds it up, so a palette around an optimized nominal is not all slower.
             dirs = np.vstack([dirs, -dirs])[:directions_per_round]
@@ -347,10 +426,18 @@ def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
             reach, vectors, values, fell, failed_at, why, sims = _edges(
                 problem, x0, dirs * sens.scale, steps, similarity, v0, bisections)
             simulations += sims
+            checks = [None] * len(dirs)
+            if cyclic and similarity.upright:
+                checks, sims = _robust_edges(problem, x0, dirs * sens.scale, steps, similarity,
+                                             v0, bisections, reach, vectors, values, fell,
+                                             failed_at, why)
+                simulations += sims
             for d in np.flatnonzero(reach > 0):  # not even the first step similar: dropped
                 graph = problem.graphs(vectors[d])[0]
-                check = problem.robustness(vectors[d]) if cyclic else None
-                simulations += 2 if cyclic else 0
+                check = checks[d]
+                if cyclic and check is None:
+                    check = problem.robustness(vectors[d])
+                    simulations += 2
                 pool.append(Variation(replace(nominal, graph=graph, seed=seed), vectors[d],
                                       dirs[d], float(reach[d]), float(values[d]),
                                       bool(fell[d]), str(why[d]), float(failed_at[d]), check))
@@ -371,69 +458,3 @@ def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
 def search_space(nominal: Controller):
     """The searchable parameter space of ``nominal`` (for summaries), without a simulator."""
     return nominal.graph.parameter_space(nominal.creature.joint_ranges)
-
-
-EDGE_WORDS = {"band": "leaves the band beyond", "fell": "falls beyond",
-              "range": "similar to the range ends"}
-
-
-def contact_sheet(palette: Palette, path: str | Path, *, interval: float = 0.2,
-                  threads: int | None = 1) -> Path:
-    """A 3 x 3 (or smaller) grid, slow to fast: each variation's motion as a strobe of stick
-    figures over the same time span and the same stretch of ground, the nominal's in grey
-    behind it, and under the ground a bar for the distance each travelled. Each cell is
-    titled with its speed relative to the nominal's; slower ones are blue, faster ones red."""
-    from .blend import ControllerSpace
-    from .figures import _pyplot, draw_pose, save
-
-    plt = _pyplot()
-    with ControllerSpace(palette.nominal, threads=threads) as cs:
-        trials = cs.simulate([palette.nominal, *palette.controllers()])
-    n = len(palette.variations)
-    cols = min(3, n)
-    rows = int(np.ceil(n / cols))
-    dt = float(trials.times[1] - trials.times[0])
-    stride = max(1, round(interval / dt))
-    ends = trials.endpoints[:, ::stride]  # (nbatch, nframe', nlinks, 2, 3)
-    travel = trials.com[:, [0, -1], 0]  # (nbatch, 2): where each starts and ends, m
-    xlo = min(float(np.nanmin(ends[..., 0])), float(travel.min())) - 0.1
-    xhi = max(float(np.nanmax(ends[..., 0])), float(travel.max())) + 0.1
-    top = float(np.nanmax(ends[..., 2])) + 0.05
-    # spacing of the distance bars under the ground, m: with equal axes a long, low strip
-    # (the cheetah's) shrinks the height, so keep the bars apart in proportion to the width
-    bar = max(0.06 * top, 0.022 * (xhi - xlo))
-    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 2.0 * rows + 0.4), dpi=100,
-                             squeeze=False)
-    unit = MEASURES[palette.similarity.metric][1]
-    v0 = palette.nominal_value
-    tol = palette.similarity.tolerance
-    cmap = plt.get_cmap("coolwarm")
-    for i, ax in enumerate(axes.ravel()):
-        ax.set_axis_off()
-        if i >= n:
-            continue
-        v = palette.variations[i]
-        ratio = v.value / v0 if v0 else np.nan
-        # Never the pale middle of the map: even a variation close to the nominal's speed
-        # must stand out from the grey nominal behind it.
-        shift = np.clip((ratio - 1.0) / tol, -1.0, 1.0)
-        colour = cmap(0.5 + np.copysign(0.25 + 0.25 * abs(shift), shift))
-        for b, c in ((0, "0.82"), (i + 1, "k" if trials.fell[i + 1] else colour)):
-            for frame in ends[b]:
-                draw_pose(ax, frame, c, 1.1)
-        ax.axhline(0.0, color="0.3", lw=0.8)
-        for row, (b, c) in enumerate(((0, "0.6"), (i + 1, colour))):
-            y = -(row + 1) * 1.4 * bar
-            ax.plot(travel[b], [y, y], color=c, lw=4, solid_capstyle="butt")
-        ax.set_xlim(xlo, xhi)
-        ax.set_ylim(-3.2 * bar, top)
-        ax.set_aspect("equal")
-        ax.set_title(f"{i + 1}: {ratio:.2f}× nominal ({v.value:.2f} {unit})\nreach "
-                     f"{v.reach:.2f}, {EDGE_WORDS.get(v.edge, v.edge)}"
-                     f"{'' if _passes(v) else '; fails the gait check'}", fontsize=8,
-                     color="k" if _passes(v) else "tab:red")
-    metric = palette.similarity.metric
-    fig.suptitle(f"{palette.nominal.recipe}: {n} variations, slow to fast ({metric}; nominal "
-                 f"{v0:.3f} {unit} in grey, band +-{tol:.0%}; bars: distance in "
-                 f"{trials.times[-1]:.1f} s), seed {palette.seed}", fontsize=9)
-    return save(fig, path)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from testkit import REPO
+from testkit import EXAMPLES, REPO
 
 from posecontrol.core.creature import Creature, Link
 from posecontrol.core.creatures import BUNDLED, pd_gains
@@ -25,6 +25,17 @@ def make_small_creature(**arm) -> Creature:
             Link("arm", "base", (0.0, 0.06), (0.0, 0.36), 0.02, 0.3, **params),
         ),
     )
+
+
+@pytest.fixture(scope="session")
+def walker_family():
+    """The walker's speed family (walker_walk to a slow walk found from it)."""
+    from posecontrol.core import experiments
+
+    fam, _ = experiments.family(experiments.load(EXAMPLES / "walker_speed_family.toml"),
+                                threads=2)
+    yield fam
+    fam.close()
 
 
 @pytest.fixture

@@ -111,14 +111,6 @@ def test_every_palette_member_meets_the_similarity_criterion(hop):
 
 # -- Section 4 on the walker: slow to fast walks, upright all the way --------------------
 
-@pytest.fixture(scope="module")
-def walker_family():
-    exp = experiments.load(EXAMPLES / "walker_speed_family.toml")
-    fam, _ = experiments.family(exp, threads=2)
-    yield fam
-    fam.close()
-
-
 def test_the_fastest_walk_is_half_as_fast_again_as_the_slowest(walker_family):
     low, high = walker_family.reachable()
     assert high >= 1.5 * low, (low, high)

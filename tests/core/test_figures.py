@@ -1,12 +1,16 @@
-"""Pictures an animator reads: Figure 12's strobes show a motion's ground flaws."""
+"""Pictures an animator reads: Figure 12's strobes show a motion's ground flaws, a palette's
+contact sheet which members fail their gait check."""
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 from matplotlib.image import imread
 
 from posecontrol.core.blend import ControllerSpace
-from posecontrol.core.figures import strobe_rows
+from posecontrol.core.figures import contact_sheet, strobe_rows
+from posecontrol.core.variations import explore
 
 
 def _red_pixels(image: np.ndarray) -> int:
@@ -30,3 +34,14 @@ def test_strobe_rows_marks_a_motion_that_sinks_into_the_ground(hop, tmp_path):
     half = image.shape[0] // 2
     assert _red_pixels(image[:half]) == 0, "a motion clear of the ground is marked as sinking"
     assert _red_pixels(image[half:]) > 20, "the sunk motion's penetration is not marked"
+
+
+def test_the_contact_sheet_titles_in_red_a_member_that_fails_its_gait_check(hop, tmp_path):
+    palette = explore(hop, count=2, seed=3, rounds=1)
+    assert all(v.gait_check["passed"] for v in palette.variations)
+    passing = imread(contact_sheet(palette, tmp_path / "passing.png"))
+    failed = {**palette.variations[0].gait_check, "passed": False}
+    palette.variations[0] = replace(palette.variations[0], gait_check=failed)
+    marked = imread(contact_sheet(palette, tmp_path / "marked.png"))
+    assert passing.shape == marked.shape and passing.shape[1] >= 800
+    assert _red_pixels(marked) > _red_pixels(passing) + 20, "the failing member is not marked"

@@ -12,10 +12,11 @@ from posecontrol.core.problem import Problem
 from posecontrol.core.variations import (
     DISTINCT,
     STEPS,
+    Sensitivity,
     Similarity,
     Variation,
     _choose,
-    contact_sheet,
+    _leaning,
     explore,
     measure,
 )
@@ -43,7 +44,7 @@ def test_each_variation_sits_at_the_edge_of_its_direction(palette):
     try:
         ray = np.array([v.direction * palette.sensitivity.scale for v in palette.variations])
         for v, r in zip(palette.variations, ray):
-            assert v.edge in ("band", "fell", "range"), v.edge
+            assert v.edge in ("band", "fell", "gait", "range"), v.edge
             assert v.reach > 0
             assert np.allclose(problem.space.clip(palette.nominal_vector + v.reach * r),
                                v.vector)
@@ -56,26 +57,73 @@ def test_each_variation_sits_at_the_edge_of_its_direction(palette):
                                     + np.array([v.failed_at for v in ended])[:, None]
                                     * ray[[palette.variations.index(v) for v in ended]])
         values, fell = measure(problem, np.vstack([inside, beyond]), "speed")
+        passes_beyond = [problem.robustness(x)["passed"] for x in beyond]
     finally:
         problem.close()
     ok = palette.similarity.accepts(values, fell, palette.nominal_value)
     n = len(ended)
     assert ok[:n].all(), "a variation does not meet the criterion it was explored under"
-    assert not ok[n:].any(), "a direction still met the criterion just beyond its variation"
     lo, hi = palette.similarity.band(palette.nominal_value)
-    for v, value, f in zip(ended, values[n:], fell[n:]):
+    for v, value, f, similar, passes in zip(ended, values[n:], fell[n:], ok[n:],
+                                            passes_beyond):
         if v.edge == "fell":
             assert f, "named a fall, but the trial beyond stands"
-        else:  # "band": it stands, at a speed outside the band
+        elif v.edge == "band":  # it stands, at a speed outside the band
             assert not f and not lo <= value <= hi
+        else:  # "gait": beyond it the gait check fails (or the criterion already does)
+            assert not (similar and passes), "a direction still passed just beyond its edge"
 
 
-def test_the_palette_shows_speeds_an_animator_tells_apart(palette):
+def test_every_member_of_a_gait_palette_passes_the_gait_check(palette):
+    """At the edge of a fall many gaits stand for the horizon only: such a member is pulled
+    back along its direction until it passes, so the palette hands the animator none."""
+    assert all(v.gait_check is not None and v.gait_check["passed"]
+               for v in palette.variations)
+    assert palette.summary()["gait_check_passed"] == len(palette.variations)
+
+
+def test_directions_lean_toward_faster_and_slower_alike():
+    """Half of each round's directions lean toward the metric's gradient, their opposites
+    away from it, at the cosine asked for; without a gradient they are the draws."""
+    rng = np.random.default_rng(0)
+    scale = np.array([1.0, 2.0, 0.5, 1.0, 1.0])
+    gradient = np.array([0.3, -0.1, 0.0, 0.2, 0.05])
+    sens = Sensitivity(tuple("abcde"), np.abs(gradient), scale, 1.0, gradient)
+    dirs = _leaning(rng.standard_normal((6, 5)), sens, 0.5)
+    along = gradient * scale / np.linalg.norm(gradient * scale)
+    assert np.allclose(np.linalg.norm(dirs, axis=1), 1.0)
+    assert np.allclose(dirs @ along, 0.5)
+    assert np.allclose(-dirs @ along, -0.5)
+    draws = rng.standard_normal((3, 5))
+    flat = _leaning(draws, replace(sens, gradient=np.zeros(5)), 0.5)
+    assert np.allclose(flat, draws / np.linalg.norm(draws, axis=1, keepdims=True))
+
+
+def _ratios(palette):
     ratios = np.array([v.value for v in palette.variations]) / palette.nominal_value
     assert len(ratios) == 9
     assert np.all(np.diff(ratios) >= 0), "the palette is not ordered slow to fast"
-    assert np.sum(np.abs(ratios - 1) >= DISTINCT) >= 6, ratios
     assert np.all(np.abs(ratios - 1) <= palette.similarity.tolerance + 1e-9)
+    return ratios
+
+
+def test_the_hops_palette_has_faster_and_slower_ones_to_tell_apart(palette):
+    """The hop sits at its search's best distance, with little room that stays up; still,
+    faster and slower members an animator tells apart are both among the nine."""
+    ratios = _ratios(palette)
+    assert (ratios <= 1 - DISTINCT).any() and (ratios >= 1 + DISTINCT).any(), ratios
+
+
+def test_a_mid_speed_walk_gets_a_palette_of_speeds_an_animator_tells_apart(walker_family):
+    """Figure 11's palette around a walk from the middle of the speed family: at least six of
+    the nine differ from it by 10 % or more, faster and slower ones among them, every one
+    passing the gait check (palette seed 5; README, "Parameterized motions")."""
+    nominal = walker_family.controller_at(walker_family.solve(0.95).t)
+    palette = explore(nominal, count=9, seed=5)
+    ratios = _ratios(palette)
+    assert np.sum(np.abs(ratios - 1) >= DISTINCT) >= 6, ratios
+    assert (ratios <= 1 - DISTINCT).any() and (ratios >= 1 + DISTINCT).any(), ratios
+    assert palette.summary()["gait_check_passed"] == 9
 
 
 def test_the_palette_takes_faster_and_slower_ones_when_both_were_found():
@@ -95,12 +143,6 @@ def test_the_palette_takes_faster_and_slower_ones_when_both_were_found():
     assert max(v for v in values if v < 1) >= 0.85, "slower ones all bunched at the edge"
     only_near = _choose(slow[:3] + near, 5, 1.0)
     assert sorted(v.value for v in only_near) == [0.7, 0.702, 0.704, 0.97, 1.02]
-
-
-def test_contact_sheet_is_drawn_for_the_palette(palette, tmp_path):
-    small = replace(palette, variations=palette.variations[:2])
-    path = contact_sheet(small, tmp_path / "sheet.png")
-    assert path.stat().st_size > 10_000
 
 
 def test_without_upright_a_member_may_fall_and_says_so(hop):
