@@ -13,11 +13,15 @@
    the last similar and the first dissimilar step (all directions in one rollout per halving)
    then lands at the edge, and the controller there is the direction's variation: at the
    band's edge, or where a step further falls. Directions whose first step already fails are
-   dropped.
-4. The palette: rounds of directions are drawn, from the same seeded generator, until enough
-   variations differ visibly from the nominal (``DISTINCT``) and both faster and slower ones
-   are among them, or ``rounds`` are spent; the palette then takes faster and slower ones,
-   spread over the speeds found, ordered slow to fast.
+   dropped. Each direction leans toward the metric's gradient (``LEAN``), its opposite away
+   from it, so that faster variations are found as well as slower ones.
+4. A gait's variation must also pass the gait check (up for twice the horizon, and at half
+   the timestep): one that does not is pulled back along its direction to where it passes.
+5. The palette: rounds of directions are drawn, from the same seeded generator, until enough
+   passing variations differ visibly from the nominal (``DISTINCT``), a third of them faster
+   and a third slower, or ``rounds`` are spent; the palette then takes faster and slower
+   ones, spread over the speeds found, ordered slow to fast, and members that fail the gait
+   check only where too few pass.
 
 Why the first version's variations were all within 5 % of the nominal: it kept the step
 *before* the first failing one (0.05 when step 0.07 failed, with no bisection), and on these
@@ -128,7 +132,8 @@ class Palette:
     simulations: int
     directions_tried: int
     names: tuple[str, ...] = field(default=())
-    explored: tuple[float, ...] = ()  # the metric at every direction's edge, chosen or not
+    explored: tuple[float, ...] = ()  # the metric at every direction's edge that was kept
+    #                                   (pulled back to pass the gait check), chosen or not
 
     def controllers(self) -> list[Controller]:
         return [v.controller for v in self.variations]
@@ -297,10 +302,13 @@ def _robust_edges(problem: Problem, x0: np.ndarray, rays_dir: np.ndarray, steps:
     gait check, and a member that fails it is moved back along its direction, to the last
     step that passes, then bisected (in log distance, as ``_edges`` does) to the edge. Updates
     the arrays in place (a direction that passes nowhere gets reach 0 and is dropped) and
-    returns each direction's gait check (None where dropped) and the trials simulated.
+    returns each direction's gait check (None where dropped), the edges that were given up,
+    as ``(direction, vector, value, fell, why, check)`` (a palette falls back on them, marked,
+    only where too few members pass), and the trials simulated.
     """
     space = problem.space
     checks: list = [None] * len(rays_dir)
+    given_up = []
     simulations = 0
 
     def usable(distance: float, d: int):
@@ -317,6 +325,8 @@ def _robust_edges(problem: Problem, x0: np.ndarray, rays_dir: np.ndarray, steps:
         if check["passed"]:
             checks[d] = check
             continue
+        given_up.append((d, vector[d].copy(), float(value[d]), bool(fallen[d]), str(why[d]),
+                         float(failed_at[d]), float(reach[d]), check))
         lo, hi, found = 0.0, float(reach[d]), None
         for s in steps[steps < reach[d]][::-1]:
             ok, *state = usable(float(s), d)
@@ -337,7 +347,7 @@ def _robust_edges(problem: Problem, x0: np.ndarray, rays_dir: np.ndarray, steps:
         reach[d] = lo
         vector[d], value[d], fallen[d], checks[d] = found
         failed_at[d], why[d] = hi, "gait"
-    return checks, simulations
+    return checks, given_up, simulations
 
 
 def passes(v: Variation) -> bool:
@@ -346,19 +356,22 @@ def passes(v: Variation) -> bool:
 
 
 def _choose(pool: list[Variation], count: int, v0: float) -> list[Variation]:
-    """``count`` members, ordered slow to fast as an animator reads a palette: those an
-    animator tells apart from the nominal (``DISTINCT``) first, the ones among them that pass
-    the gait check before the ones that do not (at the edge of a fall many stand for the
-    horizon only, or only at this timestep; the contact sheet flags them), faster and slower
-    ones shared as evenly as were found, each side spread over the speeds it reached (most
-    directions end at the band's edge: the most different alone would be nine near-equal
-    speeds); then the others, passing ones first, by how much they differ."""
-    distinct = [v for v in pool if abs(v.value - v0) >= DISTINCT * abs(v0)]
-    chosen = _spread([v for v in distinct if passes(v)], count, v0)
-    chosen += _spread([v for v in distinct if not passes(v)], count - len(chosen), v0)
-    rest = sorted((v for v in pool if not any(v is c for c in chosen)),
-                  key=lambda v: (not passes(v), -abs(v.value - v0)))
-    chosen += rest[:count - len(chosen)]
+    """``count`` members, ordered slow to fast as an animator reads a palette: those that pass
+    the gait check first, and among them those an animator tells apart from the nominal
+    (``DISTINCT``), faster and slower ones shared as evenly as were found, each side spread
+    over the speeds it reached (most directions end at the band's edge: the most different
+    alone would be nine near-equal speeds), then the others by how much they differ; only
+    where too few pass, members that fail it (at the edge of a fall many stand for the
+    horizon only, or only at this timestep; the contact sheet flags them), in the same order.
+    """
+    chosen: list[Variation] = []
+    for usable in (True, False):
+        members = [v for v in pool if passes(v) == usable]
+        distinct = [v for v in members if abs(v.value - v0) >= DISTINCT * abs(v0)]
+        chosen += _spread(distinct, count - len(chosen), v0)
+        rest = sorted((v for v in members if not any(v is c for c in chosen)),
+                      key=lambda v: -abs(v.value - v0))
+        chosen += rest[:count - len(chosen)]
     return sorted(chosen, key=lambda v: v.value)
 
 
@@ -412,6 +425,7 @@ def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
         rng = np.random.default_rng(seed)
         steps = np.asarray(steps, dtype=float)
         pool: list[Variation] = []
+        explored: list[float] = []  # each direction's own edge (after the gait check's pull)
         tried = 0
         cyclic = is_cyclic(nominal.graph)
         for _ in range(rounds):
@@ -426,11 +440,11 @@ def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
             reach, vectors, values, fell, failed_at, why, sims = _edges(
                 problem, x0, dirs * sens.scale, steps, similarity, v0, bisections)
             simulations += sims
-            checks = [None] * len(dirs)
+            checks, given_up = [None] * len(dirs), []
             if cyclic and similarity.upright:
-                checks, sims = _robust_edges(problem, x0, dirs * sens.scale, steps, similarity,
-                                             v0, bisections, reach, vectors, values, fell,
-                                             failed_at, why)
+                checks, given_up, sims = _robust_edges(
+                    problem, x0, dirs * sens.scale, steps, similarity, v0, bisections, reach,
+                    vectors, values, fell, failed_at, why)
                 simulations += sims
             for d in np.flatnonzero(reach > 0):  # not even the first step similar: dropped
                 graph = problem.graphs(vectors[d])[0]
@@ -441,6 +455,11 @@ def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
                 pool.append(Variation(replace(nominal, graph=graph, seed=seed), vectors[d],
                                       dirs[d], float(reach[d]), float(values[d]),
                                       bool(fell[d]), str(why[d]), float(failed_at[d]), check))
+            explored += [float(values[d]) for d in np.flatnonzero(reach > 0)]
+            for d, vector, value, fallen, edge, beyond, reached, check in given_up:
+                pool.append(Variation(replace(nominal, graph=problem.graphs(vector)[0],
+                                              seed=seed), vector, dirs[d], reached, value,
+                                      fallen, edge, beyond, check))
             if progress is not None:
                 progress(min(len(pool), count), count, simulations)
         if not pool:
@@ -450,7 +469,7 @@ def explore(nominal: Controller, *, count: int = PALETTE_SIZE, seed: int = 0,
         for i, v in enumerate(found, 1):
             v.controller = replace(v.controller, recipe=f"{nominal.recipe} variation {i}")
         return Palette(nominal, x0, v0, found, sens, similarity, seed, simulations, tried,
-                       space.names, tuple(v.value for v in pool))
+                       space.names, tuple(explored))
     finally:
         problem.close()
 

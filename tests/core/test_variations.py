@@ -76,7 +76,7 @@ def test_each_variation_sits_at_the_edge_of_its_direction(palette):
 
 def test_every_member_of_a_gait_palette_passes_the_gait_check(palette):
     """At the edge of a fall many gaits stand for the horizon only: such a member is pulled
-    back along its direction until it passes, so the palette hands the animator none."""
+    back along its direction until it passes; the hop's palette needs none that fail."""
     assert all(v.gait_check is not None and v.gait_check["passed"]
                for v in palette.variations)
     assert palette.summary()["gait_check_passed"] == len(palette.variations)
@@ -143,6 +143,19 @@ def test_the_palette_takes_faster_and_slower_ones_when_both_were_found():
     assert max(v for v in values if v < 1) >= 0.85, "slower ones all bunched at the edge"
     only_near = _choose(slow[:3] + near, 5, 1.0)
     assert sorted(v.value for v in only_near) == [0.7, 0.702, 0.704, 0.97, 1.02]
+
+
+def test_members_that_fail_the_gait_check_only_fill_a_palette_too_few_pass_for():
+    def member(value, passed):
+        return Variation(None, np.zeros(1), np.zeros(1), 1.0, value, False, "gait",
+                         gait_check={"passed": passed})
+
+    passing = [member(0.8, True), member(0.97, True), member(1.15, True)]
+    failing = [member(0.7, False), member(1.25, False), member(1.3, False)]
+    chosen = _choose(passing + failing, 4, 1.0)
+    assert len(chosen) == 4 and all(any(v is c for c in chosen) for v in passing), \
+        "a passing member (even a near copy) was left out for one that fails"
+    assert [v.value for v in _choose(passing + failing, 3, 1.0)] == [0.8, 0.97, 1.15]
 
 
 def test_without_upright_a_member_may_fall_and_says_so(hop):
