@@ -25,6 +25,9 @@ FALL_RULES = ("penalize", "reject", "ignore")
 FLIGHT_FROM = ("anywhere", "modifiable")
 DIVERGED_SCORE = -1.0e3  # below anything a real trial scores; finite so statistics stay sane
 SETTLE_FRACTION = 0.1  # uprightness is judged over this last part of the trial
+# m: a centre of mass that stays this close (horizontally) to where it ends has come to rest;
+# a Luxo standing in its held pose sways by a few mm, a hop moves it 20-50 cm
+REST_RADIUS = 0.02
 
 
 def _frame_values(series: np.ndarray, frames: np.ndarray) -> np.ndarray:
@@ -81,6 +84,26 @@ def stop_distance(trials: Trials, until: np.ndarray | None = None) -> np.ndarray
     frames = np.arange(x.shape[1])
     x_max = np.where(frames[None, :] <= end[:, None], x, -np.inf).max(axis=1)
     return x_max + (x_max - _frame_values(x, end))
+
+
+def rest_frame(trials: Trials, radius: float = REST_RADIUS) -> np.ndarray:
+    """(nbatch,) the first frame from which the centre of mass stays within ``radius`` m
+    (horizontally) of where it is at the last frame: where a motion that holds its last pose
+    has come to rest. 0 for one that never moved that far from there."""
+    x = trials.com[..., 0]
+    away = np.abs(x - x[:, -1:]) > radius
+    nframe = x.shape[1]
+    last_away = nframe - 1 - np.argmax(away[:, ::-1], axis=1)
+    return np.where(away.any(axis=1), last_away + 1, 0)
+
+
+def unsettled_time(trials: Trials, start_s: np.ndarray) -> np.ndarray:
+    """(nbatch,) s: how long after ``start_s`` (per trial, s) the centre of mass comes to rest
+    (``rest_frame``), 0 for one at rest by then; a trial that fell never came to rest, and
+    counts the whole time from ``start_s`` to its last frame."""
+    rest = trials.times[rest_frame(trials)]
+    rest = np.where(trials.fell, trials.times[-1], rest)
+    return np.maximum(0.0, rest - np.asarray(start_s))
 
 
 def foot_slide(trials: Trials, allowed: np.ndarray, until: np.ndarray | None = None):
@@ -219,13 +242,19 @@ class Objective:
     # clear the ground, a shuffle's skim it
     lift_weight: float = 0.0
     lift_target: float = 0.0
+    # score units per s by which the centre of mass comes to rest (within REST_RADIUS of where
+    # it ends) later than settle_after s after the first modifiable state begins: a stop is
+    # done within that time, where x_max + (x_max - x_end) alone cannot tell a stop from a
+    # slow creep of a few cm that ends in the same place
+    settle_weight: float = 0.0
+    settle_after: float = 0.0  # s
 
     def __post_init__(self):
         v.string(self.kind, "objective.kind", choices=KINDS)
         v.string(self.falls, "objective.falls", choices=FALL_RULES)
         v.string(self.flight_from, "objective.flight_from", choices=FLIGHT_FROM)
         for name in ("energy_weight", "slide_weight", "fall_penalty", "airborne_weight",
-                     "flight_weight", "strike_weight", "lift_weight"):
+                     "flight_weight", "strike_weight", "lift_weight", "settle_weight"):
             # A weight of inf or nan makes every score non-finite: every trial would tie at
             # DIVERGED_SCORE and the search would learn nothing.
             value = v.number(getattr(self, name), f"objective.{name}", low=0.0,
@@ -238,6 +267,8 @@ class Objective:
         object.__setattr__(self, "strike_limit", limit)
         object.__setattr__(self, "lift_target", v.number(
             self.lift_target, "objective.lift_target", low=0.0, high=v.MAX_WEIGHT, unit="m"))
+        object.__setattr__(self, "settle_after", v.number(
+            self.settle_after, "objective.settle_after", low=0.0, high=v.MAX_HORIZON, unit="s"))
         if self.lift_weight and not self.lift_target:
             raise v.FieldError("objective.lift_weight",
                                "penalizes a foot lift short of lift_target: set lift_target (m)")
@@ -251,6 +282,12 @@ class Objective:
     @property
     def counts_falls(self) -> bool:
         return self.falls != "ignore"
+
+    @property
+    def needs_span(self) -> bool:
+        """Whether ``score`` needs each trial's window of modifiable states."""
+        return bool(self.flight_weight and self.flight_from == "modifiable"
+                    or self.settle_weight)
 
     def measure(self, trials: Trials, allowed: np.ndarray, until: np.ndarray | None = None):
         """The raw measure per trial: m, m/s (speed, cycle_speed), -m (stop) or rad
@@ -280,21 +317,21 @@ class Objective:
 
     def score(self, trials: Trials, allowed: np.ndarray,
               takeoff: np.ndarray | None = None) -> np.ndarray:
-        """Scores per trial; ``takeoff`` (nbatch, 2) s: the window in which a flight must
-        take off to count for ``flight_weight`` when ``flight_from`` is "modifiable"."""
-        if self.flight_weight and self.flight_from == "modifiable" and takeoff is None:
-            raise ValueError("objective.flight_from = 'modifiable' needs each trial's window "
-                             "of modifiable states")
+        """Scores per trial; ``takeoff`` (nbatch, 2) s: the window of modifiable states
+        (``PoseGraph.modifiable_span``), in which a flight must take off to count for
+        ``flight_weight`` when ``flight_from`` is "modifiable", and from whose start
+        ``settle_after`` counts."""
+        if self.needs_span and takeoff is None:
+            raise ValueError("objective.flight_from = 'modifiable' and settle_weight need each "
+                             "trial's window of modifiable states")
         until = progress_frame(trials) if self.counts_falls else None
+        value = self.measure(trials, allowed, until)
         if self.counts_falls:
-            value = self.measure(trials, allowed, until)
             survived = until / max(1, trials.qpos.shape[1] - 1)
             # Progress before a fall counts in proportion to the time stood, so that a lunge
             # that falls early never outranks staying up longer.
             fallen = value - np.abs(value) * (1.0 - survived) - self.fall_penalty * (2.0 - survived)
             value = np.where(trials.fell, fallen, value)
-        else:
-            value = self.measure(trials, allowed)
         value = value - self.energy_weight * trials.energy / 1000.0
         if self.slide_weight:
             value = value - self.slide_weight * foot_slide(trials, allowed, until)
@@ -309,6 +346,11 @@ class Objective:
         if self.lift_weight:
             short = np.maximum(0.0, self.lift_target - foot_lift(trials, allowed, until))
             value = value - self.lift_weight * short
+        if self.settle_weight:
+            # Every fall costs the same here (it never comes to rest), so that falls keep
+            # the order the rest of the score gives them: which stood longest.
+            late = unsettled_time(trials, takeoff[:, 0] + self.settle_after)
+            value = value - self.settle_weight * late
         value = np.where(trials.diverged | ~np.isfinite(value), DIVERGED_SCORE, value)
         return value
 
@@ -324,7 +366,9 @@ class Objective:
                 **({"strike_weight": self.strike_weight} if self.strike_weight else {}),
                 **({"strike_limit": self.strike_limit} if self.strike_limit else {}),
                 **({"lift_weight": self.lift_weight, "lift_target": self.lift_target}
-                   if self.lift_weight else {})}
+                   if self.lift_weight else {}),
+                **({"settle_weight": self.settle_weight, "settle_after": self.settle_after}
+                   if self.settle_weight else {})}
 
 
 # -- measures: what families are solved for and variations compared by ----------------------

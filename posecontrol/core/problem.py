@@ -99,7 +99,7 @@ class Problem:
         """The objective's scores of ``trials``, run from ``graphs`` (default: the graph as
         given), whose modifiable spans are where a leap's flight must take off."""
         takeoff = None
-        if self.objective.flight_from == "modifiable":
+        if self.objective.needs_span:
             graphs = graphs or [self.graph] * len(trials)
             takeoff = np.array([g.modifiable_span(self.horizon) for g in graphs])
         return self.objective.score(trials, self.cm.ground_allowed, takeoff)

@@ -26,6 +26,7 @@ from .objectives import (
     flights,
     foot_lift,
     penetration,
+    rest_frame,
     strike_speed,
 )
 from .problem import Problem, gait_check_text, is_cyclic
@@ -51,9 +52,10 @@ def summarize(trials: Trials, objective: Objective, allowed: np.ndarray, *,
     d = float(distance(trials)[0])
     horizon = float(trials.times[-1])
     takeoff = None
-    if objective.flight_weight and objective.flight_from == "modifiable":
+    if objective.needs_span:
         if graph is None:
-            raise ValueError("a flight_from = 'modifiable' objective is scored with its graph")
+            raise ValueError("a flight_from = 'modifiable' or settle_weight objective is "
+                             "scored with its graph")
         takeoff = np.array([graph.modifiable_span(horizon)])
     contact = {}
     if creature is not None and graph is not None:
@@ -67,6 +69,8 @@ def summarize(trials: Trials, objective: Objective, allowed: np.ndarray, *,
             "cycle_advance_m": [round(v, 4) for v in cycle_advance(trials, graph)[0]],
             "flights": flights(trials)[0],
         }
+    if graph is not None and not is_cyclic(graph):
+        contact.update(rest_fields(trials, graph))
     return {
         "score": float(objective.score(trials, allowed, takeoff)[0]),
         "distance_m": round(d, 4),
@@ -77,6 +81,26 @@ def summarize(trials: Trials, objective: Objective, allowed: np.ndarray, *,
         "sim_s": horizon,
         **contact,
     }
+
+
+def rest_fields(trials: Trials, graph: PoseGraph) -> dict:
+    """For a chain that holds its last pose (a stop, a get-up), when the first trial came to
+    rest (``rest_frame``): ``settled_s`` from its first modifiable state's start (the stop
+    beginning), and for a chain of a cycle's copies ``settled_cycles``, the same in that
+    cycle's periods (the hops of a hop); None for a trial that fell."""
+    horizon = float(trials.times[-1])
+    begins = graph.modifiable_span(horizon)[0]
+    settled = None if trials.fell[0] else float(trials.times[rest_frame(trials)[0]]) - begins
+    out = {"settled_s": None if settled is None else round(settled, 4)}
+    if graph.topology == "unwound":
+        starts, visited = graph.segments(horizon)
+        home = graph.start.split("@")[0]
+        entries = [t for t, name in zip(starts, visited, strict=True)
+                   if name.split("@")[0] == home]
+        if len(entries) >= 2:
+            period = entries[1] - entries[0]  # the first cycle, in a stop still the base's
+            out["settled_cycles"] = None if settled is None else round(float(settled / period), 3)
+    return out
 
 
 @dataclass
@@ -200,7 +224,9 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
             "start_score": result.start.score if result.start else None,
             "cancelled": result.cancelled,
             "seed": settings.seed,
-            **({"base_seed": base_result.summary["seed"]} if base_result is not None else {}),
+            **({"base_seed": base_result.summary["seed"],
+                "base_distance_m": base_result.summary["distance_m"]}
+               if base_result is not None else {}),
             "check_trials": problem.checks_run,
             "check_s": round(problem.checks_s, 3),
             "threads": problem.simulator.threads,

@@ -23,9 +23,11 @@ from posecontrol.core.objectives import (
     getting_up,
     longest_flight,
     penetration,
+    rest_frame,
     speed,
     stop_distance,
     strike_speed,
+    unsettled_time,
     uprightness,
 )
 from posecontrol.core.recipes import Start
@@ -107,6 +109,51 @@ def test_stop_measure():
     # Stopping sooner and not sliding back both score higher.
     shorter = make_trials(0.3 + np.linspace(0.0, 0.5, 200))
     assert Objective("stop").score(shorter, ALLOWED)[0] > score.max()
+
+
+def _stop_then(rest_at: int, *, nframe=301, travel=0.5, creep=0.0) -> np.ndarray:
+    """x of a stop: ``travel`` m forward in 1.25-cm steps until frame 40, then ``creep`` m
+    more, evenly, until frame ``rest_at``, then still for good."""
+    x = np.full(nframe, travel + creep)
+    x[:41] = np.linspace(0.0, travel, 41)
+    x[40:rest_at + 1] = np.linspace(travel, travel + creep, rest_at - 39)
+    return x
+
+
+def test_a_stop_has_come_to_rest_once_it_stays_within_2_cm_of_where_it_ends():
+    quick = _stop_then(40)
+    creeping = _stop_then(251, creep=0.1)  # 10 cm more in 2.1 s: within 2 cm from 2.09 s
+    rocking = quick.copy()
+    rocking[100:151] += 0.03 * np.sin(np.linspace(0.0, np.pi, 51))  # out 3 cm and back
+    trials = make_trials(np.stack([quick, creeping, rocking]))
+    frames = rest_frame(trials)
+    assert frames[0] == 39  # 1.25 cm short of the end; the frame before, 2.5 cm
+    assert frames[1] == 209
+    assert 125 < frames[2] < 150  # back within 2 cm on the way down from 3 cm
+    np.testing.assert_allclose(unsettled_time(trials, np.full(3, 0.5)),
+                               [0.0, 1.59, trials.times[frames[2]] - 0.5])
+    fell = make_trials(quick, fell=[True], fall_frame=[250])  # lying still, but fallen
+    np.testing.assert_allclose(unsettled_time(fell, np.array([0.5])), [3.0 - 0.5])
+
+
+def test_settle_weight_tells_a_stop_from_a_creep_that_the_stop_measure_cannot():
+    quick, creeping = _stop_then(40, travel=0.6), _stop_then(251, travel=0.5, creep=0.1)
+    trials = make_trials(np.stack([quick, creeping]))
+    # The same x_max and x_end: the paper's measure scores them alike ...
+    np.testing.assert_allclose(stop_distance(trials), [0.6, 0.6])
+    window = np.array([[0.3, 3.0], [0.3, 3.0]])  # the stop begins at 0.3 s
+    settle = Objective("stop", settle_weight=2.0, settle_after=0.4)
+    scores = settle.score(trials, ALLOWED, window)
+    # ... with settle_weight the creep, at rest at 2.09 s, loses 2 per s past 0.3 + 0.4 s.
+    np.testing.assert_allclose(scores, [-0.6, -0.6 - 2.0 * (2.09 - 0.7)])
+    fallen = make_trials(np.stack([quick, creeping]), fell=[True, True],
+                         fall_frame=[250, 120])
+    # Every fall costs the whole time left: the order of the falls is the stop measure's.
+    lost = settle.score(fallen, ALLOWED, window) - Objective("stop").score(fallen, ALLOWED)
+    np.testing.assert_allclose(lost, [-2.0 * (3.0 - 0.7)] * 2)
+    with pytest.raises(ValueError, match="window"):
+        settle.score(trials, ALLOWED)
+    assert Objective(**settle.to_dict()) == settle
 
 
 def test_uprightness_above_and_beside_the_base():
