@@ -19,10 +19,9 @@ def slow_down_synthesis():
     """Figure 7C's family: the fast hop (t = 0) to the stop synthesized from it (t = 1),
     and the synthesis it came from."""
     exp = experiments.load(EXAMPLES / "luxo_slow_down.toml")
-    # The recipe's own seed (hop and stop): on the ground of per-creature timesteps its 17
-    # blends with the hop going on all stand, so the solver has a family to solve in; on
-    # other seeds some fall (seed 2: 3 of 17, seed 3: 16; README, "The Luxo figures, per
-    # seed", measured at 4-ms steps).
+    # The recipe's own seed (hop and stop): its 17 blends with the hop going on all stand, so
+    # the solver has a family to solve in; so they do on seeds 2, 4 and 5, while seed 3's
+    # stop falls (README, "The Luxo figures, per seed").
     syn = run_recipe(exp.recipe, seed=1, threads=2)
     assert syn.summary["blend_check"]["passed"], syn.summary["blend_check"]
     fam, _ = experiments.family(exp, synthesis=syn)

@@ -31,6 +31,7 @@ from posecontrol.core.objectives import (
     uprightness,
 )
 from posecontrol.core.recipes import Start
+from posecontrol.core.synthesis import rest_fields
 from posecontrol.core.trials import Trials
 
 DT = 0.01
@@ -154,6 +155,19 @@ def test_settle_weight_tells_a_stop_from_a_creep_that_the_stop_measure_cannot():
     with pytest.raises(ValueError, match="window"):
         settle.score(trials, ALLOWED)
     assert Objective(**settle.to_dict()) == settle
+
+
+def test_a_held_chain_says_when_it_came_to_rest_counted_from_the_stop():
+    """The summary's figures for a stop: two 0.6-s hop cycles unwound, the second one
+    modifiable and its last pose held; a motion at rest (within 2 cm of its end) from 0.99 s
+    settled 0.39 s, 0.65 hops, after the stop began at 0.6 s."""
+    hop = cyclic(["j"], ["A", "B", "C"], [0.1, 0.2, 0.3])
+    stop = unwind(hop, 2, ["A@2", "B@2", "C@2"], then="hold")
+    x = np.minimum(np.arange(301) * DT, 1.005)  # 1 m/s until 1.005 s, then still
+    trials = make_trials(x)
+    assert rest_fields(trials, stop) == {"settled_s": 0.39, "settled_cycles": 0.65}
+    fell = make_trials(x, fell=[True], fall_frame=[150])
+    assert rest_fields(fell, stop) == {"settled_s": None, "settled_cycles": None}
 
 
 def test_uprightness_above_and_beside_the_base():
