@@ -20,9 +20,10 @@ from .trials import Trials
 
 KINDS = ("distance", "speed", "stop", "uprightness", "getting_up", "cycle_speed")
 FALL_RULES = ("penalize", "reject", "ignore")
-# Which flights ``flight_weight`` rewards: any, or only those taking off while one of the
-# graph's modifiable states is active (the one hop of an unwound chain that may become a leap).
-FLIGHT_FROM = ("anywhere", "modifiable")
+# Which flights ``flight_weight`` rewards: any, only those taking off while one of the graph's
+# modifiable states is active (the one hop of an unwound chain that may become a leap), or
+# while one of ``flight_states`` is (the leap's hop, where the hop after it is modifiable too).
+FLIGHT_FROM = ("anywhere", "modifiable", "states")
 DIVERGED_SCORE = -1.0e3  # below anything a real trial scores; finite so statistics stay sane
 SETTLE_FRACTION = 0.1  # uprightness is judged over this last part of the trial
 
@@ -209,6 +210,7 @@ class Objective:
     cycle_s: float = 0.0  # s, the gait's period: the cycle that cycle_speed judges
     flight_weight: float = 0.0  # score units per m of the longest flight (a leap's size)
     flight_from: str = "anywhere"  # FLIGHT_FROM: which flights flight_weight counts
+    flight_states: tuple[str, ...] = ()  # flight_from = "states": the states it counts in
     # rad: the search counts a trial as fallen this much before the creature's fall_pitch,
     # so that a gait does not ride the tilt limit where any change of it topples
     pitch_margin: float = 0.0
@@ -224,6 +226,14 @@ class Objective:
         v.string(self.kind, "objective.kind", choices=KINDS)
         v.string(self.falls, "objective.falls", choices=FALL_RULES)
         v.string(self.flight_from, "objective.flight_from", choices=FLIGHT_FROM)
+        states = self.flight_states
+        if isinstance(states, str) or not all(isinstance(n, str) for n in states):
+            raise v.FieldError("objective.flight_states", "must be a list of state names")
+        object.__setattr__(self, "flight_states", tuple(states))
+        if (self.flight_from == "states") != bool(self.flight_states):
+            raise v.FieldError("objective.flight_states",
+                               "names the states a counted flight takes off in: give it with "
+                               "flight_from = 'states', and only then")
         for name in ("energy_weight", "slide_weight", "fall_penalty", "airborne_weight",
                      "flight_weight", "strike_weight", "lift_weight"):
             # A weight of inf or nan makes every score non-finite: every trial would tie at
@@ -278,13 +288,24 @@ class Objective:
         window = (frames[None, :] <= end[:, None]) & (frames[None, :] > end[:, None] - settle)
         return np.where(window, angle, 0.0).sum(axis=1) / window.sum(axis=1)
 
+    def takeoff_windows(self, graphs, horizon: float) -> np.ndarray | None:
+        """(len(graphs), 2) s: per graph, the window in which a flight must take off to count
+        for ``flight_weight``; None where any flight counts."""
+        if self.flight_from == "anywhere":
+            return None
+        if self.flight_from == "modifiable":
+            return np.array([g.modifiable_span(horizon) for g in graphs]).reshape(-1, 2)
+        return np.array([state_span(g, self.flight_states, horizon)
+                         for g in graphs]).reshape(-1, 2)
+
     def score(self, trials: Trials, allowed: np.ndarray,
               takeoff: np.ndarray | None = None) -> np.ndarray:
         """Scores per trial; ``takeoff`` (nbatch, 2) s: the window in which a flight must
-        take off to count for ``flight_weight`` when ``flight_from`` is "modifiable"."""
-        if self.flight_weight and self.flight_from == "modifiable" and takeoff is None:
-            raise ValueError("objective.flight_from = 'modifiable' needs each trial's window "
-                             "of modifiable states")
+        take off to count for ``flight_weight`` (``takeoff_windows``) when ``flight_from``
+        is not "anywhere"."""
+        if self.flight_weight and self.flight_from != "anywhere" and takeoff is None:
+            raise ValueError(f"objective.flight_from = {self.flight_from!r} needs each trial's "
+                             "window of take-off states")
         until = progress_frame(trials) if self.counts_falls else None
         if self.counts_falls:
             value = self.measure(trials, allowed, until)
@@ -301,7 +322,7 @@ class Objective:
         if self.airborne_weight:
             value = value - self.airborne_weight * airborne_time(trials, allowed, until)
         if self.flight_weight:
-            window = takeoff if self.flight_from == "modifiable" else None
+            window = takeoff if self.flight_from != "anywhere" else None
             value = value + self.flight_weight * longest_flight(trials, window)
         if self.strike_weight:
             excess = np.maximum(0.0, strike_speed(trials, until) - self.strike_limit)
@@ -320,11 +341,23 @@ class Objective:
                 **({"target": self.target} if self.target is not None else {}),
                 **({"flight_weight": self.flight_weight} if self.flight_weight else {}),
                 **({"flight_from": self.flight_from} if self.flight_from != "anywhere" else {}),
+                **({"flight_states": list(self.flight_states)} if self.flight_states else {}),
                 **({"pitch_margin": self.pitch_margin} if self.pitch_margin else {}),
                 **({"strike_weight": self.strike_weight} if self.strike_weight else {}),
                 **({"strike_limit": self.strike_limit} if self.strike_limit else {}),
                 **({"lift_weight": self.lift_weight, "lift_target": self.lift_target}
                    if self.lift_weight else {})}
+
+
+def state_span(graph, names, horizon: float) -> tuple[float, float]:
+    """(start, end) s: from the schedule's first entry into one of the states ``names`` until
+    it leaves the last one of them it visits before ``horizon``; (0, 0) when it visits none."""
+    starts, visited = graph.segments(horizon)
+    ends = np.append(starts[1:], horizon)
+    hits = [i for i, name in enumerate(visited) if name in set(names)]
+    if not hits:
+        return 0.0, 0.0
+    return float(starts[hits[0]]), float(ends[hits[-1]])
 
 
 # -- measures: what families are solved for and variations compared by ----------------------

@@ -98,10 +98,8 @@ class Problem:
     def scores(self, trials: Trials, graphs: list[PoseGraph] | None = None) -> np.ndarray:
         """The objective's scores of ``trials``, run from ``graphs`` (default: the graph as
         given), whose modifiable spans are where a leap's flight must take off."""
-        takeoff = None
-        if self.objective.flight_from == "modifiable":
-            graphs = graphs or [self.graph] * len(trials)
-            takeoff = np.array([g.modifiable_span(self.horizon) for g in graphs])
+        takeoff = self.objective.takeoff_windows(graphs or [self.graph] * len(trials),
+                                                 self.horizon)
         return self.objective.score(trials, self.cm.ground_allowed, takeoff)
 
     def evaluate(self, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -199,6 +199,10 @@ def _build(data: dict, path: Path, chain: tuple) -> Recipe:
     if obj_table.get("kind") == "cycle_speed":
         obj_table = {**obj_table, "cycle_s": fixed_period(g)}
     objective = Objective(**{**inherited, **obj_table})
+    unknown = sorted(set(objective.flight_states) - {s.name for s in g.states})
+    if unknown:
+        raise FieldError("objective.flight_states",
+                         f"{unknown} are not states of the graph {[s.name for s in g.states]}")
 
     search_table = _section(data, "search", {f.name for f in fields(SearchSettings)})
     search = SearchSettings(**search_table)

@@ -51,10 +51,11 @@ def summarize(trials: Trials, objective: Objective, allowed: np.ndarray, *,
     d = float(distance(trials)[0])
     horizon = float(trials.times[-1])
     takeoff = None
-    if objective.flight_weight and objective.flight_from == "modifiable":
+    if objective.flight_weight and objective.flight_from != "anywhere":
         if graph is None:
-            raise ValueError("a flight_from = 'modifiable' objective is scored with its graph")
-        takeoff = np.array([graph.modifiable_span(horizon)])
+            raise ValueError(f"a flight_from = {objective.flight_from!r} objective is scored "
+                             "with its graph")
+        takeoff = objective.takeoff_windows([graph], horizon)
     contact = {}
     if creature is not None and graph is not None:
         radii = np.array([link.radius for link in creature.links])
@@ -200,7 +201,10 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
             "start_score": result.start.score if result.start else None,
             "cancelled": result.cancelled,
             "seed": settings.seed,
-            **({"base_seed": base_result.summary["seed"]} if base_result is not None else {}),
+            # The base's own distance over its own horizon: what a derived motion grew from.
+            **({"base_seed": base_result.summary["seed"],
+                "base_distance_m": base_result.summary["distance_m"]}
+               if base_result is not None else {}),
             "check_trials": problem.checks_run,
             "check_s": round(problem.checks_s, 3),
             "threads": problem.simulator.threads,

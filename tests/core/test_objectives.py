@@ -367,6 +367,40 @@ def test_a_leap_counts_only_the_flight_that_takes_off_in_its_window():
         Objective("distance", flight_from="somewhere")
 
 
+def test_a_leap_whose_next_hop_is_modifiable_counts_only_the_flights_of_its_own_states():
+    # Two cycles of a 0.5-s hop unwound, A@1 .. C@2 all modifiable, like a leap (the first
+    # hop) with its recovery hop (the second) searched too: the modifiable window takes in
+    # the recovery's take-off, flight_states only the leap's states.
+    chain = unwind(cyclic(("j",), "ABC", [0.1, 0.2, 0.2]), 2,
+                   ["A@1", "B@1", "C@1", "A@2", "B@2", "C@2"])
+    leap = Objective("distance", flight_weight=1.0, flight_from="states",
+                     flight_states=("A@1", "B@1", "C@1"))
+    np.testing.assert_allclose(leap.takeoff_windows([chain], 1.0), [[0.0, 0.5]])
+    anywhere_modifiable = Objective("distance", flight_weight=1.0, flight_from="modifiable")
+    np.testing.assert_allclose(anywhere_modifiable.takeoff_windows([chain], 1.0), [[0.0, 1.0]])
+    # The flights of the test above: taking off at 0.21 s (0.2 m) and at 0.51 s (0.4 m).
+    trials = make_trials(steady(1.0, nframe=101, x0=0.0))
+    touching = np.ones(101, bool)
+    touching[21:40] = False
+    touching[51:90] = False
+    trials.touching[0, :, 0] = touching
+    plain = Objective("distance").score(trials, ALLOWED)
+    window = leap.takeoff_windows([chain], 1.0)
+    np.testing.assert_allclose(leap.score(trials, ALLOWED, window) - plain, [0.2])
+    wide = anywhere_modifiable.takeoff_windows([chain], 1.0)
+    np.testing.assert_allclose(anywhere_modifiable.score(trials, ALLOWED, wide) - plain, [0.4])
+    assert Objective(**leap.to_dict()) == leap  # as a controller file stores it
+
+
+def test_flight_states_go_with_flight_from_states():
+    with pytest.raises(ValueError, match="flight_states"):
+        Objective("distance", flight_weight=1.0, flight_from="states")
+    with pytest.raises(ValueError, match="flight_states"):
+        Objective("distance", flight_weight=1.0, flight_states=("A@1",))
+    with pytest.raises(ValueError, match="flight_states"):
+        Objective("distance", flight_from="states", flight_states="A@1")
+
+
 def test_strike_weight_takes_off_the_fastest_strike_on_the_ground():
     # The arm comes down at 2 m/s onto the ground at frame 50 (it touches from then on), and
     # the base sits still on it: the fastest strike is the arm's 2 m/s.

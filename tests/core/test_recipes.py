@@ -214,6 +214,8 @@ def test_fixed_timing_searches_poses_only_and_gives_cycle_speed_its_period(tmp_p
         ('local_trials = 4', 'local_trials = 4\nrestarts = 0', "search.restarts"),
         ('horizon = 1.0', 'horizon = 1.0\nblend_check = "leap"', "recipe.blend_check"),
         ('kind = "distance"', 'kind = "distance"\nflight_weight = -1.0', "objective.flight_weight"),
+        ('kind = "distance"', 'kind = "distance"\nflight_weight = 1.0\nflight_from = "states"\n'
+                              'flight_states = ["A@3"]', "objective.flight_states"),
     ],
     ids=["unknown-recipe-key", "unknown-graph-key", "unknown-objective-key",
          "unknown-search-key", "unknown-table", "bad-topology", "pose-out-of-range",
@@ -222,7 +224,7 @@ def test_fixed_timing_searches_poses_only_and_gives_cycle_speed_its_period(tmp_p
          "negative-trials", "missing-base", "trials-not-a-number", "trials-not-an-integer",
          "flag-not-a-bool", "fixed-timing-not-a-bool", "cycle-speed-with-a-searched-period",
          "no-restarts", "blend-check-without-base",
-         "negative-flight-weight"],
+         "negative-flight-weight", "flight-states-not-in-the-graph"],
 )
 def test_bad_recipe_names_file_and_key(tmp_path, old, new, key):
     assert old in GOOD
