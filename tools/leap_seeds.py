@@ -16,13 +16,17 @@ from __future__ import annotations
 import json
 import statistics
 import sys
+from dataclasses import replace
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from posecontrol.core.controller import Controller  # noqa: E402
-from posecontrol.core.problem import BLEND_MONOTONE  # noqa: E402
+from posecontrol.core.objectives import longest_flight  # noqa: E402
+from posecontrol.core.problem import BLEND_MONOTONE, BLEND_SAMPLES, Problem  # noqa: E402
 
 RATIO = 1.5  # the issue's target: the leap cycle's advance over the others' median
 
@@ -47,6 +51,35 @@ def cycle_starts(controller: Controller, horizon: float) -> list[float]:
             if name.split("@")[0] == home]
 
 
+def hop_graph(leap):
+    """The unwound chain with the hop's values: every modifiable copy back at its cycle
+    state's pose (the cycle the chain goes back into) and each searched time at the one it
+    was stepped from: the t = 0 end of the family."""
+    cycle = {s.name: s.pose for s in leap.states if "@" not in s.name}
+    states = tuple(replace(s, pose=cycle[s.name.split("@")[0]]) if s.modifiable else s
+                   for s in leap.states)
+    arcs = tuple(replace(a, duration=a.reference) if a.modifiable else a for a in leap.arcs)
+    return replace(leap, states=states, arcs=arcs)
+
+
+def family(controller: Controller) -> dict:
+    """The family's 17 blends from the hop (t = 0) to the leap (t = 1), simulated again:
+    the longest flight at each end, and the t of the blends that fall."""
+    problem = Problem(controller.creature, controller.graph, controller.objective,
+                      controller.horizon, controller.start, threads=1)
+    try:
+        leap = problem.space.value
+        hop = hop_graph(controller.graph).parameter_space(controller.creature.joint_ranges).value
+        ts = np.linspace(0.0, 1.0, BLEND_SAMPLES)
+        trials = problem.simulate(hop[None, :] + ts[:, None] * (leap - hop)[None, :])
+        flight = longest_flight(trials)
+        return {"reach_m": (float(flight[0]), float(flight[-1])),
+                "falling_t": [float(t) for t, f in zip(ts, trials.fell | trials.diverged,
+                                                      strict=True) if f]}
+    finally:
+        problem.close()
+
+
 def measure(folder: Path) -> dict:
     """The leap figures of one result folder."""
     summary = json.loads((folder / "summary.json").read_text())
@@ -56,7 +89,8 @@ def measure(folder: Path) -> dict:
     entries = cycle_starts(controller, summary["sim_s"])
     longest = max(flights, key=lambda f: f["length_m"]) if flights else None
     row = {"seed": summary["seed"], "hop_m": summary.get("base_distance_m"),
-           "fell": summary["fell"], "blends": summary.get("blend_check")}
+           "fell": summary["fell"], "blends": summary.get("blend_check"),
+           **family(controller)}
     if longest is None:
         return {**row, "cycle": None}
     # The cycle that the take-off falls in: the last entry at or before it.
@@ -91,15 +125,19 @@ def cells(m: dict) -> list[str]:
         flight = f"{what}: {m['length_m']:.2f} m, {m['duration_s']:.2f} s"
     b = m["blends"]
     blends = "-" if b is None else f"{b['blends_fell']}, {b['spearman']:.2f}"
+    if m["falling_t"]:
+        blends += " (t = " + ", ".join(f"{16 * t:.0f}/16" for t in m["falling_t"]) + ")"
+    reach = f"{m['reach_m'][0]:.2f} → {m['reach_m'][1]:.2f}"
     both = {(True, True): "both", (True, False): "the leap", (False, True): "the family",
             (False, False): "neither"}[leap_holds(m), family_holds(m)]
-    return [hop, leap, flight, blends, both]
+    return [hop, leap, flight, reach, blends, both]
 
 
 def table(measured: list[dict]) -> str:
     measured = sorted(measured, key=lambda m: m["seed"])
     names = ["its hop (m in 4 s)", "leap cycle / median of the others",
              "its flight the longest (length, duration)",
+             "the family's longest flight, hop → leap (m)",
              "the 17 blends with the hop: fall, rho", "targets met"]
     columns = [cells(m) for m in measured]
     lines = ["| `luxo_leap`, seed | " + " | ".join(str(m["seed"]) for m in measured) + " |",

@@ -122,13 +122,14 @@ class Problem:
         scores = self.scores(trials, repeated).reshape(count, samples).min(axis=1)
         return scores, fell.reshape(count, samples).any(axis=1)
 
-    def evaluate_guarded(self, vectors: np.ndarray, origin: np.ndarray
-                         ) -> tuple[np.ndarray, np.ndarray]:
-        """``evaluate``, with a controller counted as fallen when one of its ``BLEND_GUARD``
-        blends with ``origin`` falls: a family is only usable if its in-between motions stay
-        up, and a search that never sees them wanders where only its own result stands."""
+    def evaluate_guarded(self, vectors: np.ndarray, origin: np.ndarray,
+                         guard=BLEND_GUARD) -> tuple[np.ndarray, np.ndarray]:
+        """``evaluate``, with a controller counted as fallen when one of its blends with
+        ``origin`` at the t in ``guard`` falls: a family is only usable if its in-between
+        motions stay up, and a search that never sees them wanders where only its own result
+        stands."""
         vectors = np.atleast_2d(vectors)
-        ts = np.array(BLEND_GUARD)
+        ts = np.asarray(guard, dtype=float)
         blends = origin[None, None, :] + ts[None, :, None] * (vectors - origin)[:, None, :]
         scores, fell = self.evaluate(np.vstack([vectors, blends.reshape(-1, vectors.shape[1])]))
         n = len(vectors)

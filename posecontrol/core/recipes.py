@@ -89,10 +89,13 @@ class Recipe:
     # A family's measure (objectives.MEASURES): accept a result only if its blends with
     # the base's controller stay up and that measure is monotone along them.
     blend_check: str = ""
+    # How many blends with the base each blend-checked trial also runs, evenly spaced in t
+    # (3: t = 1/4, 1/2, 3/4): a trial counts as fallen when one of them falls.
+    blend_guard: int = 3
 
 
 _RECIPE_KEYS = {"name", "creature", "horizon", "base", "description", "validate_gait",
-                "fall_turn", "blend_check"}
+                "fall_turn", "blend_check", "blend_guard"}
 _GRAPH_KEYS = {  # per topology: a key that does not apply is an error, not ignored
     "cyclic": {"topology", "states", "period", "durations", "poses", "fixed_timing", "mirror"},
     "linear": {"topology", "states", "durations", "poses", "fixed", "fixed_timing"},
@@ -230,6 +233,7 @@ def _build(data: dict, path: Path, chain: tuple) -> Recipe:
         description=v.string(head.get("description", ""), "recipe.description"),
         validate_gait=v.boolean(validate_gait, "recipe.validate_gait"),
         blend_check=_blend_check(head, base),
+        blend_guard=_blend_guard(head),
     )
 
 
@@ -242,6 +246,16 @@ def _blend_check(head: dict, base: Recipe | None) -> str:
         raise FieldError("recipe.blend_check",
                          "checks blends with the base's controller: name a [recipe] base")
     return measure
+
+
+def _blend_guard(head: dict) -> int:
+    if "blend_guard" not in head:
+        return Recipe.blend_guard
+    if not head.get("blend_check"):
+        raise FieldError("recipe.blend_guard", "is the number of blends each trial of a "
+                         "blend-checked search runs: set blend_check too")
+    # At most the 15 inner t that the final check samples (problem.BLEND_SAMPLES).
+    return v.integer(head["blend_guard"], "recipe.blend_guard", low=1, high=15)
 
 
 def _fall_turn(value) -> float | None:

@@ -148,7 +148,9 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
             settings = replace(settings, random_trials=0, local_trials=0)
         evaluate = problem.evaluate
         if recipe.blend_check:
-            evaluate = lambda x: family.evaluate_guarded(to_family(x), family_origin)  # noqa: E731
+            guard = np.arange(1, recipe.blend_guard + 1) / (recipe.blend_guard + 1)
+            evaluate = lambda x: family.evaluate_guarded(  # noqa: E731
+                to_family(x), family_origin, guard)
         result = synthesize(problem.space, evaluate, settings, start=start_vector,
                             reject_falls=recipe.objective.falls == "reject", check=check,
                             progress=progress, cancel=None if base_cancelled else cancel)

@@ -338,8 +338,38 @@ def test_the_blend_check_simulates_the_blends_with_the_base(tmp_path):
         guarded_scores, guarded_fell = problem.evaluate_guarded(np.array([near, far]), origin)
         np.testing.assert_array_equal(scores, guarded_scores)
         assert guarded_fell[1] and guarded_fell[0] == fell[0]
+        # The guard's blends are the t it is given: blended from the falling controller, the
+        # rest pose (which stands) falls with a blend close to that one, not with one close
+        # to itself.
+        rest = np.where([n.startswith("pose") for n in problem.space.names], 0.0, origin)
+        assert not problem.evaluate(rest[None])[1][0]
+        assert problem.evaluate_guarded(rest[None], far, guard=(0.02,))[1][0]
+        assert not problem.evaluate_guarded(rest[None], far, guard=(0.999,))[1][0]
     finally:
         problem.close()
+
+
+def test_a_blend_checked_recipe_sets_how_many_blends_guard_each_trial(tmp_path):
+    base = write(tmp_path, GOOD, "base.toml")
+    derived = f"""
+[recipe]
+base = "{base.name}"
+blend_check = "distance"
+{{guard}}
+[graph]
+topology = "unwound"
+cycles = 2
+modifiable = ["B@2"]
+"""
+    assert recipes.load(write(tmp_path, derived.format(guard=""), "d.toml")).blend_guard == 3
+    seven = recipes.load(write(tmp_path, derived.format(guard="blend_guard = 7"), "d.toml"))
+    assert seven.blend_guard == 7
+    for bad in ("blend_guard = 0", "blend_guard = 16", "blend_guard = 2.5"):
+        with pytest.raises(RecipeError, match="recipe.blend_guard"):
+            recipes.load(write(tmp_path, derived.format(guard=bad), "d.toml"))
+    unchecked = derived.replace('blend_check = "distance"', "").format(guard="blend_guard = 7")
+    with pytest.raises(RecipeError, match="blend_check"):
+        recipes.load(write(tmp_path, unchecked, "d.toml"))
 
 
 def test_a_recipe_can_allow_any_turn_or_set_its_own(tmp_path):
