@@ -6,7 +6,6 @@ check of a derived recipe's family.
 
 from __future__ import annotations
 
-import hashlib
 import time
 from dataclasses import replace
 
@@ -128,14 +127,13 @@ class Problem:
         """``evaluate``, with a controller counted as fallen when one of its blends with
         ``origin`` at the t in ``guard`` falls: a family is only usable if its in-between
         motions stay up, and a search that never sees them wanders where only its own result
-        stands. ``guard``: the same t for every controller, or (len(vectors), k) t of each's
-        own (``random_guard``)."""
+        stands."""
         vectors = np.atleast_2d(vectors)
-        n = len(vectors)
-        ts = np.broadcast_to(np.asarray(guard, dtype=float), (n, np.shape(guard)[-1]))
-        blends = origin[None, None, :] + ts[:, :, None] * (vectors - origin)[:, None, :]
+        ts = np.asarray(guard, dtype=float)
+        blends = origin[None, None, :] + ts[None, :, None] * (vectors - origin)[:, None, :]
         scores, fell = self.evaluate(np.vstack([vectors, blends.reshape(-1, vectors.shape[1])]))
-        blend_fell = fell[n:].reshape(n, ts.shape[1]).any(axis=1)
+        n = len(vectors)
+        blend_fell = fell[n:].reshape(n, len(ts)).any(axis=1)
         return scores[:n], fell[:n] | blend_fell
 
     def robustness(self, vector: np.ndarray) -> dict:
@@ -201,21 +199,6 @@ class Problem:
         }
         self.checks_s += time.perf_counter() - started
         return self._checked[key]
-
-
-def random_guard(vectors: np.ndarray, count: int) -> np.ndarray:
-    """(len(vectors), count) t: for each controller one t drawn in each of ``count`` equal
-    slices of (0, 1), from a generator seeded by the controller's own parameters, so that a
-    controller is always guarded by the same blends, whichever batch or thread it runs in.
-
-    Fixed t let a search fit its family to those few blends: on the Luxo leap (seed 1) the
-    blends at t = 1/4, 1/2, 3/4 stood and 5 of the 14 others fell."""
-    vectors = np.atleast_2d(np.asarray(vectors, dtype=float))
-    out = np.empty((len(vectors), count))
-    for i, x in enumerate(vectors):
-        seed = int.from_bytes(hashlib.blake2b(x.tobytes(), digest_size=8).digest(), "little")
-        out[i] = (np.arange(count) + np.random.default_rng(seed).random(count)) / count
-    return out
 
 
 def _fall_time(trials: Trials) -> float | None:

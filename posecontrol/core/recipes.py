@@ -92,13 +92,10 @@ class Recipe:
     # How many blends with the base each blend-checked trial also runs, evenly spaced in t
     # (3: t = 1/4, 1/2, 3/4): a trial counts as fallen when one of them falls.
     blend_guard: int = 3
-    # Each trial's guard t drawn at random, one in each of blend_guard equal slices of (0, 1)
-    # (problem.random_guard), instead of the same evenly spaced t for every trial.
-    blend_guard_random: bool = False
 
 
 _RECIPE_KEYS = {"name", "creature", "horizon", "base", "description", "validate_gait",
-                "fall_turn", "blend_check", "blend_guard", "blend_guard_random"}
+                "fall_turn", "blend_check", "blend_guard"}
 _GRAPH_KEYS = {  # per topology: a key that does not apply is an error, not ignored
     "cyclic": {"topology", "states", "period", "durations", "poses", "fixed_timing", "mirror"},
     "linear": {"topology", "states", "durations", "poses", "fixed", "fixed_timing"},
@@ -237,8 +234,6 @@ def _build(data: dict, path: Path, chain: tuple) -> Recipe:
         validate_gait=v.boolean(validate_gait, "recipe.validate_gait"),
         blend_check=_blend_check(head, base),
         blend_guard=_blend_guard(head),
-        blend_guard_random=v.boolean(head.get("blend_guard_random", False),
-                                     "recipe.blend_guard_random"),
     )
 
 
@@ -254,12 +249,11 @@ def _blend_check(head: dict, base: Recipe | None) -> str:
 
 
 def _blend_guard(head: dict) -> int:
-    for key in ("blend_guard", "blend_guard_random"):
-        if key in head and not head.get("blend_check"):
-            raise FieldError(f"recipe.{key}", "sets the blends each trial of a blend-checked "
-                             "search runs: set blend_check too")
     if "blend_guard" not in head:
         return Recipe.blend_guard
+    if not head.get("blend_check"):
+        raise FieldError("recipe.blend_guard", "is the number of blends each trial of a "
+                         "blend-checked search runs: set blend_check too")
     # At most the 15 inner t that the final check samples (problem.BLEND_SAMPLES).
     return v.integer(head["blend_guard"], "recipe.blend_guard", low=1, high=15)
 

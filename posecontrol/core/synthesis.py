@@ -28,7 +28,7 @@ from .objectives import (
     penetration,
     strike_speed,
 )
-from .problem import Problem, gait_check_text, is_cyclic, random_guard
+from .problem import Problem, gait_check_text, is_cyclic
 from .recipes import Recipe
 from .search import EVAL_CHUNK, Progress, SearchResult, SearchSettings, synthesize
 from .trials import Trials, diagnose_divergence
@@ -148,13 +148,9 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
             settings = replace(settings, random_trials=0, local_trials=0)
         evaluate = problem.evaluate
         if recipe.blend_check:
-            count = recipe.blend_guard
-
-            def evaluate(x):
-                blends = to_family(x)
-                guard = (random_guard(blends, count) if recipe.blend_guard_random else
-                         np.arange(1, count + 1) / (count + 1))
-                return family.evaluate_guarded(blends, family_origin, guard)
+            guard = np.arange(1, recipe.blend_guard + 1) / (recipe.blend_guard + 1)
+            evaluate = lambda x: family.evaluate_guarded(  # noqa: E731
+                to_family(x), family_origin, guard)
         result = synthesize(problem.space, evaluate, settings, start=start_vector,
                             reject_falls=recipe.objective.falls == "reject", check=check,
                             progress=progress, cancel=None if base_cancelled else cancel)

@@ -367,28 +367,9 @@ modifiable = ["B@2"]
     for bad in ("blend_guard = 0", "blend_guard = 16", "blend_guard = 2.5"):
         with pytest.raises(RecipeError, match="recipe.blend_guard"):
             recipes.load(write(tmp_path, derived.format(guard=bad), "d.toml"))
-    unchecked = derived.replace('blend_check = "distance"', "")
-    for key in ("blend_guard = 7", "blend_guard_random = true"):
-        with pytest.raises(RecipeError, match="blend_check"):
-            recipes.load(write(tmp_path, unchecked.format(guard=key), "d.toml"))
-    jittered = recipes.load(write(tmp_path, derived.format(guard="blend_guard_random = true"),
-                                  "d.toml"))
-    assert jittered.blend_guard_random and not seven.blend_guard_random
-
-
-def test_random_guard_blends_are_one_per_slice_and_the_same_for_the_same_controller():
-    from posecontrol.core.problem import random_guard
-
-    rng = np.random.default_rng(0)
-    vectors = rng.random((50, 12))
-    ts = random_guard(vectors, 3)
-    assert ts.shape == (50, 3)
-    slices = np.floor(ts * 3)
-    np.testing.assert_array_equal(slices, np.broadcast_to([0, 1, 2], (50, 3)))
-    # The same controller, alone or in another batch, gets the same t; others get others.
-    np.testing.assert_array_equal(random_guard(vectors[7:8], 3), ts[7:8])
-    np.testing.assert_array_equal(random_guard(vectors[::-1], 3), ts[::-1])
-    assert len(np.unique(ts[:, 0])) == 50
+    unchecked = derived.replace('blend_check = "distance"', "").format(guard="blend_guard = 7")
+    with pytest.raises(RecipeError, match="blend_check"):
+        recipes.load(write(tmp_path, unchecked, "d.toml"))
 
 
 def test_a_recipe_can_allow_any_turn_or_set_its_own(tmp_path):
