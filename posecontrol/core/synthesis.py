@@ -51,12 +51,12 @@ def summarize(trials: Trials, objective: Objective, allowed: np.ndarray, *,
     (see ``penetration``, ``contact_slip``, ``body_length``, ``cycle_advance``, ``flights``)."""
     d = float(distance(trials)[0])
     horizon = float(trials.times[-1])
-    takeoff = None
-    if objective.needs_span:
+    windows = {}
+    if objective.needs_graph:
         if graph is None:
-            raise ValueError("a flight_from = 'modifiable' or settle_weight objective is "
-                             "scored with its graph")
-        takeoff = np.array([graph.modifiable_span(horizon)])
+            raise ValueError("an objective with flight_from or settle_weight is scored with "
+                             "its graph")
+        windows = objective.windows([graph], horizon)
     contact = {}
     if creature is not None and graph is not None:
         radii = np.array([link.radius for link in creature.links])
@@ -72,7 +72,7 @@ def summarize(trials: Trials, objective: Objective, allowed: np.ndarray, *,
     if graph is not None and not is_cyclic(graph):
         contact.update(rest_fields(trials, graph))
     return {
-        "score": float(objective.score(trials, allowed, takeoff)[0]),
+        "score": float(objective.score(trials, allowed, **windows)[0]),
         "distance_m": round(d, 4),
         "speed_mps": round(d / horizon, 4) if horizon else 0.0,
         "fell": bool(trials.fell[0]),
@@ -171,7 +171,9 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
             settings = replace(settings, random_trials=0, local_trials=0)
         evaluate = problem.evaluate
         if recipe.blend_check:
-            evaluate = lambda x: family.evaluate_guarded(to_family(x), family_origin)  # noqa: E731
+            guard = np.arange(1, recipe.blend_guard + 1) / (recipe.blend_guard + 1)
+            evaluate = lambda x: family.evaluate_guarded(  # noqa: E731
+                to_family(x), family_origin, guard)
         result = synthesize(problem.space, evaluate, settings, start=start_vector,
                             reject_falls=recipe.objective.falls == "reject", check=check,
                             progress=progress, cancel=None if base_cancelled else cancel)
@@ -224,6 +226,7 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
             "start_score": result.start.score if result.start else None,
             "cancelled": result.cancelled,
             "seed": settings.seed,
+            # The base's own distance over its own horizon: what a derived motion grew from.
             **({"base_seed": base_result.summary["seed"],
                 "base_distance_m": base_result.summary["distance_m"]}
                if base_result is not None else {}),
