@@ -24,22 +24,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from result_folders import result_folders  # noqa: E402  (tools/, beside this script)
+
 from posecontrol.core.controller import Controller  # noqa: E402
 from posecontrol.core.objectives import longest_flight  # noqa: E402
 from posecontrol.core.problem import BLEND_MONOTONE, BLEND_SAMPLES, Problem  # noqa: E402
 
 RATIO = 1.5  # the issue's target: the leap cycle's advance over the others' median
-
-
-def result_folders(paths: list[Path]) -> list[Path]:
-    """The result folders named, or held one level down by a sweep folder named."""
-    found = []
-    for path in paths:
-        if (path / "summary.json").is_file():
-            found.append(path)
-        else:
-            found += sorted(p.parent for p in path.glob("*/summary.json"))
-    return found
 
 
 def cycle_starts(controller: Controller, horizon: float) -> list[float]:

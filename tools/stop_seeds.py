@@ -28,26 +28,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from result_folders import result_folders  # noqa: E402  (tools/, beside this script)
+
 from posecontrol.core import recipes  # noqa: E402
 from posecontrol.core.controller import Controller  # noqa: E402
 from posecontrol.core.objectives import stop_distance  # noqa: E402
 from posecontrol.core.synthesis import rest_fields, run_recipe  # noqa: E402
 
 RECIPE = ROOT / "examples" / "luxo_stop.toml"
-
-
-def folders(paths: list[Path]) -> list[Path]:
-    """Each result folder named, or found one level inside a folder named (a sweep's)."""
-    out = []
-    for path in paths:
-        if (path / "summary.json").is_file():
-            out.append(path)
-        else:
-            found = sorted(p.parent for p in path.glob("*/summary.json"))
-            if not found:
-                raise SystemExit(f"{path}: no summary.json in it or in its folders")
-            out += found
-    return out
 
 
 def _rested(folder: Path) -> dict:
@@ -135,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{summary['fell']}, blends {summary.get('blend_check')}", file=sys.stderr)
             summaries.append(summary)
     else:
-        summaries = [from_folder(f) for f in folders(args.results)]
+        summaries = [from_folder(f) for f in result_folders(args.results)]
     print(table(summaries, recipe.search.seed))
     return 0
 

@@ -208,14 +208,9 @@ def sensitivity(problem: Problem, nominal: np.ndarray, similarity: Similarity = 
     moved = np.abs(probes[np.r_[1 + idx, 1 + n + idx], np.r_[idx, idx]]
                    - nominal[np.r_[idx, idx]]).reshape(2, n)  # 0 where a range ends
     per_side = np.where(moved > 0, change / np.where(moved > 0, moved, 1.0), 0.0)
-    if one_sided:
-        per_unit = per_side.max(axis=0)
-    else:
-        per_unit = np.abs(values[1 + n:] - values[1:1 + n]) / np.where(
-            probes[1 + n + idx, idx] > probes[1 + idx, idx],
-            probes[1 + n + idx, idx] - probes[1 + idx, idx], np.inf)
     across = probes[1 + n + idx, idx] - probes[1 + idx, idx]
     gradient = (values[1 + n:] - values[1:1 + n]) / np.where(across > 0, across, np.inf)
+    per_unit = per_side.max(axis=0) if one_sided else np.abs(gradient)
     band = similarity.tolerance * max(abs(v0), 1e-6)
     scale = np.minimum(band / np.maximum(per_unit, SENSITIVITY_FLOOR), space.span)
     return Sensitivity(space.names, per_unit, scale, v0, gradient), len(probes)
@@ -303,8 +298,8 @@ def _robust_edges(problem: Problem, x0: np.ndarray, rays_dir: np.ndarray, steps:
     step that passes, then bisected (in log distance, as ``_edges`` does) to the edge. Updates
     the arrays in place (a direction that passes nowhere gets reach 0 and is dropped) and
     returns each direction's gait check (None where dropped), the edges that were given up,
-    as ``(direction, vector, value, fell, why, check)`` (a palette falls back on them, marked,
-    only where too few members pass), and the trials simulated.
+    as ``(direction, vector, value, fell, why, failed_at, reach, check)`` (a palette falls
+    back on them, marked, only where too few members pass), and the trials simulated.
     """
     space = problem.space
     checks: list = [None] * len(rays_dir)

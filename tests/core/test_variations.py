@@ -93,7 +93,6 @@ def test_directions_lean_toward_faster_and_slower_alike():
     along = gradient * scale / np.linalg.norm(gradient * scale)
     assert np.allclose(np.linalg.norm(dirs, axis=1), 1.0)
     assert np.allclose(dirs @ along, 0.5)
-    assert np.allclose(-dirs @ along, -0.5)
     draws = rng.standard_normal((3, 5))
     flat = _leaning(draws, replace(sens, gradient=np.zeros(5)), 0.5)
     assert np.allclose(flat, draws / np.linalg.norm(draws, axis=1, keepdims=True))
