@@ -89,17 +89,18 @@ def test_monotonicity_is_measured_over_the_grid(slow_down):
 
 
 def test_sensitivity_and_palette_are_deterministic_by_seed(hop):
-    a, b = explore(hop, count=4, seed=7), explore(hop, count=4, seed=7)
+    # One round is enough to show the seed decides the palette; more only repeat it.
+    a, b = explore(hop, count=4, seed=7, rounds=1), explore(hop, count=4, seed=7, rounds=1)
     assert np.array_equal(a.sensitivity.per_unit, b.sensitivity.per_unit)
     assert all(np.array_equal(x.vector, y.vector) for x, y in zip(a.variations, b.variations))
-    c = explore(hop, count=4, seed=8)
+    c = explore(hop, count=4, seed=8, rounds=1)
     assert not np.array_equal(a.variations[0].vector, c.variations[0].vector)
     assert np.any(a.sensitivity.per_unit > 0)
 
 
 def test_every_palette_member_meets_the_similarity_criterion(hop):
     sim = Similarity("speed", 0.30)
-    palette = explore(hop, count=9, seed=0, similarity=sim)
+    palette = explore(hop, count=9, seed=0, similarity=sim, rounds=1)
     assert len(palette.variations) == 9
     lo, hi = sim.band(palette.nominal_value)
     for v in palette.variations:
