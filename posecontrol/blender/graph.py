@@ -14,7 +14,7 @@ from bpy.props import (
     StringProperty,
 )
 
-from ..core.graph import Arc, GraphError, PoseGraph, State, unwind
+from ..core.graph import Arc, GraphError, PoseGraph, State, unwind, unwinding
 from . import poselib
 from .rig import (
     Rig,
@@ -54,6 +54,13 @@ class GraphSettings:
     unwind_then: EnumProperty(name="Then", items=[
         ("cycle", "Cycle", "Go back into the original cycle"),
         ("hold", "Hold", "Hold the chain's last pose")], default="cycle")
+    # A leap changes one hop and the last states of the hop before it, a stop only the last
+    # turn: which copies those are is the motion's design, not every turn of a state.
+    unwind_searched: StringProperty(name="Searched Copies",
+                                    description="The chain's states search changes, as "
+                                    "STATE@TURN separated by spaces (\"A@4 B@4 C@4\": the "
+                                    "fourth turn only); empty: every turn of each state whose "
+                                    "pose is searched")
     start_pitch: FloatProperty(name="Start Pitch", unit="ROTATION",
                                description="Root pitch at t = 0 (lying down for get-up)")
     start_pose: PointerProperty(name="Start Pose", type=bpy.types.Action,
@@ -122,20 +129,31 @@ def graph_from_settings(settings, rig: Rig) -> PoseGraph:
     if settings.unwind_cycles > 0:
         if settings.topology != "cyclic":
             raise GraphError("only a cyclic graph can be unwound")
-        mod = [f"{s.name}@{k}" for k in range(1, settings.unwind_cycles + 1)
-               for s in settings.states if s.modifiable]
+        mod = settings.unwind_searched.replace(",", " ").split() or [
+            f"{s.name}@{k}" for k in range(1, settings.unwind_cycles + 1)
+            for s in settings.states if s.modifiable]
         graph = unwind(graph, settings.unwind_cycles, mod, then=settings.unwind_then)
     return graph
 
 
-def store_graph(ob, rig: Rig, graph: PoseGraph) -> None:
+def store_graph(ob, rig: Rig, graph: PoseGraph, unwound: PoseGraph | None = None) -> None:
     """A core graph (cyclic or linear) as ``ob``'s states, replacing any it had: each
-    state's pose becomes a new pose asset "<object> <state>", linked to the state."""
+    state's pose becomes a new pose asset "<object> <state>", linked to the state. With
+    ``unwound``, a chain made of the cyclic ``graph``, the unwinding is stored too."""
     if graph.topology not in ("cyclic", "linear"):
         raise GraphError(f"a {graph.topology} graph cannot be stored as states; store the "
                          "cyclic graph it unwinds and set Unwind Cycles")
     settings = ob.posecontrol
     settings.topology = graph.topology
+    settings.unwind_cycles, settings.unwind_then, settings.unwind_searched = 0, "cycle", ""
+    if unwound is not None:
+        cycles, searched, then = unwinding(unwound)
+        unwind(graph, cycles, searched, then=then)  # refused here if not made of ``graph``
+        settings.unwind_cycles, settings.unwind_then = cycles, then
+        if settings.unwind_cycles != cycles:  # Blender clamps to the property's range
+            raise GraphError(f"{cycles} unwound cycles: Unwind Cycles goes up to "
+                             f"{settings.unwind_cycles}")
+        settings.unwind_searched = " ".join(searched)
     settings.states.clear()
     for state in graph.states:
         item = settings.states.add()

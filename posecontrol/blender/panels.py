@@ -147,6 +147,9 @@ class VIEW3D_PT_posecontrol_graph(_Tab, bpy.types.Panel):
         sub = row.row()
         sub.enabled = s.unwind_cycles > 0
         sub.prop(s, "unwind_then", text="")
+        sub = layout.row()
+        sub.enabled = s.unwind_cycles > 0
+        sub.prop(s, "unwind_searched")
         layout.prop(s, "start_pitch")
         layout.prop(s, "start_pose")
 
@@ -161,7 +164,12 @@ class VIEW3D_PT_posecontrol_objective(_Tab, bpy.types.Panel):
         s = context.active_object.posecontrol
         for name in ("objective", "falls", "fall_penalty", "energy_weight", "slide_weight",
                      "airborne_weight", "strike_weight", "strike_limit", "lift_weight",
-                     "lift_target", "pitch_margin", "horizon", "gait_check"):
+                     "lift_target", "flight_weight", "flight_from"):
+            layout.prop(s, name)
+        row = layout.row()
+        row.enabled = s.flight_from == "states"
+        row.prop(s, "flight_states")
+        for name in ("settle_weight", "settle_after", "pitch_margin", "horizon", "gait_check"):
             layout.prop(s, name)
         layout.separator()
         for name in ("random_trials", "keep", "local_trials", "method", "batch", "seed",

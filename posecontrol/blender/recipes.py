@@ -8,8 +8,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
+from ..core.graph import GraphError
 from ..core.objectives import Objective
 from ..core.recipes import Recipe, Start, fixed_period
 from ..core.search import SearchSettings
@@ -29,6 +30,11 @@ OBJECTIVES = [("distance", "Distance", "Travel as far forward as possible"),
 FALLS = [("penalize", "Penalize", "A fall scores its progress minus a penalty"),
          ("reject", "Reject", "Local search never accepts a fall"),
          ("ignore", "Ignore", "Falls do not matter")]
+FLIGHT_FROM = [("anywhere", "Anywhere", "Every flight"),
+               ("modifiable", "Searched States",
+                "Only flights taking off while a searched state runs (the hop that becomes "
+                "a leap)"),
+               ("states", "States", "Only flights taking off while one of Flight States runs")]
 METHODS = [("anneal", "Annealing", "Simulated annealing (the paper's choice)"),
            ("greedy", "Greedy", "Accept only improvements"),
            ("cma", "CMA-ES", "Covariance matrix adaptation")]
@@ -61,6 +67,20 @@ class RecipeSettings:
                                "foot's median lift falls short of Lift Target")
     lift_target: FloatProperty(name="Lift Target", default=0.0, min=0.0, unit="LENGTH",
                                description="How high a stepping foot should lift")
+    flight_weight: FloatProperty(name="Flight Weight", default=0.0, min=0.0,
+                                 description="Score units per m of the longest flight (a "
+                                 "leap's size)")
+    flight_from: EnumProperty(name="Flights Counted", items=FLIGHT_FROM, default="anywhere")
+    flight_states: StringProperty(name="Flight States",
+                                  description="Flights Counted from States: the states a "
+                                  "counted flight takes off in, separated by spaces")
+    settle_weight: FloatProperty(name="Settle Weight", default=0.0, min=0.0,
+                                 description="Score units per s by which the body comes to "
+                                 "rest later than Settle After (a stop within one hop)")
+    settle_after: FloatProperty(name="Settle After", default=0.0, min=0.0,
+                                unit="TIME_ABSOLUTE",
+                                description="Rest this long after the first searched state "
+                                "begins costs nothing")
     pitch_margin: FloatProperty(name="Pitch Margin", default=0.0, min=0.0, max=1.5,
                                 subtype="ANGLE", unit="ROTATION",
                                 description="Search calls a fall this much before the tilt "
@@ -143,6 +163,10 @@ def read_request(ob, *, trials: int | None = None) -> Request:
                             pitch_margin=typed(s.pitch_margin),
                             lift_weight=typed(s.lift_weight),
                             lift_target=typed(s.lift_target),
+                            flight_weight=typed(s.flight_weight), flight_from=s.flight_from,
+                            flight_states=tuple(s.flight_states.replace(",", " ").split()),
+                            settle_weight=typed(s.settle_weight),
+                            settle_after=typed(s.settle_after),
                             cycle_s=fixed_period(graph) if s.objective == "cycle_speed" else 0.0),
         search=SearchSettings(random_trials=s.random_trials, keep=s.keep,
                               local_trials=s.local_trials, method=s.method, batch=s.batch,
@@ -159,9 +183,13 @@ def read_request(ob, *, trials: int | None = None) -> Request:
                    object_uid=ob.session_uid, states=state_poses(s))
 
 
-def store_recipe(ob, recipe) -> None:
+def store_recipe(ob, recipe, base_graph=None) -> None:
     """The recipe's graph (poses as new pose assets), objective and search on the armature,
-    so that Synthesize Motion redoes the recipe."""
+    so that Synthesize Motion redoes the recipe. An unwound recipe's graph is stored as the
+    cyclic ``base_graph`` it unwinds (its base's synthesized cycle) and the unwinding."""
+    if recipe.graph.topology == "unwound" and base_graph is None:
+        raise GraphError(f"{recipe.name!r} unwinds its base's cycle: store it with the base's "
+                         "synthesized graph")
     s = ob.posecontrol
     o, sr = recipe.objective, recipe.search
     s.objective, s.falls, s.fall_penalty = o.kind, o.falls, o.fall_penalty
@@ -170,6 +198,9 @@ def store_recipe(ob, recipe) -> None:
     s.strike_weight, s.strike_limit = o.strike_weight, o.strike_limit
     s.pitch_margin = o.pitch_margin
     s.lift_weight, s.lift_target = o.lift_weight, o.lift_target
+    s.flight_weight, s.flight_from = o.flight_weight, o.flight_from
+    s.flight_states = " ".join(o.flight_states)
+    s.settle_weight, s.settle_after = o.settle_weight, o.settle_after
     s.horizon, s.start_pitch = recipe.horizon, recipe.start.pitch
     s.gait_check = recipe.validate_gait
     s.random_trials, s.keep, s.local_trials = sr.random_trials, sr.keep, sr.local_trials
@@ -179,7 +210,10 @@ def store_recipe(ob, recipe) -> None:
     s.temperature = sr.temperature or 0.0
     s.start_samples, s.start_pitch_jitter = recipe.start.samples, recipe.start.pitch_jitter
     rig = read_rig(ob)
-    store_graph(ob, rig, recipe.graph)
+    if recipe.graph.topology == "unwound":
+        store_graph(ob, rig, base_graph, unwound=recipe.graph)
+    else:
+        store_graph(ob, rig, recipe.graph)
     start = recipe.start.joint_vector(rig.creature)
     s.start_pose = poselib.write_pose(ob, rig, poselib.unique_action_name(
         f"{ob.name} start"), start) if start.any() else None

@@ -488,3 +488,13 @@ def unwind(graph: PoseGraph, cycles: int, modifiable: Sequence[str], *,
         states += [replace(s, modifiable=False) for s in graph.states]
         arcs += [replace(a, modifiable=False) for a in graph.arcs]
     return PoseGraph(graph.joints, tuple(states), tuple(arcs), chain[0], topology="unwound")
+
+
+def unwinding(graph: PoseGraph) -> tuple[int, list[str], str]:
+    """The ``cycles``, ``modifiable`` and ``then`` that ``unwind`` made ``graph`` with."""
+    if graph.topology != "unwound":
+        raise GraphError(f"a {graph.topology} graph was not unwound")
+    start = graph.start.split("@")[0]
+    cycles = sum(1 for s in graph.states if s.name.startswith(start + "@"))
+    modifiable = [s.name for s in graph.states if s.modifiable]
+    return cycles, modifiable, "cycle" if any(s.name == start for s in graph.states) else "hold"

@@ -16,7 +16,7 @@ import numpy as np
 from . import cost
 from .controller import Controller
 from .creature import Creature, CreatureModel
-from .graph import PoseGraph, cycle_order, unwind
+from .graph import PoseGraph, cycle_order, unwind, unwinding
 from .objectives import (
     Objective,
     body_length,
@@ -277,9 +277,7 @@ def rebase(recipe: Recipe, base_graph: PoseGraph) -> PoseGraph:
     """The derived recipe's graph rebuilt on the base recipe's synthesized graph."""
     if recipe.graph.topology != "unwound":
         return recipe.graph
-    mod = [s.name for s in recipe.graph.states if s.modifiable]
-    cycles = sum(1 for s in recipe.graph.states if s.name.startswith(base_graph.start + "@"))
-    then = "cycle" if any(s.name == base_graph.start for s in recipe.graph.states) else "hold"
+    cycles, mod, then = unwinding(recipe.graph)
     # The base's synthesized durations become the "original" ones the derived search steps
     # from (5 % of them) and bounds against.
     synthesized = replace(base_graph, arcs=tuple(replace(a, nominal=None) for a in base_graph.arcs))

@@ -11,6 +11,7 @@ from testkit import REPO
 
 from posecontrol.blender import cli as blender_cli
 from posecontrol.blender import render
+from posecontrol.blender.recipes import read_request
 from posecontrol.core.problem import gait_check_text
 
 
@@ -60,6 +61,29 @@ def test_run_blend_render_then_bake_through_the_cli_callback(blank, tmp_path, ca
     assert [r.name for r in ob.posecontrol.results] == ["Result 1", "Result 2"]
     assert ob.animation_data.action is ob.posecontrol.results[1].action
     assert ob.posecontrol.results[1].gait_text == text
+
+
+def test_a_derived_recipes_scene_redoes_its_search_on_the_base_cycle(blank, tmp_path, capsys):
+    # The stop unwinds its base's synthesized hop: the scene keeps that hop as its states
+    # and the stop's unwinding and settle term, so Synthesize Motion there searches the stop.
+    out = tmp_path / "stop"
+    code = blender_cli.command(["run", str(REPO / "examples" / "luxo_stop.toml"), "--out",
+                                str(out), "--trials", "4", "--threads", "1", "--blend"])
+    assert code == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert any("without its blend check" in w for w in summary["warnings"])
+    chosen = json.loads((out / "controller.json").read_text())["graph"]
+    bpy.ops.wm.open_mainfile(filepath=summary["blend"])
+    ob = bpy.data.objects[summary["armature"]]
+    recipe = read_request(ob).recipe
+    assert recipe.objective.settle_weight == 1.0 and recipe.objective.settle_after == 0.4
+    graph = recipe.graph
+    assert [s.name for s in graph.states] == [s["name"] for s in chosen["states"]]
+    assert [s.name for s in graph.states if s.modifiable] == ["A@4", "B@4", "C@4"]
+    # The copies search leaves alone are the base's hop, as the run had them.
+    for state, ran in zip(graph.states, chosen["states"]):
+        if not state.modifiable:
+            assert state.pose == pytest.approx(ran["pose"], abs=1e-6), state.name
 
 
 def _size(png: Path) -> tuple[int, int]:

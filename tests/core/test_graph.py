@@ -224,6 +224,15 @@ def test_unwound_then_cycle_and_then_hold():
     np.testing.assert_array_equal(held.targets(times), np.tile(pose("C"), (len(times), 1)))
 
 
+@pytest.mark.parametrize("then", ["cycle", "hold"])
+def test_an_unwound_graph_says_how_it_was_unwound(then):
+    # What a scene stores to unwind the cycle again (Blender's Unwind Cycles and Then).
+    mod = ["C@2", "A@3", "B@3"]
+    assert g.unwinding(g.unwind(hop(), 3, mod, then=then)) == (3, mod, then)
+    with pytest.raises(GraphError, match="cyclic graph was not unwound"):
+        g.unwinding(hop())
+
+
 def test_unwind_errors():
     with pytest.raises(GraphError, match="D@1"):
         g.unwind(hop(), 2, ["D@1"])

@@ -1,0 +1,71 @@
+"""A recipe stored on an armature reads back as the same recipe, so that Synthesize Motion in
+a scene redoes the search that made it: every bundled recipe, derived ones included."""
+
+import tomllib
+
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from testkit import EXAMPLES  # noqa: E402
+
+from posecontrol.blender.recipes import read_request, store_recipe  # noqa: E402
+from posecontrol.core import recipes  # noqa: E402
+from posecontrol.core.graph import GraphError  # noqa: E402
+from posecontrol.core.synthesis import rebase  # noqa: E402
+
+# Every synthesis recipe; a [parameterized] file builds a figure on recipes and is not one.
+RECIPES = sorted(p.name for p in EXAMPLES.glob("*.toml")
+                 if "parameterized" not in tomllib.loads(p.read_text()))
+
+
+def _armature(creature: str):
+    bpy.ops.posecontrol.add_creature(creature=creature)
+    return bpy.context.active_object
+
+
+@pytest.mark.parametrize("name", RECIPES)
+def test_a_stored_recipe_reads_back_as_the_recipe(blank, name):
+    recipe = recipes.load(EXAMPLES / name)
+    ob = _armature(recipe.creature.name)
+    # A derived recipe unwinds its base's synthesized cycle; the base's sketch stands in.
+    base_graph = recipe.base.graph if recipe.base is not None else None
+    store_recipe(ob, recipe, base_graph=base_graph)
+    read = read_request(ob).recipe
+    expected = rebase(recipe, base_graph) if base_graph is not None else recipe.graph
+    assert read.objective == recipe.objective
+    assert read.horizon == pytest.approx(recipe.horizon)
+    assert (read.start.pitch, read.start.samples, read.start.pitch_jitter) == pytest.approx(
+        (recipe.start.pitch, recipe.start.samples, recipe.start.pitch_jitter))
+    assert read.start.joint_vector(recipe.creature) == pytest.approx(
+        recipe.start.joint_vector(recipe.creature), abs=1e-6)
+    assert read.graph.topology == expected.topology
+    assert [(s.name, s.modifiable) for s in read.graph.states] == [
+        (s.name, s.modifiable) for s in expected.states]
+    for got, want in zip(read.graph.states, expected.states):
+        assert got.pose == pytest.approx(want.pose, abs=1e-6), got.name
+    assert [(a.source, a.target, a.modifiable) for a in read.graph.arcs] == [
+        (a.source, a.target, a.modifiable) for a in expected.arcs]
+    assert [a.duration for a in read.graph.arcs] == pytest.approx(
+        [a.duration for a in expected.arcs])
+    assert read.search == recipe.search
+
+
+def test_an_unwound_recipe_is_refused_without_the_cycle_it_unwinds(blank):
+    recipe = recipes.load(EXAMPLES / "luxo_stop.toml")
+    ob = _armature("luxo")
+    before = [s.name for s in ob.posecontrol.states]
+    with pytest.raises(GraphError, match="base's synthesized graph"):
+        store_recipe(ob, recipe)
+    assert [s.name for s in ob.posecontrol.states] == before
+
+
+def test_searched_copies_name_states_of_the_chain(blank):
+    ob = _armature("luxo")
+    s = ob.posecontrol
+    s.unwind_cycles, s.unwind_searched = 2, "A@2 B@3"
+    with pytest.raises(GraphError, match=r"\['B@3'\] are not states of the chain"):
+        read_request(ob)
+    s.unwind_searched = "A@2, B@2"
+    graph = read_request(ob).recipe.graph
+    assert [n.name for n in graph.states if n.modifiable] == ["A@2", "B@2"]
