@@ -94,6 +94,10 @@ METHODS = {  # label: search settings overrides
     "paper (anneal, one at a time)": {"method": "anneal", "paper_exact": True},
 }
 COMPARE_SEEDS = (1, 2, 3)
+# The comparison's own local budget where the recipe's would make it hours: the cheetah's
+# 4,000 trials at 1-ms steps are 6-10 minutes a run, twelve runs here; 1,500 is the budget
+# the README's methods table was first measured at.
+COMPARE_LOCAL_TRIALS = {"cheetah_bound": 1500}
 
 
 def compare_methods(name: str, threads: int) -> dict:
@@ -102,6 +106,9 @@ def compare_methods(name: str, threads: int) -> dict:
     from dataclasses import replace
 
     recipe = recipes.load(EXAMPLES / f"{name}.toml")
+    if name in COMPARE_LOCAL_TRIALS:
+        recipe = replace(recipe, search=replace(recipe.search,
+                                                local_trials=COMPARE_LOCAL_TRIALS[name]))
     out = {}
     for label, overrides in METHODS.items():
         scores, robust, walls = [], 0, []
@@ -114,7 +121,8 @@ def compare_methods(name: str, threads: int) -> dict:
         out[label] = {"mean_score": round(float(np.mean(scores)), 4),
                       "scores": [round(v, 4) for v in scores],
                       "robust": f"{robust}/{len(COMPARE_SEEDS)}",
-                      "mean_wall_s": round(float(np.mean(walls)), 2)}
+                      "mean_wall_s": round(float(np.mean(walls)), 2),
+                      "trials": recipe.search.random_trials + recipe.search.local_trials}
     return out
 
 
@@ -140,7 +148,8 @@ def main() -> int:
     for name in ("luxo_hop", "cheetah_bound"):
         report[f"methods_{name}"] = table = compare_methods(name, threads)
         for label, r in table.items():
-            print(f"{name} with {label}: mean score {r['mean_score']} over seeds "
+            print(f"{name} with {label} ({r['trials']} trials): mean score "
+                  f"{r['mean_score']} over seeds "
                   f"{list(COMPARE_SEEDS)} {r['scores']}, robust {r['robust']}, "
                   f"{r['mean_wall_s']} s each")
 
