@@ -129,3 +129,18 @@ def test_a_diverged_synthesis_names_the_bone_and_shows_no_distance(blank):
     assert baked and all(np.isfinite(k).all() for k in baked.values())
     assert bpy.ops.posecontrol.rebake() == {"FINISHED"}
     assert all(np.isfinite(k).all() for k in keys(result.action).values())
+
+
+def test_every_recipe_setting_is_in_the_panels(blank):
+    # A setting stored on the armature but drawn nowhere is one the user cannot see or edit.
+    from posecontrol.blender.graph import GraphSettings
+    from posecontrol.blender.recipes import RecipeSettings
+
+    bpy.ops.posecontrol.add_creature(creature="luxo")
+    ob = bpy.context.active_object
+    drawn = {name for panel in (panels.VIEW3D_PT_posecontrol_graph,
+                                panels.VIEW3D_PT_posecontrol_objective)
+             for _, name in _draw(panel, ob).props}
+    settings = set(RecipeSettings.__annotations__) | set(GraphSettings.__annotations__)
+    # the states are the list, the active one its cursor
+    assert settings - drawn == {"states", "active_state"}
