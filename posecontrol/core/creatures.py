@@ -103,16 +103,19 @@ def cheetah() -> Creature:
                  **gains[2]),
         ]
 
-    # A bound of two body lengths at 1.4 Hz is about 3.5 m/s: each leg pair must swing through
-    # a radian within a tenth of a second and push the 40 kg body off at twice its weight.
-    # With a quarter of these gains (kp 400 N m / rad at the hip) the best gait found was a
-    # 1.4 m/s shuffle whose slowest bound was 0.2 torso lengths. kd rose fourfold with kp,
-    # which doubles each joint's damping ratio (about 0.65 at the hip): with half this kd the
-    # stiff legs rang after each landing, the slowest bound was half as long and the feet
+    # Each planar leg stands for a pair of legs, and its torque limits let it push with up to
+    # about five times the 40 kg body's weight (1,900 N at a paw half a metre from the hip,
+    # 960 N m). With half these gains and limits (before 2026-12-19) the joints sat at their
+    # torque limits 3-14 % of the time and the bound's slowest cycle was 1.3-1.9 body lengths
+    # (seeds 1-5); with these, 2.0-2.4 at a 1.1-s period (README, The cheetah's bound).
+    # kd doubled with kp: the same PD law with every torque doubled. With an eighth of
+    # these gains (kp 400 N m / rad at the hip) the best gait found was a 1.4 m/s shuffle
+    # whose slowest bound was 0.2 torso lengths; at half of them, half their kd left the
+    # stiff legs ringing after each landing: the slowest bound was half as long and the feet
     # slipped 29 % of the distance against 17 % (measured on the earlier, softer ground).
-    strong = {"kp": 1600.0, "kd": 48.0, "torque_limit": 480.0}
-    medium = {"kp": 1200.0, "kd": 36.0, "torque_limit": 360.0}
-    weak = {"kp": 600.0, "kd": 20.0, "torque_limit": 180.0}
+    strong = {"kp": 3200.0, "kd": 96.0, "torque_limit": 960.0}
+    medium = {"kp": 2400.0, "kd": 72.0, "torque_limit": 720.0}
+    weak = {"kp": 1200.0, "kd": 40.0, "torque_limit": 360.0}
     # The hips reach 63 degrees forward as well as back (the back hip reached 30 before), room
     # for a reaching front leg and a back leg drawn under the body; not measured on its own.
     return Creature(
@@ -127,10 +130,12 @@ def cheetah() -> Creature:
         # Paws that the stiff legs swing into the ground at 5-10 m/s sank 6 cm at 4-ms steps:
         # each step a paw travels v * timestep before the contact exists, and the contact
         # then stopped a foot of 0.005 kg m^2 rotor inertia only a quarter as hard as it
-        # asked, because the implicit step adds timestep * kd (0.08 at the ankle) to the
-        # joint's inertia and the contact force is sized without it (mjcf.py). Rotor
-        # inertias of about 6 ms * kd close that gap; 1-ms steps, with the bound's recipe
-        # holding strikes to about 5 m/s, leave under 5 mm (README, The ground).
+        # asked, because the implicit step adds timestep * kd (0.08 at the ankle, at half
+        # today's kd) to the joint's inertia and the contact force is sized without it
+        # (mjcf.py). Rotor inertias of about 6 ms * that kd closed the gap; with kd doubled
+        # since they are 3 ms * kd, three times what a 1-ms step adds. 1-ms steps, with the
+        # bound's recipe holding strikes to about 4 m/s, leave under 5 mm (README, The
+        # ground).
         timestep=0.001,
         fall_pitch=1.0,  # the torso pitched past 57 degrees is flipping over
         description="Planar quadruped in side view: 7 links, 6 actuators.",
