@@ -107,7 +107,8 @@ def cheetah() -> Creature:
     # about five times the 40 kg body's weight (1,900 N at a paw half a metre from the hip,
     # 960 N m). With half these gains and limits (before 2026-12-19) the joints sat at their
     # torque limits 3-14 % of the time and the bound's slowest cycle was 1.3-1.9 body lengths
-    # (seeds 1-5); with these, 2.0-2.4 at a 1.1-s period (README, The cheetah's bound).
+    # (seeds 1-5); with these, 2.0-2.3 on seeds 1-8 at a 1.1-s period (README, The cheetah's
+    # bound).
     # kd doubled with kp: the same PD law with every torque doubled. With an eighth of
     # these gains (kp 400 N m / rad at the hip) the best gait found was a 1.4 m/s shuffle
     # whose slowest bound was 0.2 torso lengths; at half of them, half their kd left the
