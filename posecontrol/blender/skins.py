@@ -172,9 +172,12 @@ def _cheetah(c: Creature) -> dict[str, Part]:
         body.tube(head + Vector((-0.03, y, 0.06)), head + Vector((-0.04, y, 0.12)), 0.03,
                   0.004, "cheetah dark", segments=10)  # ears
         body.sphere(head + Vector((0.05, 1.6 * y, 0.02)), 0.012, "cheetah dark", 8)  # eyes
-    # A long tail held low behind, its tip curled up and dark.
-    tail = [_v(x0 - 0.06, z + 0.05), _v(x0 - 0.3, z - 0.05), _v(x0 - 0.52, z - 0.13),
-            _v(x0 - 0.7, z - 0.14), _v(x0 - 0.84, z - 0.08)]
+    # A long tail held out level behind, its tip curled up and dark. Held low (0.14 m under
+    # the back at 0.7 m) it went 11 cm into the ground when the bound's push pitched the
+    # body 37 degrees nose up (cheetah_bound seed 5); level, it clears the ground by 6.5 cm
+    # or more through seeds 1-8.
+    tail = [_v(x0 - 0.06, z + 0.05), _v(x0 - 0.3, z + 0.03), _v(x0 - 0.52, z + 0.02),
+            _v(x0 - 0.7, z + 0.05), _v(x0 - 0.82, z + 0.12)]
     for k, (a, b) in enumerate(zip(tail, tail[1:])):
         body.capsule(a, b, 0.026 - 0.004 * k, "cheetah dark" if k == 3 else "cheetah")
     parts["torso"] = body
