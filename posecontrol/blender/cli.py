@@ -74,7 +74,8 @@ def build_scene(synthesis, recipe=None, *, fps: int = 25, register=None):
     assets linked to the states, objective, search) and the baked result. ``recipe`` is the
     one that was run (seed and budget as searched), so that Synthesize Motion in the scene
     reproduces ``synthesis``; a derived recipe's unwound graph is stored as its base's
-    synthesized cycle, unwound (a blend check it asks for is not: returned as a warning)."""
+    synthesized cycle, unwound, with its blend check (what the scene cannot redo is returned
+    as a warning)."""
     import bpy
 
     from . import synthesis as synthesis_ui
@@ -98,11 +99,6 @@ def build_scene(synthesis, recipe=None, *, fps: int = 25, register=None):
         store_recipe(ob, recipe)
     elif recipe is not None and synthesis.base is not None:
         store_recipe(ob, recipe, base_graph=synthesis.base.controller.graph)
-        if recipe.blend_check:
-            # The check needs the base recipe's own run beside each trial, which the
-            # armature's settings do not hold.
-            warning = (f"Synthesize Motion in scene.blend searches {recipe.name!r} without its "
-                       f"blend check ({recipe.blend_check!r}): 'posecontrol run' keeps it")
     elif recipe is not None:
         warning = (f"scene.blend holds the result but not the {recipe.graph.topology} graph "
                    "of a derived recipe: re-synthesize it with 'posecontrol run'")

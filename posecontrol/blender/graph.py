@@ -110,7 +110,9 @@ def state_changes(settings, before) -> str | None:
     return None
 
 
-def graph_from_settings(settings, rig: Rig) -> PoseGraph:
+def graph_from_settings(settings, rig: Rig, *, unwound: bool = True) -> PoseGraph:
+    """The states as a core graph, unwound as Unwind Cycles says (``unwound=False``: the
+    cycle itself)."""
     joints = rig.creature.joint_names
     if not len(settings.states):
         raise GraphError("the graph has no states; add one from the current pose")
@@ -126,7 +128,7 @@ def graph_from_settings(settings, rig: Rig) -> PoseGraph:
         for i in range(count)
     )
     graph = PoseGraph(joints, tuple(states), arcs, names[0], topology=settings.topology)
-    if settings.unwind_cycles > 0:
+    if unwound and settings.unwind_cycles > 0:
         if settings.topology != "cyclic":
             raise GraphError("only a cyclic graph can be unwound")
         mod = settings.unwind_searched.replace(",", " ").split() or [

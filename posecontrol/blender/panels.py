@@ -169,8 +169,12 @@ class VIEW3D_PT_posecontrol_objective(_Tab, bpy.types.Panel):
         row = layout.row()
         row.enabled = s.flight_from == "states"
         row.prop(s, "flight_states")
-        for name in ("settle_weight", "settle_after", "pitch_margin", "horizon", "gait_check"):
+        for name in ("settle_weight", "settle_after", "pitch_margin", "horizon", "gait_check",
+                     "blend_check"):
             layout.prop(s, name)
+        row = layout.row()
+        row.enabled = s.blend_check != "none"
+        row.prop(s, "blend_guard")
         layout.separator()
         for name in ("random_trials", "keep", "local_trials", "method", "batch", "seed",
                      "threads", "cma_sigma", "popsize", "restarts", "random_spread",

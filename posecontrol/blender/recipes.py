@@ -35,6 +35,14 @@ FLIGHT_FROM = [("anywhere", "Anywhere", "Every flight"),
                 "Only flights taking off while a searched state runs (the hop that becomes "
                 "a leap)"),
                ("states", "States", "Only flights taking off while one of Flight States runs")]
+BLEND_CHECKS = [("none", "None", "No blend check"),
+                ("leap", "Leap", "Blends with the cycle all land, their longest flight "
+                 "growing with the blend (Figure 6D)"),
+                ("stop_distance", "Stop Distance", "Blends with the cycle running on all "
+                 "stand, their stopping distance monotone in the blend (Figure 7C)"),
+                ("speed", "Speed", "Blends all stay up, their speed monotone in the blend"),
+                ("distance", "Distance", "Blends all stay up, their distance monotone in the "
+                 "blend")]
 METHODS = [("anneal", "Annealing", "Simulated annealing (the paper's choice)"),
            ("greedy", "Greedy", "Accept only improvements"),
            ("cma", "CMA-ES", "Covariance matrix adaptation")]
@@ -85,6 +93,16 @@ class RecipeSettings:
                                 subtype="ANGLE", unit="ROTATION",
                                 description="Search calls a fall this much before the tilt "
                                 "limit, so the gait keeps room for a leap or a blend")
+    # An unwound graph's family with the cycle it was unwound from (Figures 6D and 7C):
+    # without the check a leap or stop found here may have blends that fall.
+    blend_check: EnumProperty(name="Blend Check", items=BLEND_CHECKS, default="none",
+                              description="Unwound graphs: accept only a result whose 17 "
+                              "blends with the cycle stay up and whose measure is monotone "
+                              "along them, and count a trial as fallen when a guard blend "
+                              "falls")
+    blend_guard: IntProperty(name="Guard Blends", default=3, min=1, max=15,
+                             description="Blends with the cycle each trial also runs, evenly "
+                             "spaced (3: t = 1/4, 1/2, 3/4)")
     gait_check: BoolProperty(name="Gait Check", default=True,
                              description="A cyclic graph's result must also stay upright for "
                              "twice the horizon and travel as far at half the timestep")
@@ -178,9 +196,22 @@ def read_request(ob, *, trials: int | None = None) -> Request:
         start=Start(pitch=typed(s.start_pitch), joints=read_start_joints(ob, rig),
                     samples=s.start_samples, pitch_jitter=typed(s.start_pitch_jitter)),
         validate_gait=s.gait_check and graph.topology == "cyclic",
+        **_blend_check(s, rig, graph),
     )
     return Request(ob.name, rig, recipe, trials or None, s.threads or None,
                    object_uid=ob.session_uid, states=state_poses(s))
+
+
+def _blend_check(s, rig: Rig, graph) -> dict:
+    """The recipe's blend check and the cycle it blends with (the states before unwinding)."""
+    if s.blend_check == "none":
+        return {}
+    if graph.topology != "unwound":
+        raise GraphError(f"Blend Check ({s.blend_check}) blends the searched states with the "
+                         "cycle they were unwound from: set Unwind Cycles, or Blend Check to "
+                         "None")
+    cycle = graph_from_settings(s, rig, unwound=False)
+    return {"blend_check": s.blend_check, "blend_guard": s.blend_guard, "unwound_from": cycle}
 
 
 def store_recipe(ob, recipe, base_graph=None) -> None:
@@ -203,6 +234,7 @@ def store_recipe(ob, recipe, base_graph=None) -> None:
     s.settle_weight, s.settle_after = o.settle_weight, o.settle_after
     s.horizon, s.start_pitch = recipe.horizon, recipe.start.pitch
     s.gait_check = recipe.validate_gait
+    s.blend_check, s.blend_guard = recipe.blend_check or "none", recipe.blend_guard
     s.random_trials, s.keep, s.local_trials = sr.random_trials, sr.keep, sr.local_trials
     s.method, s.batch, s.seed = sr.method, sr.batch, sr.seed
     s.cma_sigma, s.popsize, s.restarts = sr.cma_sigma, sr.popsize, sr.restarts

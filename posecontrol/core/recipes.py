@@ -92,6 +92,10 @@ class Recipe:
     # How many blends with the base each blend-checked trial also runs, evenly spaced in t
     # (3: t = 1/4, 1/2, 3/4): a trial counts as fallen when one of them falls.
     blend_guard: int = 3
+    # The cyclic graph an unwound ``graph`` was made of, where no base recipe is run to make
+    # it (an armature's settings): a blend check of a chain that holds its last pose (a
+    # stop) blends it with this cycle running on. With a base, the base's result is used.
+    unwound_from: graphs.PoseGraph | None = None
 
 
 _RECIPE_KEYS = {"name", "creature", "horizon", "base", "description", "validate_gait",

@@ -16,7 +16,7 @@ import numpy as np
 from . import cost
 from .controller import Controller
 from .creature import Creature, CreatureModel
-from .graph import PoseGraph, cycle_order, unwind, unwinding
+from .graph import GraphError, PoseGraph, cycle_order, unwind, unwinding
 from .objectives import (
     Objective,
     body_length,
@@ -145,8 +145,13 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         # The family a blend check tests: blends with the start in this graph, or for a
         # chain that holds its last pose (a stop), in that chain unwound on past the horizon,
         # from the base running on (see ``held_on``).
-        if recipe.blend_check and base_result is not None and not is_cyclic(graph):
-            base_graph = base_result.controller.graph
+        if recipe.blend_check and not is_cyclic(graph):
+            base_graph = (base_result.controller.graph if base_result is not None
+                          else recipe.unwound_from)
+            if base_graph is None:
+                raise GraphError(f"{recipe.name!r}: the blend check of a chain that holds its "
+                                 "last pose blends it with the cycle it was unwound from, and "
+                                 "there is none: unwind a cyclic graph, or name a base recipe")
             running_on, _ = held_on(graph, base_graph, recipe.horizon)
             family = Problem(recipe.creature, running_on, recipe.objective,
                                  recipe.horizon, recipe.start, threads=threads)

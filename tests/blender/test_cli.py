@@ -13,6 +13,7 @@ from posecontrol.blender import cli as blender_cli
 from posecontrol.blender import render
 from posecontrol.blender.recipes import read_request
 from posecontrol.core.problem import gait_check_text
+from posecontrol.core.synthesis import run_recipe
 
 
 def test_run_blend_render_then_bake_through_the_cli_callback(blank, tmp_path, capsys):
@@ -65,18 +66,23 @@ def test_run_blend_render_then_bake_through_the_cli_callback(blank, tmp_path, ca
 
 def test_a_derived_recipes_scene_redoes_its_search_on_the_base_cycle(blank, tmp_path, capsys):
     # The stop unwinds its base's synthesized hop: the scene keeps that hop as its states
-    # and the stop's unwinding and settle term, so Synthesize Motion there searches the stop.
+    # and the stop's unwinding, settle term and blend check, so Synthesize Motion there
+    # searches the stop as `run` did, its blends with the hop going on checked.
     out = tmp_path / "stop"
     code = blender_cli.command(["run", str(REPO / "examples" / "luxo_stop.toml"), "--out",
                                 str(out), "--trials", "4", "--threads", "1", "--blend"])
     assert code == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert any("without its blend check" in w for w in summary["warnings"])
+    assert not any("without its blend check" in w for w in summary["warnings"])
     chosen = json.loads((out / "controller.json").read_text())["graph"]
     bpy.ops.wm.open_mainfile(filepath=summary["blend"])
     ob = bpy.data.objects[summary["armature"]]
     recipe = read_request(ob).recipe
     assert recipe.objective.settle_weight == 1.0 and recipe.objective.settle_after == 0.4
+    assert (recipe.blend_check, recipe.blend_guard) == ("stop_distance", 3)
+    redone = run_recipe(recipe, threads=1).summary
+    assert redone["blend_check"]["measure"] == "stop_distance"
+    assert redone["blend_check"]["passed"] == summary["blend_check"]["passed"]
     graph = recipe.graph
     assert [s.name for s in graph.states] == [s["name"] for s in chosen["states"]]
     assert [s.name for s in graph.states if s.modifiable] == ["A@4", "B@4", "C@4"]

@@ -49,6 +49,10 @@ def test_a_stored_recipe_reads_back_as_the_recipe(blank, name):
     assert [a.duration for a in read.graph.arcs] == pytest.approx(
         [a.duration for a in expected.arcs])
     assert read.search == recipe.search
+    assert (read.blend_check, read.blend_guard) == (recipe.blend_check, recipe.blend_guard)
+    if recipe.blend_check:  # blended with the cycle the chain was unwound from
+        assert [(s.name, s.pose) for s in read.unwound_from.states] == [
+            (s.name, pytest.approx(s.pose, abs=1e-6)) for s in base_graph.states]
 
 
 def test_an_unwound_recipe_is_refused_without_the_cycle_it_unwinds(blank):
@@ -69,3 +73,15 @@ def test_searched_copies_name_states_of_the_chain(blank):
     s.unwind_searched = "A@2, B@2"
     graph = read_request(ob).recipe.graph
     assert [n.name for n in graph.states if n.modifiable] == ["A@2", "B@2"]
+
+
+def test_a_blend_check_needs_an_unwound_graph(blank):
+    ob = _armature("luxo")
+    ob.posecontrol.blend_check = "leap"
+    with pytest.raises(GraphError, match="Blend Check .leap. blends the searched states with "
+                                         "the cycle they were unwound from: set Unwind Cycles"):
+        read_request(ob)
+    ob.posecontrol.unwind_cycles, ob.posecontrol.unwind_searched = 3, "A@2 B@2"
+    recipe = read_request(ob).recipe
+    assert recipe.blend_check == "leap" and recipe.graph.topology == "unwound"
+    assert [s.name for s in recipe.unwound_from.states] == [s.name for s in ob.posecontrol.states]

@@ -372,6 +372,44 @@ modifiable = ["B@2"]
         recipes.load(write(tmp_path, unchecked, "d.toml"))
 
 
+def test_a_stops_blend_check_runs_on_the_cycle_it_was_unwound_from(tmp_path):
+    # An armature holds the unwound chain and its cycle, not a base recipe: given the cycle,
+    # the same search with the same check runs as the derived recipe did with its base.
+    from dataclasses import replace
+
+    from posecontrol.core.graph import GraphError
+    from posecontrol.core.synthesis import rebase
+
+    write(tmp_path, GOOD, "base.toml")
+    path = write(tmp_path, """
+[recipe]
+name = "stop"
+base = "base.toml"
+horizon = 1.2
+blend_check = "stop_distance"
+
+[graph]
+topology = "unwound"
+cycles = 2
+modifiable = ["A@2", "B@2"]
+then = "hold"
+
+[search]
+random_trials = 0
+local_trials = 8
+""", "stop.toml")
+    recipe = recipes.load(path)
+    derived = run_recipe(recipe, threads=1)
+    cycle = derived.base.controller.graph
+    alone = replace(recipe, base=None, graph=rebase(recipe, cycle), unwound_from=cycle)
+    again = run_recipe(alone, threads=1).summary
+    assert again["blend_check"] == derived.summary["blend_check"]
+    assert again["score"] == pytest.approx(derived.summary["score"])
+    with pytest.raises(GraphError, match="'stop': the blend check of a chain that holds its "
+                                         "last pose .* there is none"):
+        run_recipe(replace(alone, unwound_from=None), threads=1)
+
+
 def test_a_recipe_can_allow_any_turn_or_set_its_own(tmp_path):
     text = (EXAMPLES / "luxo_hop.toml").read_text()
     for setting, expected in (("false", None), ("2.5", 2.5)):
