@@ -21,7 +21,7 @@ from bpy.props import (
 
 from ..core.controller import Controller, simulate_controller
 from ..core.mjcf import build_model
-from ..core.problem import gait_check_text
+from ..core.problem import blend_check_text, gait_check_text
 from ..core.trials import STABLE_STIFFNESS, diagnose_divergence
 from . import bake
 from .rig import Rig, RigError, armature_poll_with, checked_rig
@@ -50,6 +50,9 @@ class POSECONTROL_PG_result(bpy.types.PropertyGroup):
     gait_fell_at: FloatProperty(name="Falls At", unit="TIME_ABSOLUTE", description="When "
                                 "the gait check's run fell (0: it did not)")
     gait_text: StringProperty(name="Gait Check", description="The gait check's outcome")
+    blend_text: StringProperty(name="Blend Check", description="The blend check's outcome "
+                               "(empty: not checked)")
+    blend_passed: BoolProperty(name="Blend Check Passed")
     warnings: StringProperty(name="Warnings", description="What to distrust about this "
                              "result, one per line")
 
@@ -123,6 +126,9 @@ def store_outcome(result, summary: dict, rig: Rig) -> None:
         result.gait_outcome = "FAILED"
         result.gait_fell_at = check["fell_at_s"] or check["fell_half_step_at_s"] or 0.0
     result.gait_text = bone_terms(gait_check_text(check), rig)
+    blends = summary.get("blend_check")
+    result.blend_text = blend_check_text(blends) if blends else ""
+    result.blend_passed = bool(blends and blends["passed"])
     result.warnings = "\n".join(bone_terms(w, rig) for w in summary.get("warnings", ()))
 
 
@@ -134,6 +140,7 @@ def outcome_line(result, summary: dict) -> str:
         measures = (f"score {result.score:.3f}, {result.distance:.2f} m in "
                     f"{summary['sim_s']:.1f} s{' (fell)' if result.fell else ''}")
     gait = f", gait check: {result.gait_text}" if result.gait_outcome != "NONE" else ""
+    gait += f", blend check: {result.blend_text}" if result.blend_text else ""
     warn = "" if result.trusted else " (do not trust it)"
     trials = f"{result.trials} trial{'' if result.trials == 1 else 's'}"
     return f"{result.name}{warn}: {measures}{gait}, {trials}"

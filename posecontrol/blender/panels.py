@@ -49,9 +49,14 @@ def result_lines(result) -> list[tuple[str, str]]:
         lines.append(("No gait check: a one-off motion", "INFO"))
     else:
         lines.append((f"Gait check: {result.gait_text}", GAIT_ICONS[result.gait_outcome]))
-    # The core's warnings say the divergence and the failed check again: show the others.
+    if result.blend_text:
+        lines.append((f"Blend check: {result.blend_text}",
+                      "CHECKMARK" if result.blend_passed else "ERROR"))
+    # The core's warnings say the divergence and the failed checks again: show the others.
     said = [result.gait_text] + ([result.divergence.split("; likely cause")[0]]
                                  if result.diverged else [])
+    if result.blend_text:
+        said.append("fails the blend check")
     for warning in filter(None, result.warnings.split("\n")):
         if not any(s in warning for s in said):
             lines.append((warning[0].upper() + warning[1:], "ERROR"))

@@ -208,6 +208,18 @@ def _fall_time(trials: Trials) -> float | None:
     return round(float(trials.times[trials.fall_frame[0]]), 4)
 
 
+def blend_check_text(check: dict) -> str:
+    """One line for a person: "17 blends stand, leap monotone (rho 1.00) ✓" or what fails."""
+    measure = check["measure"].replace("_", " ")
+    fell, rho = check["blends_fell"], check["spearman"]
+    stand = (f"{BLEND_SAMPLES} blends stand" if not fell
+             else f"{fell} of {BLEND_SAMPLES} blends fall")
+    monotone = abs(rho) >= BLEND_MONOTONE
+    along = (f"{measure} monotone (rho {rho:.2f})" if monotone
+             else f"{measure} not monotone (rho {rho:.2f}, needs {BLEND_MONOTONE:g})")
+    return f"{stand}, {along}" + (" ✓" if check["passed"] else "")
+
+
 def gait_check_text(check: dict | None) -> str:
     """One line for a person: "stays up for 2× horizon ✓" or "falls at 7.3 s"."""
     if check is None:

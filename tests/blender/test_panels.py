@@ -107,6 +107,29 @@ def test_result_entry_and_panel_lines_for_a_passing_and_a_failing_gait(blank):
     assert ("No gait check: a one-off motion", "INFO") in panels.result_lines(once)
 
 
+def test_a_blend_checked_result_says_how_its_blends_went(blank):
+    # The drawn hopper's stand, unwound: searched as given (no trials), its blends with the
+    # cycle are all the same motion, so they stand but their distance cannot grow along them.
+    standing = hopper_with_poses([(0.0, 0.0, 0.0, 0.0)] * 2)
+    s = standing.posecontrol
+    s.unwind_cycles, s.unwind_searched, s.blend_check = 3, "A@2 B@2", "distance"
+    result, _, message = synthesize_now(standing)
+    text = "17 blends stand, distance not monotone (rho 0.00, needs 0.9)"
+    assert result.blend_text == text and not result.blend_passed
+    assert f"blend check: {text}" in message
+    lines = panels.result_lines(result)
+    assert (f"Blend check: {text}", "ERROR") in lines
+    assert "fails the blend check" in result.warnings
+    assert not any("fails the blend check" in line for line, _ in lines)  # said once
+    result.blend_text, result.blend_passed = "17 blends stand, leap monotone (rho 1.00) ✓", True
+    assert ("Blend check: 17 blends stand, leap monotone (rho 1.00) ✓", "CHECKMARK") in _lines(
+        _draw(panels.VIEW3D_PT_posecontrol_synthesize, standing))
+    s.blend_check = "none"
+    unchecked, _, message = synthesize_now(standing)
+    assert unchecked.blend_text == "" and "blend check" not in message
+    assert not any(line.startswith("Blend check") for line, _ in panels.result_lines(unchecked))
+
+
 def test_a_diverged_synthesis_names_the_bone_and_shows_no_distance(blank):
     ob = hopper_with_poses([(0.0, 0.0, 0.0, 0.0)] * 2)
     absurd = ob.data.bones["shin.L"].posecontrol

@@ -13,7 +13,7 @@ from posecontrol.core import graph as graphs
 from posecontrol.core.controller import Controller, gait_check
 from posecontrol.core.creature import DEFAULT_FALL_TURN, Creature
 from posecontrol.core.creatures import luxo
-from posecontrol.core.problem import Problem, gait_check_text, is_cyclic
+from posecontrol.core.problem import Problem, blend_check_text, gait_check_text, is_cyclic
 
 
 def test_fall_rules_round_trip_and_old_controllers_without_them_load():
@@ -85,3 +85,14 @@ def test_a_gait_check_that_diverges_says_where_and_fails():
     assert check["divergence"]["joint"] == "head"
     assert gait_check_text(check).startswith("diverges at ") and "head" in gait_check_text(check)
     json.dumps(check, allow_nan=False)
+
+
+def test_the_blend_check_in_one_line():
+    passed = {"measure": "stop_distance", "blends_fell": 0, "spearman": -1.0, "passed": True}
+    assert blend_check_text(passed) == "17 blends stand, stop distance monotone (rho -1.00) ✓"
+    falling = {"measure": "leap", "blends_fell": 5, "spearman": 0.73, "passed": False}
+    assert blend_check_text(falling) == ("5 of 17 blends fall, leap not monotone (rho 0.73, "
+                                         "needs 0.9)")
+    standing = {**falling, "blends_fell": 0, "spearman": 0.95, "passed": True}
+    assert blend_check_text({**standing, "blends_fell": 2, "passed": False}) == (
+        "2 of 17 blends fall, leap monotone (rho 0.95)")
