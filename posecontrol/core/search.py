@@ -21,6 +21,9 @@ from .graph import ParameterSpace
 
 METHODS = ("anneal", "greedy", "cma")
 EVAL_CHUNK = 50  # random controllers per rollout call: progress and cancel granularity
+# A start climbed from again gets a CMA-ES seed of its own, this far from the run's, or it
+# would retrace its first climb.
+REPEAT_SEED_STRIDE = 7919
 
 
 @dataclass(frozen=True)
@@ -39,7 +42,7 @@ class SearchSettings:
     popsize: int = 0  # CMA-ES population; 0: twice the batch (at least 4)
     # Modify-and-test climbs from this many of the kept controllers, best first, each with an
     # equal share of local_trials; the best result of all the climbs is returned. 1: only
-    # from the best generated controller.
+    # from the best generated controller. More than are kept: the kept are climbed from again.
     restarts: int = 1
 
     def __post_init__(self):
@@ -200,13 +203,16 @@ def synthesize(space: ParameterSpace, evaluate: Evaluate, settings: SearchSettin
     # result stop depending on which random controller happened to score best.
     if settings.local_trials and len(space) and not book.cancelled():
         local = {"anneal": _anneal, "greedy": _anneal, "cma": _cma}[settings.method]
-        starts = kept[: settings.restarts]
+        # Fewer kept than restarts (a derived search starts from its base alone): climb
+        # from them again in turn, each climb with its own draws.
+        starts = [kept[i % len(kept)] for i in range(settings.restarts)]
         shares = np.diff(np.linspace(0, settings.local_trials, len(starts) + 1).round()).astype(int)
-        for begin, share in zip(starts, shares):
+        for i, (begin, share) in enumerate(zip(starts, shares)):
             if book.cancelled() or share < 1:
                 break
             before = book.best_valid or book.best
-            climb = replace(settings, local_trials=int(share))
+            climb = replace(settings, local_trials=int(share),
+                            seed=settings.seed + REPEAT_SEED_STRIDE * (i // len(kept)))
             local(space, evaluate, climb, rng, begin, kept, book, reject_falls, check)
             if (book.best_valid or book.best) is not before:
                 origin = begin  # the climb that found the result

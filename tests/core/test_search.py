@@ -132,6 +132,29 @@ def test_restarts_climb_from_each_kept_controller(method):
     np.testing.assert_array_equal(again.history, result.history)
 
 
+def test_restarts_from_a_lone_start_climb_again_with_draws_of_their_own():
+    # A derived search (a leap, a stop) keeps only its base: each restart climbs from it
+    # again, with a CMA-ES seed of its own, rather than retracing the first climb.
+    space, evaluate, _ = bowl_problem()
+    seen = []
+
+    def recording(x):
+        seen.append(np.array(x))
+        return evaluate(x)
+
+    settings = SearchSettings(random_trials=0, local_trials=96, method="cma", restarts=3,
+                              seed=2)
+    result = synthesize(space, recording, settings, start=space.value)
+    assert result.phase_trials == {"generate": 1, "modify": 96}
+    climbs = np.concatenate(seen)[1:].reshape(3, 32, -1)
+    for climb in climbs:  # each begins about the start
+        assert np.abs((climb[:8] - space.value) / space.span).max() < 0.5
+    assert not np.allclose(climbs[0], climbs[1]) and not np.allclose(climbs[1], climbs[2])
+    one = synthesize(space, evaluate, SearchSettings(random_trials=0, local_trials=32,
+                                                     method="cma", seed=2), start=space.value)
+    np.testing.assert_array_equal(one.history[1:], result.history[1:33])
+
+
 def test_falls_rank_below_standing():
     space, evaluate, _ = bowl_problem()
 
