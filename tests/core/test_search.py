@@ -88,14 +88,20 @@ def test_search_improves_on_the_random_start(method, paper_exact):
     assert not result.cancelled
 
 
-def test_modify_and_test_moves_one_parameter_by_one_step():
-    space, evaluate, _ = bowl_problem()
+def recorded(evaluate):
+    """``evaluate`` wrapped to keep every batch it is asked to score, in order."""
     seen = []
 
     def recording(x):
         seen.append(np.array(x))
         return evaluate(x)
 
+    return recording, seen
+
+
+def test_modify_and_test_moves_one_parameter_by_one_step():
+    space, evaluate, _ = bowl_problem()
+    recording, seen = recorded(evaluate)
     settings = SearchSettings(random_trials=10, keep=3, local_trials=40, method="greedy",
                               paper_exact=True, seed=1)
     result = synthesize(space, recording, settings)
@@ -110,12 +116,7 @@ def test_modify_and_test_moves_one_parameter_by_one_step():
 @pytest.mark.parametrize("method", ["anneal", "cma"])
 def test_restarts_climb_from_each_kept_controller(method):
     space, evaluate, _ = bowl_problem()
-    seen = []
-
-    def recording(x):
-        seen.append(np.array(x))
-        return evaluate(x)
-
+    recording, seen = recorded(evaluate)
     settings = SearchSettings(random_trials=20, keep=5, local_trials=120, method=method,
                               restarts=3, seed=2)
     result = synthesize(space, recording, settings)
@@ -136,12 +137,7 @@ def test_restarts_from_a_lone_start_climb_again_with_draws_of_their_own():
     # A derived search (a leap, a stop) keeps only its base: each restart climbs from it
     # again, with a CMA-ES seed of its own, rather than retracing the first climb.
     space, evaluate, _ = bowl_problem()
-    seen = []
-
-    def recording(x):
-        seen.append(np.array(x))
-        return evaluate(x)
-
+    recording, seen = recorded(evaluate)
     settings = SearchSettings(random_trials=0, local_trials=96, method="cma", restarts=3,
                               seed=2)
     result = synthesize(space, recording, settings, start=space.value)
