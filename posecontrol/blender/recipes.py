@@ -128,6 +128,9 @@ class RecipeSettings:
     restarts: IntProperty(name="Restarts", default=1, min=1, max=10000,
                           description="Climbs from the best kept controllers in turn, sharing "
                           "the local trials")
+    restart_sigma: FloatProperty(name="Restart Step", default=0.0, min=0.0, max=1.0,
+                                 description="CMA-ES initial step of every climb after the "
+                                 "first (0: the CMA Step)")
     random_spread: FloatProperty(name="Random Spread", default=1.0, min=1e-6, max=1.0,
                                  description="Random poses span this fraction of each joint "
                                  "range about rest")
@@ -189,7 +192,8 @@ def read_request(ob, *, trials: int | None = None) -> Request:
         search=SearchSettings(random_trials=s.random_trials, keep=s.keep,
                               local_trials=s.local_trials, method=s.method, batch=s.batch,
                               seed=s.seed, cma_sigma=typed(s.cma_sigma), popsize=s.popsize,
-                              restarts=s.restarts, random_spread=typed(s.random_spread),
+                              restarts=s.restarts, restart_sigma=typed(s.restart_sigma),
+                              random_spread=typed(s.random_spread),
                               temperature=typed(s.temperature) or None,
                               cooling=typed(s.cooling), paper_exact=s.paper_exact),
         horizon=typed(s.horizon),
@@ -238,6 +242,7 @@ def store_recipe(ob, recipe, base_graph=None) -> None:
     s.random_trials, s.keep, s.local_trials = sr.random_trials, sr.keep, sr.local_trials
     s.method, s.batch, s.seed = sr.method, sr.batch, sr.seed
     s.cma_sigma, s.popsize, s.restarts = sr.cma_sigma, sr.popsize, sr.restarts
+    s.restart_sigma = sr.restart_sigma
     s.random_spread, s.cooling, s.paper_exact = sr.random_spread, sr.cooling, sr.paper_exact
     s.temperature = sr.temperature or 0.0
     s.start_samples, s.start_pitch_jitter = recipe.start.samples, recipe.start.pitch_jitter

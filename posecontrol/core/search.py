@@ -39,6 +39,9 @@ class SearchSettings:
     seed: int = 0
     random_spread: float = 1.0  # random poses span this fraction of each joint range about rest
     cma_sigma: float = 0.1  # CMA-ES initial step, as a fraction of each parameter's range
+    # The initial step of every climb after the first (0: cma_sigma). A stop or a leap lies a
+    # few % from its base, but from some bases only a bolder step finds one that stands.
+    restart_sigma: float = 0.0
     popsize: int = 0  # CMA-ES population; 0: twice the batch (at least 4)
     # Modify-and-test climbs from this many of the kept controllers, best first, each with an
     # equal share of local_trials; the best result of all the climbs is returned. 1: only
@@ -69,6 +72,8 @@ class SearchSettings:
             "cma_sigma": v.number(self.cma_sigma, "search.cma_sigma", low=0.0, low_open=True,
                                   high=1.0),
             "restarts": v.integer(self.restarts, "search.restarts", low=1, high=v.MAX_KEEP),
+            "restart_sigma": v.number(self.restart_sigma, "search.restart_sigma", low=0.0,
+                                      high=1.0),
         }
         for name, value in checked.items():
             object.__setattr__(self, name, value)
@@ -212,7 +217,9 @@ def synthesize(space: ParameterSpace, evaluate: Evaluate, settings: SearchSettin
                 break
             before = book.best_valid or book.best
             climb = replace(settings, local_trials=int(share),
-                            seed=settings.seed + REPEAT_SEED_STRIDE * (i // len(kept)))
+                            seed=settings.seed + REPEAT_SEED_STRIDE * (i // len(kept)),
+                            cma_sigma=settings.restart_sigma if i and settings.restart_sigma
+                            else settings.cma_sigma)
             local(space, evaluate, climb, rng, begin, kept, book, reject_falls, check)
             if (book.best_valid or book.best) is not before:
                 origin = begin  # the climb that found the result

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -149,6 +150,22 @@ def test_restarts_from_a_lone_start_climb_again_with_draws_of_their_own():
     one = synthesize(space, evaluate, SearchSettings(random_trials=0, local_trials=32,
                                                      method="cma", seed=2), start=space.value)
     np.testing.assert_array_equal(one.history[1:], result.history[1:33])
+
+
+def test_a_restart_step_widens_every_climb_after_the_first():
+    # A stop searched at 3 % steps from one base may only stand at 8 % from another: the
+    # first climb keeps cma_sigma, the later ones start at restart_sigma.
+    space, evaluate, _ = bowl_problem()
+    recording, seen = recorded(evaluate)
+    settings = SearchSettings(random_trials=0, local_trials=64, method="cma", restarts=2,
+                              cma_sigma=0.01, restart_sigma=0.3, seed=2)
+    synthesize(space, recording, settings, start=space.value)
+    climbs = np.concatenate(seen)[1:].reshape(2, 32, -1)
+    spread = [np.abs((climb[:8] - space.value) / space.span).max() for climb in climbs]
+    assert spread[0] < 0.05 < 0.1 < spread[1]
+    plain, narrow = recorded(evaluate)
+    synthesize(space, plain, replace(settings, restart_sigma=0.0), start=space.value)
+    np.testing.assert_array_equal(np.concatenate(narrow)[1:33], climbs[0])
 
 
 def test_falls_rank_below_standing():
