@@ -174,6 +174,10 @@ class VIEW3D_PT_posecontrol_objective(_Tab, bpy.types.Panel):
         row = layout.row()
         row.enabled = s.flight_from == "states"
         row.prop(s, "flight_states")
+        row = layout.row()
+        row.enabled = s.flight_from != "anywhere"
+        row.prop(s, "leap_weight")
+        row.prop(s, "leap_ratio")
         for name in ("settle_weight", "settle_after", "pitch_margin", "horizon", "gait_check",
                      "blend_check"):
             layout.prop(s, name)

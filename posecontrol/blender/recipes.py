@@ -82,6 +82,13 @@ class RecipeSettings:
     flight_states: StringProperty(name="Flight States",
                                   description="Flights Counted from States: the states a "
                                   "counted flight takes off in, separated by spaces")
+    leap_weight: FloatProperty(name="Leap Weight", default=0.0, min=0.0,
+                               description="Score units per unit by which the counted "
+                               "flight's hop falls short of a leap: its advance short of Leap "
+                               "Ratio times the other hops', its flight outdone by another's")
+    leap_ratio: FloatProperty(name="Leap Ratio", default=1.5, min=1.0,
+                              description="How many times the other hops' median advance "
+                              "the leap's hop should advance")
     settle_weight: FloatProperty(name="Settle Weight", default=0.0, min=0.0,
                                  description="Score units per s by which the body comes to "
                                  "rest later than Settle After (a stop within one hop)")
@@ -186,6 +193,7 @@ def read_request(ob, *, trials: int | None = None) -> Request:
                             lift_target=typed(s.lift_target),
                             flight_weight=typed(s.flight_weight), flight_from=s.flight_from,
                             flight_states=tuple(s.flight_states.replace(",", " ").split()),
+                            leap_weight=typed(s.leap_weight), leap_ratio=typed(s.leap_ratio),
                             settle_weight=typed(s.settle_weight),
                             settle_after=typed(s.settle_after),
                             cycle_s=fixed_period(graph) if s.objective == "cycle_speed" else 0.0),
@@ -235,6 +243,7 @@ def store_recipe(ob, recipe, base_graph=None) -> None:
     s.lift_weight, s.lift_target = o.lift_weight, o.lift_target
     s.flight_weight, s.flight_from = o.flight_weight, o.flight_from
     s.flight_states = " ".join(o.flight_states)
+    s.leap_weight, s.leap_ratio = o.leap_weight, o.leap_ratio
     s.settle_weight, s.settle_after = o.settle_weight, o.settle_after
     s.horizon, s.start_pitch = recipe.horizon, recipe.start.pitch
     s.gait_check = recipe.validate_gait

@@ -250,6 +250,13 @@ class Objective:
     # slow creep of a few cm that ends in the same place
     settle_weight: float = 0.0
     settle_after: float = 0.0  # s
+    # score units per unit by which the counted flight's hop falls short of a leap (see
+    # ``leap_shortfall``): its cycle's advance short of leap_ratio × the median of the other
+    # cycles', its flight short of outlasting and outflying every other flight. distance plus
+    # flight_weight alone lets a search lengthen every hop a little, or stretch the leap's
+    # flight while another hop stays in the air as long.
+    leap_weight: float = 0.0
+    leap_ratio: float = 1.5
 
     def __post_init__(self):
         v.string(self.kind, "objective.kind", choices=KINDS)
@@ -264,7 +271,8 @@ class Objective:
                                "names the states a counted flight takes off in: give it with "
                                "flight_from = 'states', and only then")
         for name in ("energy_weight", "slide_weight", "fall_penalty", "airborne_weight",
-                     "flight_weight", "strike_weight", "lift_weight", "settle_weight"):
+                     "flight_weight", "strike_weight", "lift_weight", "settle_weight",
+                     "leap_weight"):
             # A weight of inf or nan makes every score non-finite: every trial would tie at
             # DIVERGED_SCORE and the search would learn nothing.
             value = v.number(getattr(self, name), f"objective.{name}", low=0.0,
@@ -279,6 +287,12 @@ class Objective:
             self.lift_target, "objective.lift_target", low=0.0, high=v.MAX_WEIGHT, unit="m"))
         object.__setattr__(self, "settle_after", v.number(
             self.settle_after, "objective.settle_after", low=0.0, high=v.MAX_HORIZON, unit="s"))
+        object.__setattr__(self, "leap_ratio", v.number(
+            self.leap_ratio, "objective.leap_ratio", low=1.0, high=v.MAX_WEIGHT))
+        if self.leap_weight and self.flight_from == "anywhere":
+            raise v.FieldError("objective.leap_weight",
+                               "judges the flight that takes off in the leap's states: set "
+                               "flight_from ('modifiable' or 'states')")
         if self.lift_weight and not self.lift_target:
             raise v.FieldError("objective.lift_weight",
                                "penalizes a foot lift short of lift_target: set lift_target (m)")
@@ -297,15 +311,17 @@ class Objective:
     def needs_graph(self) -> bool:
         """Whether ``score`` needs each trial's graph: to know in which states a rewarded
         flight took off, or when the modifiable states begin (``settle_weight``)."""
-        return bool(self.flight_weight and self.flight_from != "anywhere"
+        return bool((self.flight_weight or self.leap_weight) and self.flight_from != "anywhere"
                     or self.settle_weight)
 
     def windows(self, graphs, horizon: float) -> dict:
         """``score``'s keyword arguments from each trial's graph: the take-off windows
         (``takeoff_windows``) and the modifiable states' spans, where the objective uses them."""
         out = {}
-        if self.flight_weight and self.flight_from != "anywhere":
+        if (self.flight_weight or self.leap_weight) and self.flight_from != "anywhere":
             out["takeoff"] = self.takeoff_windows(graphs, horizon)
+        if self.leap_weight:
+            out["cycles"] = list(graphs)
         if self.settle_weight:
             out["modifiable"] = np.array([g.modifiable_span(horizon)
                                           for g in graphs]).reshape(-1, 2)
@@ -348,17 +364,21 @@ class Objective:
                          for g in graphs]).reshape(-1, 2)
 
     def score(self, trials: Trials, allowed: np.ndarray, takeoff: np.ndarray | None = None,
-              modifiable: np.ndarray | None = None) -> np.ndarray:
+              modifiable: np.ndarray | None = None, cycles=None) -> np.ndarray:
         """Scores per trial; ``takeoff`` (nbatch, 2) s: the window in which a flight must
         take off to count for ``flight_weight`` (``takeoff_windows``) when ``flight_from``
         is not "anywhere"; ``modifiable`` (nbatch, 2) s: the window of modifiable states
-        (``PoseGraph.modifiable_span``), from whose start ``settle_after`` counts."""
-        if self.flight_weight and self.flight_from != "anywhere" and takeoff is None:
+        (``PoseGraph.modifiable_span``), from whose start ``settle_after`` counts; ``cycles``:
+        each trial's graph, whose cycles ``leap_weight`` compares."""
+        if (self.flight_weight or self.leap_weight) and self.flight_from != "anywhere" \
+                and takeoff is None:
             raise ValueError(f"objective.flight_from = {self.flight_from!r} needs each trial's "
                              "window of take-off states")
         if self.settle_weight and modifiable is None:
             raise ValueError("objective.settle_weight needs each trial's window of modifiable "
                              "states")
+        if self.leap_weight and cycles is None:
+            raise ValueError("objective.leap_weight needs each trial's graph")
         until = progress_frame(trials) if self.counts_falls else None
         value = self.measure(trials, allowed, until)
         if self.counts_falls:
@@ -386,6 +406,9 @@ class Objective:
             # the order the rest of the score gives them: which stood longest.
             late = unsettled_time(trials, modifiable[:, 0] + self.settle_after)
             value = value - self.settle_weight * late
+        if self.leap_weight:
+            value = value - self.leap_weight * leap_shortfall(trials, takeoff, cycles,
+                                                              self.leap_ratio)
         value = np.where(trials.diverged | ~np.isfinite(value), DIVERGED_SCORE, value)
         return value
 
@@ -404,7 +427,9 @@ class Objective:
                 **({"lift_weight": self.lift_weight, "lift_target": self.lift_target}
                    if self.lift_weight else {}),
                 **({"settle_weight": self.settle_weight, "settle_after": self.settle_after}
-                   if self.settle_weight else {})}
+                   if self.settle_weight else {}),
+                **({"leap_weight": self.leap_weight, "leap_ratio": self.leap_ratio}
+                   if self.leap_weight else {})}
 
 
 def state_span(graph, names, horizon: float) -> tuple[float, float]:
@@ -535,6 +560,45 @@ def cycle_advance(trials: Trials, graph) -> list[list[float]]:
     if len(frames) < 2:
         frames = np.array([0, x.shape[1] - 1])
     return np.diff(x[:, frames], axis=1).tolist()
+
+
+# How far past every other flight the leap's must reach, in length and in duration, before
+# leap_shortfall stops counting: a tie to the millisecond is not a leap anyone can see.
+LEAP_MARGIN = 0.05
+
+
+def leap_shortfall(trials: Trials, takeoff: np.ndarray, graphs, ratio: float) -> np.ndarray:
+    """(nbatch,) how far each trial is from a leap, 0 once it is one. The leap is the longest
+    flight taking off in ``takeoff`` (nbatch, 2) s, and its cycle the one (of the graph's, see
+    ``cycle_advance``) it takes off in. The sum of: ``ratio`` less that cycle's advance over
+    the median of the other cycles'; and for its length and its duration each, the fraction
+    by which it falls short of (1 + LEAP_MARGIN) × the longest other flight's. With no such
+    flight, the most it can be: ``ratio`` + 2 (+ LEAP_MARGIN each)."""
+    out = np.full(len(trials), ratio + 2.0 * (1.0 + LEAP_MARGIN))
+    x = trials.com[..., 0]
+    for b, (trial_flights, graph) in enumerate(zip(flights(trials), graphs, strict=True)):
+        counted = [f for f in trial_flights if takeoff[b, 0] <= f["start_s"] < takeoff[b, 1]]
+        if not counted:
+            continue
+        leap = max(counted, key=lambda f: f["length_m"])
+        others = [f for f in trial_flights if f is not leap]
+        short = 0.0
+        for key in ("length_m", "duration_s"):
+            longest = max((f[key] for f in others), default=0.0)
+            if longest > 0:
+                short += max(0.0, (1.0 + LEAP_MARGIN) - leap[key] / longest)
+        frames = cycle_frames(graph, trials.times)
+        frames = frames[frames < x.shape[1]]
+        if len(frames) >= 3:
+            advance = np.diff(x[b, frames])
+            takeoff_frame = int(np.searchsorted(trials.times, leap["start_s"]))
+            cycle = min(max(int(np.searchsorted(frames, takeoff_frame, side="right")) - 1, 0),
+                        len(advance) - 1)
+            median = float(np.median(np.delete(advance, cycle)))
+            if median > 0:
+                short += max(0.0, ratio - float(advance[cycle]) / median)
+        out[b] = short
+    return out
 
 
 def flights(trials: Trials) -> list[list[dict]]:

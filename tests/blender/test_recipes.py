@@ -2,6 +2,7 @@
 a scene redoes the search that made it: every bundled recipe, derived ones included."""
 
 import tomllib
+from dataclasses import replace
 
 import pytest
 
@@ -53,6 +54,17 @@ def test_a_stored_recipe_reads_back_as_the_recipe(blank, name):
     if recipe.blend_check:  # blended with the cycle the chain was unwound from
         assert [(s.name, s.pose) for s in read.unwound_from.states] == [
             (s.name, pytest.approx(s.pose, abs=1e-6)) for s in base_graph.states]
+
+
+def test_a_leap_term_reads_back_as_set(blank):
+    # No bundled recipe sets it, so the test above sees only its defaults.
+    recipe = recipes.load(EXAMPLES / "luxo_leap.toml")
+    recipe = replace(recipe, objective=replace(recipe.objective, leap_weight=3.0,
+                                               leap_ratio=1.6))
+    ob = _armature("luxo")
+    store_recipe(ob, recipe, base_graph=recipe.base.graph)
+    assert (ob.posecontrol.leap_weight, ob.posecontrol.leap_ratio) == pytest.approx((3.0, 1.6))
+    assert read_request(ob).recipe.objective == recipe.objective
 
 
 def test_an_unwound_recipe_is_refused_without_the_cycle_it_unwinds(blank):

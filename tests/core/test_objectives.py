@@ -21,6 +21,7 @@ from posecontrol.core.objectives import (
     distance,
     flights,
     getting_up,
+    leap_shortfall,
     longest_flight,
     penetration,
     rest_frame,
@@ -452,6 +453,63 @@ def test_a_leap_whose_next_hop_is_modifiable_counts_only_the_flights_of_its_own_
     wide = anywhere_modifiable.takeoff_windows([chain], 1.0)
     np.testing.assert_allclose(anywhere_modifiable.score(trials, ALLOWED, wide) - plain, [0.4])
     assert Objective(**leap.to_dict()) == leap  # as a controller file stores it
+
+
+def hops(advances, airborne_frames, nframe=101):
+    """Trials of a hop every 0.25 s (a two-state cycle of 0.1 + 0.15 s): cycle k advances
+    ``advances[k]`` m at a steady speed and is airborne for ``airborne_frames[k]`` frames
+    from 0.05 s into it."""
+    com = np.zeros(nframe)
+    touching = np.ones(nframe, bool)
+    for k, (advance, airborne) in enumerate(zip(advances, airborne_frames, strict=True)):
+        frames = np.arange(25 * k + 1, min(25 * (k + 1), nframe - 1) + 1)
+        com[frames] = com[25 * k] + advance * (frames - 25 * k) / 25
+        touching[25 * k + 5:25 * k + 5 + airborne] = False
+    trials = make_trials(com[None, :])
+    trials.touching[0, :, 0] = touching
+    return trials
+
+
+HOP = cyclic(("j",), "AB", [0.1, 0.15])
+THIRD_HOP = np.array([[0.5, 0.75]])  # s: the take-off window of the hop to be a leap
+
+
+def test_leap_weight_takes_nothing_from_a_hop_that_leaps():
+    # The third hop advances 0.5 m against the others' 0.2 and flies 0.15 s (0.3 m)
+    # against their 0.1 s (0.08 m).
+    trials = hops([0.2, 0.2, 0.5, 0.2], [10, 10, 15, 10])
+    np.testing.assert_allclose(cycle_advance(trials, HOP)[0], [0.2, 0.2, 0.5, 0.2])
+    np.testing.assert_allclose(leap_shortfall(trials, THIRD_HOP, [HOP], 1.5), [0.0])
+    # Asked for three times the other hops, it is 0.5 short.
+    np.testing.assert_allclose(leap_shortfall(trials, THIRD_HOP, [HOP], 3.0), [0.5])
+
+
+def test_leap_weight_counts_against_longer_hops_all_round_and_a_tied_flight():
+    # Every hop 0.3 m and 0.1 s in the air: more distance than the leap above, but the
+    # third hop is no leap: its cycle 1.0 of the others' (0.5 short of 1.5), its flight
+    # only as long and as lasting as the others' (0.05 short of 1.05 of them, each).
+    trials = hops([0.3, 0.3, 0.3, 0.3], [10, 10, 10, 10])
+    np.testing.assert_allclose(leap_shortfall(trials, THIRD_HOP, [HOP], 1.5), [0.6])
+    leap = Objective("distance", flight_from="modifiable", leap_weight=2.0)
+    plain = Objective("distance").score(trials, ALLOWED)
+    np.testing.assert_allclose(leap.score(trials, ALLOWED, THIRD_HOP, cycles=[HOP]) - plain,
+                               [-1.2])
+    assert leap.needs_graph
+    assert set(leap.windows([HOP], 1.0)) == {"takeoff", "cycles"}
+    assert Objective(**leap.to_dict()) == leap  # as a controller file stores it
+    # No flight takes off in the window at all: the most it can be short.
+    grounded = hops([0.3, 0.3, 0.3, 0.3], [0, 0, 0, 0])
+    np.testing.assert_allclose(leap_shortfall(grounded, THIRD_HOP, [HOP], 1.5), [3.6])
+
+
+def test_leap_weight_needs_a_window_to_find_the_leap_in():
+    with pytest.raises(ValueError, match="objective.leap_weight.*flight_from"):
+        Objective("distance", leap_weight=1.0)
+    with pytest.raises(ValueError, match="objective.leap_ratio"):
+        Objective("distance", flight_from="modifiable", leap_weight=1.0, leap_ratio=0.5)
+    with pytest.raises(ValueError, match="graph"):
+        Objective("distance", flight_from="modifiable", leap_weight=1.0).score(
+            hops([0.3] * 4, [10] * 4), ALLOWED, THIRD_HOP)
 
 
 def test_flight_states_go_with_flight_from_states():
