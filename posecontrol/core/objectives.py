@@ -308,17 +308,22 @@ class Objective:
         return self.falls != "ignore"
 
     @property
+    def needs_takeoff(self) -> bool:
+        """Whether ``score`` needs each trial's take-off window: a flight weight or a leap
+        term that counts only the flights taking off in certain states."""
+        return bool((self.flight_weight or self.leap_weight) and self.flight_from != "anywhere")
+
+    @property
     def needs_graph(self) -> bool:
         """Whether ``score`` needs each trial's graph: to know in which states a rewarded
         flight took off, or when the modifiable states begin (``settle_weight``)."""
-        return bool((self.flight_weight or self.leap_weight) and self.flight_from != "anywhere"
-                    or self.settle_weight)
+        return self.needs_takeoff or bool(self.settle_weight)
 
     def windows(self, graphs, horizon: float) -> dict:
         """``score``'s keyword arguments from each trial's graph: the take-off windows
         (``takeoff_windows``) and the modifiable states' spans, where the objective uses them."""
         out = {}
-        if (self.flight_weight or self.leap_weight) and self.flight_from != "anywhere":
+        if self.needs_takeoff:
             out["takeoff"] = self.takeoff_windows(graphs, horizon)
         if self.leap_weight:
             out["cycles"] = list(graphs)
@@ -370,8 +375,7 @@ class Objective:
         is not "anywhere"; ``modifiable`` (nbatch, 2) s: the window of modifiable states
         (``PoseGraph.modifiable_span``), from whose start ``settle_after`` counts; ``cycles``:
         each trial's graph, whose cycles ``leap_weight`` compares."""
-        if (self.flight_weight or self.leap_weight) and self.flight_from != "anywhere" \
-                and takeoff is None:
+        if self.needs_takeoff and takeoff is None:
             raise ValueError(f"objective.flight_from = {self.flight_from!r} needs each trial's "
                              "window of take-off states")
         if self.settle_weight and modifiable is None:
