@@ -9,6 +9,8 @@ entry into the hop's first pose to the next) in which the longest flight takes o
 is its centre-of-mass advance over the median of the other cycles' (the target: 1.5 or more,
 with its flight the longest, in length and in duration). The family target: none of the 17
 blends with the hop falls, and the longest flight is monotone in the blend (|rho| >= 0.9).
+The gait check is the result's own (the chain runs on into the hop for twice the horizon,
+and at half the timestep): a leap that the hop after it does not absorb falls there.
 """
 
 from __future__ import annotations
@@ -28,7 +30,12 @@ from result_folders import result_folders  # noqa: E402  (tools/, beside this sc
 
 from posecontrol.core.controller import Controller  # noqa: E402
 from posecontrol.core.objectives import longest_flight  # noqa: E402
-from posecontrol.core.problem import BLEND_MONOTONE, BLEND_SAMPLES, Problem  # noqa: E402
+from posecontrol.core.problem import (  # noqa: E402
+    BLEND_MONOTONE,
+    BLEND_SAMPLES,
+    Problem,
+    gait_check_text,
+)
 
 RATIO = 1.5  # the issue's target: the leap cycle's advance over the others' median
 
@@ -81,6 +88,7 @@ def measure(folder: Path) -> dict:
     longest = max(flights, key=lambda f: f["length_m"]) if flights else None
     row = {"seed": summary["seed"], "hop_m": summary.get("base_distance_m"),
            "fell": summary["fell"], "blends": summary.get("blend_check"),
+           "gait": gait_check_text(summary.get("gait_check")),
            **family(controller)}
     if longest is None:
         return {**row, "cycle": None}
@@ -121,15 +129,15 @@ def cells(m: dict) -> list[str]:
     reach = f"{m['reach_m'][0]:.2f} → {m['reach_m'][1]:.2f}"
     both = {(True, True): "both", (True, False): "the leap", (False, True): "the family",
             (False, False): "neither"}[leap_holds(m), family_holds(m)]
-    return [hop, leap, flight, reach, blends, both]
+    return [hop, leap, flight, reach, blends, m["gait"], both]
 
 
 def table(measured: list[dict]) -> str:
     measured = sorted(measured, key=lambda m: m["seed"])
-    names = ["its hop (m in 4 s)", "leap cycle / median of the others",
+    names = ["its hop (m over the hop's horizon)", "leap cycle / median of the others",
              "its flight the longest (length, duration)",
              "the family's longest flight, hop → leap (m)",
-             "the 17 blends with the hop: fall, rho", "targets met"]
+             "the 17 blends with the hop: fall, rho", "gait check", "targets met"]
     columns = [cells(m) for m in measured]
     lines = ["| `luxo_leap`, seed | " + " | ".join(str(m["seed"]) for m in measured) + " |",
              "|---|" + "---|" * len(measured)]
