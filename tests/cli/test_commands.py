@@ -46,8 +46,8 @@ def test_run_prints_a_json_summary_and_writes_the_controller(hop_run):
     assert SUMMARY_KEYS <= set(summary)
     assert summary["recipe"] == "luxo_hop" and summary["creature"] == "luxo"
     assert summary["trials"] == 30 and summary["seed"] == 5
-    # the whole steps nearest the 4-s horizon: 2,667 of Luxo's 1.5 ms
-    assert summary["sim_s"] == pytest.approx(4.0, abs=summary["timestep"] / 2)
+    # the whole steps nearest the 8-s horizon: 5,333 of Luxo's 1.5 ms
+    assert summary["sim_s"] == pytest.approx(8.0, abs=summary["timestep"] / 2)
     assert summary["speed_mps"] == pytest.approx(summary["distance_m"] / summary["sim_s"],
                                                  abs=1e-3)
     assert isinstance(summary["fell"], bool) and summary["wall_s"] > 0
@@ -104,7 +104,7 @@ def test_mjcf_subcommand_writes_a_loadable_model(tmp_path):
 
 
 def test_cli_family_schedule_prints_the_visits_and_writes_the_trajectory(tmp_path, capsys):
-    hop = (EXAMPLES / "luxo_hop.toml").read_text().replace("horizon = 4.0", "horizon = 1.2")
+    hop = (EXAMPLES / "luxo_hop.toml").read_text().replace("horizon = 8.0", "horizon = 1.2")
     (tmp_path / "hop.toml").write_text(hop)
     (tmp_path / "fam.toml").write_text(
         '[parameterized]\nkind = "family"\nrecipe = "hop.toml"\nmeasure = "speed"\n'
@@ -134,7 +134,7 @@ def test_cli_family_schedule_prints_the_visits_and_writes_the_trajectory(tmp_pat
 
 
 def test_cli_figure12_out_writes_the_picture_beside_the_controllers(tmp_path, capsys):
-    hop = (EXAMPLES / "luxo_hop.toml").read_text().replace("horizon = 4.0", "horizon = 1.2")
+    hop = (EXAMPLES / "luxo_hop.toml").read_text().replace("horizon = 8.0", "horizon = 1.2")
     (tmp_path / "hop.toml").write_text(hop)
     (tmp_path / "f12.toml").write_text(
         '[parameterized]\nkind = "figure12"\nrecipe = "hop.toml"\n'

@@ -78,7 +78,7 @@ def interrupt_when(proc, text: str, times: int = 1, timeout: float = 120.0) -> t
 
 
 def test_ctrl_c_during_the_search_writes_the_best_so_far_marked_cancelled(tmp_path):
-    proc = start(tmp_path, "run", HOP, "--out", "hop", "--trials", "100000", "--threads", 1)
+    proc = start(tmp_path, "run", HOP, "--out", "hop", "--trials", "40000", "--threads", 1)
     out, err = interrupt_when(proc, "trial")
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err
@@ -86,7 +86,7 @@ def test_ctrl_c_during_the_search_writes_the_best_so_far_marked_cancelled(tmp_pa
                 if line.startswith("posecontrol:") and "warning" not in line]
     assert len(messages) == 1 and "cancelled" in messages[0]
     summary = strict_json(out.splitlines()[-1])
-    assert summary["cancelled"] and summary["trials"] < 100000
+    assert summary["cancelled"] and summary["trials"] < 40000
     saved = tmp_path / "hop"
     assert json.loads((saved / "summary.json").read_text())["cancelled"] is True
     assert (saved / "controller.json").is_file() and (saved / "trajectory.npz").is_file()

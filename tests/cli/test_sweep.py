@@ -134,7 +134,7 @@ def _alive(pids) -> dict[int, str]:
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads /proc")
 def test_ctrl_c_stops_every_task_and_keeps_what_finished(tmp_path):
     path = sweep_spec(tmp_path,
-                      '[sweep]\nrecipes = ["HOP"]\nseeds = [1, 2]\ntrials = [20, 100000]\n')
+                      '[sweep]\nrecipes = ["HOP"]\nseeds = [1, 2]\ntrials = [20, 40000]\n')
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.Popen([sys.executable, "-m", "posecontrol", "sweep", str(path), "--out",
                              "out", "--workers", "2"], cwd=tmp_path, env=env, text=True,
@@ -159,7 +159,7 @@ def test_ctrl_c_stops_every_task_and_keeps_what_finished(tmp_path):
     assert not alive, alive
     rows = {r["task"]: r["status"] for r in table(tmp_path / "out")}
     assert rows["luxo_hop-seed1-trials20"] == "done"
-    assert rows["luxo_hop-seed1-trials100000"] == rows["luxo_hop-seed2-trials100000"] == (
+    assert rows["luxo_hop-seed1-trials40000"] == rows["luxo_hop-seed2-trials40000"] == (
         "cancelled")
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["cancelled"] is True and summary["cancelled_tasks"] >= 2

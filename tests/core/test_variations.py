@@ -106,11 +106,14 @@ def _ratios(palette):
     return ratios
 
 
-def test_the_hops_palette_has_faster_and_slower_ones_to_tell_apart(palette):
-    """The hop sits at its search's best distance, with little room that stays up; still,
-    faster and slower members an animator tells apart are both among the nine."""
+def test_the_hops_palette_spreads_below_its_speed_maximum(palette):
+    """The hop is searched for the most distance in 8 s and sits at that maximum: no
+    direction leads to a much faster hop that stays up (README, "Parameterized motions"), so
+    the nine are slower, at least six of them by 10 % or more, an animator tells them apart,
+    and every one passes the gait check."""
     ratios = _ratios(palette)
-    assert (ratios <= 1 - DISTINCT).any() and (ratios >= 1 + DISTINCT).any(), ratios
+    assert np.sum(ratios <= 1 - DISTINCT) >= 6, ratios
+    assert palette.summary()["gait_check_passed"] == 9
 
 
 def test_a_mid_speed_walk_gets_a_palette_of_speeds_an_animator_tells_apart(walker_family):

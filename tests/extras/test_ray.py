@@ -109,7 +109,7 @@ def _alive(pids) -> set[int]:
 
 def test_ctrl_c_on_a_local_ray_cluster_stops_it_and_keeps_what_finished(tmp_path):
     spec = tmp_path / "hop.toml"
-    spec.write_text(f'[sweep]\nrecipes = ["{HOP}"]\ntrials = [20, 100000]\n')
+    spec.write_text(f'[sweep]\nrecipes = ["{HOP}"]\ntrials = [20, 40000]\n')
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.Popen([sys.executable, "-m", "posecontrol", "sweep", str(spec), "--out",
                              "out", "--ray"], cwd=tmp_path, env=env, text=True,
@@ -126,7 +126,7 @@ def test_ctrl_c_on_a_local_ray_cluster_stops_it_and_keeps_what_finished(tmp_path
     assert proc.returncode == 130, "".join(err) + rest
     rows = {r["task"]: r["status"] for r in json.loads(
         (tmp_path / "out" / "sweep.json").read_text())["tasks"]}
-    assert rows == {"luxo_hop-trials20": "done", "luxo_hop-trials100000": "cancelled"}
+    assert rows == {"luxo_hop-trials20": "done", "luxo_hop-trials40000": "cancelled"}
     assert json.loads(out.strip().splitlines()[-1])["cancelled"] is True
     deadline = time.monotonic() + 30
     while _alive(started) and time.monotonic() < deadline:

@@ -185,7 +185,7 @@ def steps():
     # worker stops; nothing is left running.
     with override():  # a fresh lamp: the first one lost its head
         bpy.ops.posecontrol.add_creature(creature="luxo")
-    bpy.context.view_layer.objects.active.posecontrol.local_trials = 100000
+    bpy.context.view_layer.objects.active.posecontrol.local_trials = 40000
     note("invoke 5", status=start_synthesis())
     deadline = time.monotonic() + 60
     while not running() or running()[0].fraction <= 0.0:
