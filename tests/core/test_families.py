@@ -100,7 +100,7 @@ def test_sensitivity_and_palette_are_deterministic_by_seed(hop):
 
 def test_every_palette_member_meets_the_similarity_criterion(hop):
     sim = Similarity("speed", 0.30)
-    palette = explore(hop, count=9, seed=0, similarity=sim, rounds=1)
+    palette = explore(hop, count=9, seed=0, similarity=sim)
     assert len(palette.variations) == 9
     lo, hi = sim.band(palette.nominal_value)
     for v in palette.variations:
