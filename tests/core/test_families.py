@@ -89,11 +89,13 @@ def test_monotonicity_is_measured_over_the_grid(slow_down):
 
 
 def test_sensitivity_and_palette_are_deterministic_by_seed(hop):
-    # One round is enough to show the seed decides the palette; more only repeat it.
-    a, b = explore(hop, count=4, seed=7, rounds=1), explore(hop, count=4, seed=7, rounds=1)
+    # Default rounds, as the palette below: at its speed maximum the hop may leave none of
+    # one round's 12 directions similar (bpy 4.5/Python 3.11's hop on some CPUs' BLAS).
+    a, b = explore(hop, count=4, seed=7), explore(hop, count=4, seed=7)
+    assert len(a.variations) == 4
     assert np.array_equal(a.sensitivity.per_unit, b.sensitivity.per_unit)
     assert all(np.array_equal(x.vector, y.vector) for x, y in zip(a.variations, b.variations))
-    c = explore(hop, count=4, seed=8, rounds=1)
+    c = explore(hop, count=4, seed=8)
     assert not np.array_equal(a.variations[0].vector, c.variations[0].vector)
     assert np.any(a.sensitivity.per_unit > 0)
 
