@@ -88,7 +88,7 @@ def table(summaries: list[dict], own_seed: int) -> str:
         return "-" if s.get("base_distance_m") is None else f"{s['base_distance_m']:.2f}"
 
     rows = [
-        ("its fast hop (m in 4 s)", hop),
+        ("its fast hop (m over the hop's horizon)", hop),
         ("falls", lambda s: "**yes**" if s["fell"] else "no"),
         ("stop measure x_max + (x_max - x_end) (m)", lambda s: f"{s['stop_distance_m']:.2f}"),
         ("settled, hops after the stop begins", settled),
