@@ -2,14 +2,22 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
-from testkit import EXAMPLES
+
+# What `run examples/luxo_hop.toml --threads 1` (seed 2) synthesized on 2026-12-23, with
+# bpy 5.3/Python 3.13. The search follows the CPU's BLAS kernels, so each machine and Python
+# synthesizes a hop of its own: on that day's machine bpy 4.5/Python 3.11's hop sat on so
+# sharp a maximum that every palette member stayed within 0.5 % of its speed. The tests that
+# take this hop test what is built on a hop (variations, blends, families, figures), so they
+# take the same one everywhere; the recipe's own search is tested by running it.
+HOP = Path(__file__).parent / "data" / "luxo_hop_seed2.controller.json"
 
 
 @pytest.fixture(scope="session")
 def hop():
-    """The Luxo hop synthesized once (one thread, the recipe's seed and budget)."""
-    from posecontrol.core import recipes
-    from posecontrol.core.synthesis import run_recipe
+    """The Luxo hop of luxo_hop.toml's seed, as synthesized once and stored (see HOP)."""
+    from posecontrol.core.controller import Controller
 
-    return run_recipe(recipes.load(EXAMPLES / "luxo_hop.toml"), threads=1).controller
+    return Controller.load(HOP)
