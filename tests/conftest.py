@@ -18,6 +18,14 @@ HOP = Path(__file__).parent / "data" / "luxo_hop_seed2.controller.json"
 @pytest.fixture(scope="session")
 def hop():
     """The Luxo hop of luxo_hop.toml's seed, as synthesized once and stored (see HOP)."""
+    from testkit import EXAMPLES
+
+    from posecontrol.core import recipes
     from posecontrol.core.controller import Controller
 
-    return Controller.load(HOP)
+    hop = Controller.load(HOP)
+    # The file carries its rig and objective: refuse it once the recipe's have moved on.
+    recipe = recipes.load(EXAMPLES / "luxo_hop.toml")
+    assert (hop.creature, hop.objective, hop.horizon) == (
+        recipe.creature, recipe.objective, recipe.horizon), f"{HOP.name} is stale: re-store it"
+    return hop

@@ -89,8 +89,8 @@ def test_monotonicity_is_measured_over_the_grid(slow_down):
 
 
 def test_sensitivity_and_palette_are_deterministic_by_seed(hop):
-    # Default rounds, as the palette below: at its speed maximum the hop may leave none of
-    # one round's 12 directions similar (bpy 4.5/Python 3.11's hop on some CPUs' BLAS).
+    # Default rounds, as the palette below: at its speed maximum a hop may leave none of one
+    # round's 12 directions similar (bpy 4.5/Python 3.11's re-synthesized hop on one machine).
     a, b = explore(hop, count=4, seed=7), explore(hop, count=4, seed=7)
     assert len(a.variations) == 4
     assert np.array_equal(a.sensitivity.per_unit, b.sensitivity.per_unit)
