@@ -273,11 +273,12 @@ class POSECONTROL_OT_variations_generate(BackgroundOperator, bpy.types.Operator)
         unit = MEASURES[p.similarity.metric][1]
         short = "" if len(p.variations) == work.payload.count else (
             f" (only {len(p.variations)} of {work.payload.count} found)")
-        return "FINISHED", "INFO", (
+        warnings = p.warnings()
+        return "FINISHED", "WARNING" if warnings else "INFO", (
             f"{len(p.variations)} variations{short}, {p.similarity.metric} "
             f"{min(v.value for v in p.variations):.3f}..{max(v.value for v in p.variations):.3f} "
             f"{unit} (nominal {p.nominal_value:.3f}, band {lo:.3f}..{hi:.3f}), "
-            f"{p.simulations} trials")
+            f"{p.simulations} trials" + "".join(f"; {w}" for w in warnings))
 
 
 class POSECONTROL_OT_variations_clear(bpy.types.Operator):

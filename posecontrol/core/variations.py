@@ -138,6 +138,26 @@ class Palette:
     def controllers(self) -> list[Controller]:
         return [v.controller for v in self.variations]
 
+    def distinct(self) -> int:
+        """Members whose metric differs from the nominal's by ``DISTINCT`` or more."""
+        v0 = self.nominal_value
+        return sum(abs(v.value - v0) >= DISTINCT * abs(v0) for v in self.variations)
+
+    def warnings(self) -> list[str]:
+        """What an animator should know before picking from the palette."""
+        if not self.variations or self.distinct() >= max(1, len(self.variations) // 3):
+            return []
+        # A nominal searched to a sharp maximum falls a step off it in every direction, so
+        # every edge is a fall a few % away: nine members an animator cannot tell apart.
+        v0 = self.nominal_value
+        widest = max(abs(v.value - v0) for v in self.variations) / max(abs(v0), 1e-12)
+        return [f"only {self.distinct()} of the {len(self.variations)} variations differ from "
+                f"the nominal's {self.similarity.metric} by {DISTINCT:.0%} or more (the widest "
+                f"by {widest:.1%}): the nominal falls a small step away in nearly every "
+                f"direction, so its variations look alike. Another seed of its search, or a "
+                f"search that keeps a margin (objective pitch_margin), gives a nominal with "
+                f"room to vary"]
+
     def summary(self, space=None) -> dict:
         lo, hi = self.similarity.band(self.nominal_value)
         out = {
@@ -154,6 +174,8 @@ class Palette:
                                     for v in self.variations)),
             "directions_tried": self.directions_tried,
             "gait_check_passed": sum(passes(v) for v in self.variations),
+            "distinct": self.distinct(),
+            "warnings": self.warnings(),
             "explored": {"directions": len(self.explored),
                          "slowest": round(min(self.explored, default=np.nan), 4),
                          "fastest": round(max(self.explored, default=np.nan), 4)},

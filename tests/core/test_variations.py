@@ -4,6 +4,7 @@ the palette shows nine different speeds, not nine copies of the nominal."""
 from __future__ import annotations
 
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from posecontrol.core.problem import Problem
 from posecontrol.core.variations import (
     DISTINCT,
     STEPS,
+    Palette,
     Sensitivity,
     Similarity,
     Variation,
@@ -114,6 +116,7 @@ def test_the_hops_palette_spreads_below_its_speed_maximum(palette):
     ratios = _ratios(palette)
     assert np.sum(ratios <= 1 - DISTINCT) >= 6, ratios
     assert palette.summary()["gait_check_passed"] == 9
+    assert palette.summary()["distinct"] >= 6 and palette.summary()["warnings"] == []
 
 
 def test_a_mid_speed_walk_gets_a_palette_of_speeds_an_animator_tells_apart(walker_family):
@@ -145,6 +148,27 @@ def test_the_palette_takes_faster_and_slower_ones_when_both_were_found():
     assert max(v for v in values if v < 1) >= 0.85, "slower ones all bunched at the edge"
     only_near = _choose(slow[:3] + near, 5, 1.0)
     assert sorted(v.value for v in only_near) == [0.7, 0.702, 0.704, 0.97, 1.02]
+
+
+def test_a_palette_of_near_copies_says_its_nominal_has_no_room_to_vary():
+    """A nominal at a sharp maximum falls a step off it in every direction: nine members
+    within a few % of its speed, which the summary and the warning must say, not hide."""
+    def palette(values):
+        members = [Variation(None, np.zeros(1), np.zeros(1), 1.0, v, False, "fell")
+                   for v in values]
+        return Palette(SimpleNamespace(recipe="hop"), np.zeros(1), 1.0, members, None,
+                       Similarity(), 3, 100, 12)
+
+    copies = palette([0.995, 0.996, 0.997, 0.998, 0.999, 1.0, 1.001, 1.002, 1.004])
+    summary = copies.summary()
+    assert summary["distinct"] == 0
+    (warning,) = summary["warnings"]
+    assert "only 0 of the 9 variations differ" in warning and "0.5%" in warning
+    assert "room to vary" in warning
+    two = palette([0.8, 0.85, 0.99, 0.995, 1.0, 1.0, 1.001, 1.002, 1.004])
+    assert two.distinct() == 2 and two.warnings()
+    spread = palette([0.7, 0.75, 0.8, 0.85, 0.99, 1.0, 1.01, 1.12, 1.2])
+    assert spread.distinct() == 6 and spread.warnings() == []
 
 
 def test_members_that_fail_the_gait_check_only_fill_a_palette_too_few_pass_for():
