@@ -48,7 +48,8 @@ class GraphSettings:
         default="cyclic")
     states: CollectionProperty(type=POSECONTROL_PG_state)
     active_state: IntProperty(name="Active State")
-    unwind_cycles: IntProperty(name="Unwind Cycles", min=0, max=8, default=0,
+    # Up to 64: a stop's run-up over a short cycle unwinds ten or more (soft_max: the slider).
+    unwind_cycles: IntProperty(name="Unwind Cycles", min=0, max=64, soft_max=8, default=0,
                                description="Unroll this many turns of the cycle into a chain "
                                "(0: no unwinding)")
     unwind_then: EnumProperty(name="Then", items=[

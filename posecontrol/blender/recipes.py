@@ -14,6 +14,7 @@ from ..core.graph import GraphError
 from ..core.objectives import Objective
 from ..core.recipes import Recipe, Start, fixed_period
 from ..core.search import SearchSettings
+from ..core.synthesis import rebase, rebased_horizon
 from . import poselib
 from .graph import graph_from_settings, read_start_joints, state_poses, store_graph
 from .rig import Rig, read_rig, typed
@@ -246,6 +247,9 @@ def store_recipe(ob, recipe, base_graph=None) -> None:
     s.leap_weight, s.leap_ratio = o.leap_weight, o.leap_ratio
     s.settle_weight, s.settle_after = o.settle_weight, o.settle_after
     s.horizon, s.start_pitch = recipe.horizon, recipe.start.pitch
+    if recipe.graph.topology == "unwound":
+        # The chain and horizon the recipe ran: its run-up's cycles depend on the base's.
+        s.horizon = rebased_horizon(recipe, base_graph)
     s.gait_check = recipe.validate_gait
     s.blend_check, s.blend_guard = recipe.blend_check or "none", recipe.blend_guard
     s.random_trials, s.keep, s.local_trials = sr.random_trials, sr.keep, sr.local_trials
@@ -257,7 +261,7 @@ def store_recipe(ob, recipe, base_graph=None) -> None:
     s.start_samples, s.start_pitch_jitter = recipe.start.samples, recipe.start.pitch_jitter
     rig = read_rig(ob)
     if recipe.graph.topology == "unwound":
-        store_graph(ob, rig, base_graph, unwound=recipe.graph)
+        store_graph(ob, rig, base_graph, unwound=rebase(recipe, base_graph))
     else:
         store_graph(ob, rig, recipe.graph)
     start = recipe.start.joint_vector(rig.creature)

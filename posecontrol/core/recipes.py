@@ -96,6 +96,11 @@ class Recipe:
     # it (an armature's settings): a blend check of a chain that holds its last pose (a
     # stop) blends it with this cycle running on. With a base, the base's result is used.
     unwound_from: graphs.PoseGraph | None = None
+    # s of the base's synthesized cycle that run before the unwound chain's first modifiable
+    # copy: where that cycle is short, more copies are unwound in front (``synthesis.rebase``)
+    # and the horizon grows by their time, so a stop or a leap begins from the gait under
+    # way rather than from its first few steps. 0: the chain as ``cycles`` unwinds it.
+    run_up: float = 0.0
 
 
 _RECIPE_KEYS = {"name", "creature", "horizon", "base", "description", "validate_gait",
@@ -103,7 +108,7 @@ _RECIPE_KEYS = {"name", "creature", "horizon", "base", "description", "validate_
 _GRAPH_KEYS = {  # per topology: a key that does not apply is an error, not ignored
     "cyclic": {"topology", "states", "period", "durations", "poses", "fixed_timing", "mirror"},
     "linear": {"topology", "states", "durations", "poses", "fixed", "fixed_timing"},
-    "unwound": {"topology", "cycles", "modifiable", "then"},
+    "unwound": {"topology", "cycles", "modifiable", "then", "run_up"},
 }
 
 
@@ -198,8 +203,10 @@ def _build(data: dict, path: Path, chain: tuple) -> Recipe:
         creature = replace(creature, fall_turn=_fall_turn(head["fall_turn"]))
     horizon = v.positive(head.get("horizon", base.horizon if base else 5.0), "recipe.horizon",
                          high=v.MAX_HORIZON, unit="s")
-    g = _graph(_section(data, "graph", set().union(*_GRAPH_KEYS.values())), creature, base,
-               horizon)
+    graph_table = _section(data, "graph", set().union(*_GRAPH_KEYS.values()))
+    g = _graph(graph_table, creature, base, horizon)
+    run_up = v.number(graph_table.get("run_up", 0.0), "graph.run_up", low=0.0,
+                      high=v.MAX_HORIZON, unit="s")
 
     obj_table = _section(data, "objective", {f.name for f in fields(Objective)})
     inherited = base.objective.to_dict() if base else {}
@@ -238,6 +245,7 @@ def _build(data: dict, path: Path, chain: tuple) -> Recipe:
         validate_gait=v.boolean(validate_gait, "recipe.validate_gait"),
         blend_check=_blend_check(head, base),
         blend_guard=_blend_guard(head),
+        run_up=run_up,
     )
 
 

@@ -33,6 +33,7 @@ from .problem import Problem, gait_check_text, is_cyclic
 from .recipes import Recipe
 from .search import EVAL_CHUNK, Progress, SearchResult, SearchSettings, synthesize
 from .trials import Trials, diagnose_divergence
+from .validation import MAX_CYCLES
 
 
 def divergence_fields(trials: Trials, creature_model: CreatureModel, index: int = 0) -> dict:
@@ -125,13 +126,15 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
     if trials is not None:
         settings = scale_budget(settings, trials)
 
-    base_result, graph = None, recipe.graph
+    base_result, graph, lead = None, recipe.graph, 0
     if recipe.base is not None:
         # A seed given for a derived recipe reseeds its base too: the derived motion is only
         # as seed-independent as the base it is built on, and must be checkable as such.
         base_result = run_recipe(recipe.base, seed=seed, threads=threads, progress=progress,
                                  cancel=cancel, backend=backend)
         graph = rebase(recipe, base_result.controller.graph)
+        lead = run_up_cycles(recipe, base_result.controller.graph)
+        recipe = replace(recipe, horizon=rebased_horizon(recipe, base_result.controller.graph))
     problem = Problem(recipe.creature, graph, recipe.objective, recipe.horizon, recipe.start,
                       threads=threads, backend=backend)
     family, to_family = problem, np.atleast_2d
@@ -233,7 +236,9 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
             "seed": settings.seed,
             # The base's own distance over its own horizon: what a derived motion grew from.
             **({"base_seed": base_result.summary["seed"],
-                "base_distance_m": base_result.summary["distance_m"]}
+                "base_distance_m": base_result.summary["distance_m"],
+                "run_up_cycles": lead,
+                "modifiable_begins_s": round(chosen_graph.modifiable_span(recipe.horizon)[0], 4)}
                if base_result is not None else {}),
             "check_trials": problem.checks_run,
             "check_s": round(problem.checks_s, 3),
@@ -286,7 +291,45 @@ def rebase(recipe: Recipe, base_graph: PoseGraph) -> PoseGraph:
     # The base's synthesized durations become the "original" ones the derived search steps
     # from (5 % of them) and bounds against.
     synthesized = replace(base_graph, arcs=tuple(replace(a, nominal=None) for a in base_graph.arcs))
-    return unwind(synthesized, cycles, mod, then=then)
+    lead = run_up_cycles(recipe, synthesized)
+    if lead:
+        mod = [f"{name.split('@')[0]}@{int(name.split('@')[1]) + lead}" for name in mod]
+    return unwind(synthesized, cycles + lead, mod, then=then)
+
+
+def rebased_horizon(recipe: Recipe, base_graph: PoseGraph) -> float:
+    """The derived recipe's horizon once ``rebase`` has unwound its run-up: the run-up's
+    cycles come before the chain, so the time after the chain stays what the recipe says."""
+    lead = run_up_cycles(recipe, base_graph) if recipe.graph.topology == "unwound" else 0
+    if not lead:
+        return recipe.horizon
+    period = sum(base_graph.arc_from(name).duration for name in cycle_order(base_graph))
+    return recipe.horizon + lead * period
+
+
+def run_up_cycles(recipe: Recipe, base_graph: PoseGraph) -> int:
+    """How many copies of ``base_graph``'s cycle ``rebase`` unwinds in front of the recipe's
+    chain so that the base runs ``recipe.run_up`` s before the first modifiable copy.
+
+    A cycle of 0.23 s unwound four times is 0.9 s of a gait still getting under way; the
+    recipe's cycle count cannot know the period its base will synthesize."""
+    if not recipe.run_up:
+        return 0
+    cycles, mod, _ = unwinding(recipe.graph)
+    order = cycle_order(base_graph)
+    period = sum(base_graph.arc_from(name).duration for name in order)
+    # Time from the chain's start to the first modifiable copy, at the base's durations.
+    chain = [f"{name}@{k}" for k in range(1, cycles + 1) for name in order]
+    first = min((chain.index(name) for name in mod), default=None)
+    if first is None:
+        return 0
+    before = sum(base_graph.arc_from(name.split("@")[0]).duration for name in chain[:first])
+    lead = max(0, int(np.ceil((recipe.run_up - before) / period - 1e-9)))
+    if cycles + lead > MAX_CYCLES:
+        raise GraphError(f"{recipe.name!r}: a run-up of {recipe.run_up:g} s of a "
+                         f"{period:.3g}-s cycle unwinds {cycles + lead} cycles (at most "
+                         f"{MAX_CYCLES}); shorten graph.run_up")
+    return lead
 
 
 def held_on(chain: PoseGraph, base: PoseGraph, horizon: float) -> tuple[PoseGraph, PoseGraph]:

@@ -85,7 +85,11 @@ def test_a_derived_recipes_scene_redoes_its_search_on_the_base_cycle(blank, tmp_
     assert redone["blend_check"]["passed"] == summary["blend_check"]["passed"]
     graph = recipe.graph
     assert [s.name for s in graph.states] == [s["name"] for s in chosen["states"]]
-    assert [s.name for s in graph.states if s.modifiable] == ["A@4", "B@4", "C@4"]
+    # The stop is the last of the recipe's four cycles, after the run-up's own in front.
+    last = 4 + summary["run_up_cycles"]
+    assert [s.name for s in graph.states if s.modifiable] == [f"{n}@{last}" for n in "ABC"]
+    assert recipe.horizon == pytest.approx(json.loads((out / "controller.json").read_text())
+                                           ["horizon"])
     # The copies search leaves alone are the base's hop, as the run had them.
     for state, ran in zip(graph.states, chosen["states"]):
         if not state.modifiable:

@@ -411,6 +411,62 @@ local_trials = 8
         run_recipe(replace(alone, unwound_from=None), threads=1)
 
 
+STOP_WITH_RUN_UP = """
+[recipe]
+name = "stop"
+base = "base.toml"
+horizon = 1.0
+
+[graph]
+topology = "unwound"
+cycles = 2
+modifiable = ["A@2", "B@2", "C@2"]
+then = "hold"
+{run_up}
+
+[objective]
+kind = "stop"
+
+[search]
+random_trials = 0
+local_trials = 4
+"""
+
+
+def test_a_run_up_unwinds_the_base_long_enough_before_the_modifiable_cycle(tmp_path):
+    # A stop unwound a fixed number of cycles stops a gait that is still getting under way
+    # when its base's cycle comes out short; the run-up sets the base's time before it.
+    write(tmp_path, GOOD.replace("period = 0.6", "period = 0.6\nfixed_timing = true"),
+          "base.toml")
+    plain = run_recipe(recipes.load(write(tmp_path, STOP_WITH_RUN_UP.format(run_up=""),
+                                          "stop.toml")), threads=1)
+    assert plain.summary["modifiable_begins_s"] == pytest.approx(0.6)
+    assert plain.summary["run_up_cycles"] == 0
+    assert plain.summary["sim_s"] == pytest.approx(1.0, abs=0.01)
+
+    recipe = recipes.load(write(tmp_path, STOP_WITH_RUN_UP.format(run_up="run_up = 2.0"),
+                                "stop.toml"))
+    assert recipe.run_up == 2.0
+    ran = run_recipe(recipe, threads=1)
+    # One cycle of 0.6 s ran before A@2; 2 s needs three more, so the stop is the fifth cycle,
+    # and the horizon grows by their 1.8 s to leave the stop its own 0.4 s after the chain.
+    assert ran.summary["run_up_cycles"] == 3
+    assert ran.summary["modifiable_begins_s"] == pytest.approx(2.4)
+    assert ran.summary["sim_s"] == pytest.approx(2.8, abs=0.01)
+    graph = ran.controller.graph
+    assert sorted(s.name for s in graph.states if s.modifiable) == ["A@5", "B@5", "C@5"]
+    base = ran.base.controller.graph
+    before = np.linspace(0.0, 2.39, 200)
+    np.testing.assert_allclose(graph.targets(before), base.targets(before))
+
+    for bad in ("run_up = -1.0", 'run_up = "long"'):
+        with pytest.raises(RecipeError, match=r"\[graph.run_up\]"):
+            recipes.load(write(tmp_path, STOP_WITH_RUN_UP.format(run_up=bad), "stop.toml"))
+    with pytest.raises(RecipeError, match=r"\[graph\].*run_up"):
+        recipes.load(write(tmp_path, GOOD.replace("period = 0.6", "period = 0.6\nrun_up = 1.0"),
+                           "cyclic.toml"))
+
+
 def test_a_recipe_can_allow_any_turn_or_set_its_own(tmp_path):
     text = (EXAMPLES / "luxo_hop.toml").read_text()
     for setting, expected in (("false", None), ("2.5", 2.5)):
