@@ -64,6 +64,9 @@ def from_folder(folder: Path) -> dict:
         raise SystemExit(f"{folder}: not a stop's result ({summary.get('recipe')})")
     if "settled_cycles" not in summary:
         summary.update(_rested(folder))
+    if "modifiable_begins_s" not in summary:  # written before the summary carried it
+        controller = Controller.load(folder / "controller.json")
+        summary["modifiable_begins_s"] = controller.graph.modifiable_span(controller.horizon)[0]
     com = np.load(folder / "trajectory.npz")["com"]
     summary["stop_distance_m"] = float(stop_distance(_Trials(com[None]))[0])
     return summary
@@ -87,8 +90,17 @@ def table(summaries: list[dict], own_seed: int) -> str:
     def hop(s):
         return "-" if s.get("base_distance_m") is None else f"{s['base_distance_m']:.2f}"
 
+    def begins(s):
+        # The hop's last advance before the stop: a stop from a hop still getting under way
+        # shows a small one (its run-up too short for its cycle).
+        if s.get("modifiable_begins_s") is None:
+            return "-"
+        before = s.get("cycle_advance_m") or [float("nan")]
+        return f"{s['modifiable_begins_s']:.2f} s, {before[-1]:.2f} m"
+
     rows = [
         ("its fast hop (m over the hop's horizon)", hop),
+        ("the stop begins; the hop before it advanced", begins),
         ("falls", lambda s: "**yes**" if s["fell"] else "no"),
         ("stop measure x_max + (x_max - x_end) (m)", lambda s: f"{s['stop_distance_m']:.2f}"),
         ("settled, hops after the stop begins", settled),
