@@ -204,6 +204,11 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         if summary["diverged"]:
             warnings.append(f"the simulation diverged at {summary['divergence']['at_s']} s: "
                             f"{summary['divergence']['what']}")
+        if final.fell[0] and not final.diverged[0] and recipe.objective.falls == "reject":
+            # Falls are rejected, so a best that falls means none of the search's trials stood.
+            warnings.append(f"the best controller falls at "
+                            f"{float(final.times[final.fall_frame[0]]):.2f} s: no controller "
+                            f"the search tried stays up for the {recipe.horizon:g} s horizon")
         if checks is not None and not checks["passed"]:
             warnings.append(f"the best controller fails the gait check: "
                             f"{gait_check_text(checks)}")

@@ -467,6 +467,24 @@ def test_a_run_up_unwinds_the_base_long_enough_before_the_modifiable_cycle(tmp_p
                            "cyclic.toml"))
 
 
+def test_a_best_that_falls_says_no_trial_stood(tmp_path):
+    # Falls are rejected, so when even the best falls the search found nothing standing: the
+    # summary says so in words, not only in its "fell" field.
+    text = GOOD.replace("[recipe]\n", "[recipe]\nfall_turn = 0.001\n", 1).replace(
+        'kind = "distance"', 'kind = "distance"\nfalls = "reject"')
+    summary = run_recipe(recipes.load(write(tmp_path, text)), threads=1).summary
+    assert summary["fell"]
+    assert any(re.fullmatch(r"the best controller falls at \d\.\d\d s: no controller the "
+                            r"search tried stays up for the 1 s horizon", w)
+               for w in summary["warnings"]), summary["warnings"]
+    # The rest pose stands, and competes with the random controllers as the start.
+    still = GOOD.replace("lower_arm = 0.3", "lower_arm = 0.0").replace(
+        'kind = "distance"', 'kind = "distance"\nfalls = "reject"')
+    standing = run_recipe(recipes.load(write(tmp_path, still)), threads=1).summary
+    assert not standing["fell"]
+    assert not any("falls at" in w for w in standing["warnings"])
+
+
 def test_a_recipe_can_allow_any_turn_or_set_its_own(tmp_path):
     text = (EXAMPLES / "luxo_hop.toml").read_text()
     for setting, expected in (("false", None), ("2.5", 2.5)):
