@@ -85,7 +85,7 @@ def table(summaries: list[dict], own_seed: int) -> str:
     head = [f"own ({s['seed']})" if s["seed"] == own_seed else str(s["seed"]) for s in summaries]
 
     def settled(s):
-        return "-" if s.get("settled_cycles") is None else f"{s['settled_cycles']:.1f}"
+        return "-" if s.get("settled_cycles") is None else f"{s['settled_cycles']:.2f}"
 
     def hop(s):
         return "-" if s.get("base_distance_m") is None else f"{s['base_distance_m']:.2f}"
