@@ -62,6 +62,13 @@ class GraphSettings:
                                     "STATE@TURN separated by spaces (\"A@4 B@4 C@4\": the "
                                     "fourth turn only); empty: every turn of each state whose "
                                     "pose is searched")
+    # A stop after four turns of a 0.23-s cycle stops a gait still getting under way.
+    unwind_run_up: FloatProperty(name="Run-Up", default=0.0, min=0.0, soft_max=10.0,
+                                 unit="TIME_ABSOLUTE",
+                                 description="Seconds the cycle runs before the first searched "
+                                 "copy: where the cycle is short, more turns are unwound in "
+                                 "front (the searched copies renumbered) and the horizon grows "
+                                 "by their time (0: the chain as Unwind Cycles makes it)")
     start_pitch: FloatProperty(name="Start Pitch", unit="ROTATION",
                                description="Root pitch at t = 0 (lying down for get-up)")
     start_pose: PointerProperty(name="Start Pose", type=bpy.types.Action,
@@ -149,6 +156,7 @@ def store_graph(ob, rig: Rig, graph: PoseGraph, unwound: PoseGraph | None = None
     settings = ob.posecontrol
     settings.topology = graph.topology
     settings.unwind_cycles, settings.unwind_then, settings.unwind_searched = 0, "cycle", ""
+    settings.unwind_run_up = 0.0
     if unwound is not None:
         cycles, searched, then = unwinding(unwound)
         unwind(graph, cycles, searched, then=then)  # refused here if not made of ``graph``

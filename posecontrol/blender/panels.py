@@ -155,6 +155,9 @@ class VIEW3D_PT_posecontrol_graph(_Tab, bpy.types.Panel):
         sub = layout.row()
         sub.enabled = s.unwind_cycles > 0
         sub.prop(s, "unwind_searched")
+        sub = layout.row()
+        sub.enabled = s.unwind_cycles > 0
+        sub.prop(s, "unwind_run_up")
         layout.prop(s, "start_pitch")
         layout.prop(s, "start_pose")
 

@@ -6,7 +6,7 @@ settings on ``ob.posecontrol``, read with the rig and the graph into a core ``Re
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
@@ -210,7 +210,14 @@ def read_request(ob, *, trials: int | None = None) -> Request:
                     samples=s.start_samples, pitch_jitter=typed(s.start_pitch_jitter)),
         validate_gait=s.gait_check and graph.topology == "cyclic",
         **_blend_check(s, rig, graph),
+        run_up=typed(s.unwind_run_up) if graph.topology == "unwound" else 0.0,
     )
+    if recipe.run_up:
+        # The scene's cycle is what the chain unwinds, as a base's synthesized cycle is for
+        # a recipe: the run-up's turns are unwound in front of it here, before the search.
+        cycle = graph_from_settings(s, rig, unwound=False)
+        recipe = replace(recipe, graph=rebase(recipe, cycle),
+                         horizon=rebased_horizon(recipe, cycle), run_up=0.0)
     return Request(ob.name, rig, recipe, trials or None, s.threads or None,
                    object_uid=ob.session_uid, states=state_poses(s))
 
@@ -247,9 +254,6 @@ def store_recipe(ob, recipe, base_graph=None) -> None:
     s.leap_weight, s.leap_ratio = o.leap_weight, o.leap_ratio
     s.settle_weight, s.settle_after = o.settle_weight, o.settle_after
     s.horizon, s.start_pitch = recipe.horizon, recipe.start.pitch
-    if recipe.graph.topology == "unwound":
-        # The chain and horizon the recipe ran: its run-up's cycles depend on the base's.
-        s.horizon = rebased_horizon(recipe, base_graph)
     s.gait_check = recipe.validate_gait
     s.blend_check, s.blend_guard = recipe.blend_check or "none", recipe.blend_guard
     s.random_trials, s.keep, s.local_trials = sr.random_trials, sr.keep, sr.local_trials
@@ -261,7 +265,9 @@ def store_recipe(ob, recipe, base_graph=None) -> None:
     s.start_samples, s.start_pitch_jitter = recipe.start.samples, recipe.start.pitch_jitter
     rig = read_rig(ob)
     if recipe.graph.topology == "unwound":
-        store_graph(ob, rig, base_graph, unwound=rebase(recipe, base_graph))
+        store_graph(ob, rig, base_graph, unwound=recipe.graph)
+        # Read back, the run-up unwinds its turns in front of the stored cycle, as the run did.
+        s.unwind_run_up = recipe.run_up
     else:
         store_graph(ob, rig, recipe.graph)
     start = recipe.start.joint_vector(rig.creature)

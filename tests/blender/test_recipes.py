@@ -13,7 +13,7 @@ from testkit import EXAMPLES  # noqa: E402
 from posecontrol.blender.recipes import read_request, store_recipe  # noqa: E402
 from posecontrol.core import recipes  # noqa: E402
 from posecontrol.core.graph import GraphError  # noqa: E402
-from posecontrol.core.synthesis import rebase  # noqa: E402
+from posecontrol.core.synthesis import rebase, rebased_horizon  # noqa: E402
 
 # Every synthesis recipe; a [parameterized] file builds a figure on recipes and is not one.
 RECIPES = sorted(p.name for p in EXAMPLES.glob("*.toml")
@@ -35,7 +35,10 @@ def test_a_stored_recipe_reads_back_as_the_recipe(blank, name):
     read = read_request(ob).recipe
     expected = rebase(recipe, base_graph) if base_graph is not None else recipe.graph
     assert read.objective == recipe.objective
-    assert read.horizon == pytest.approx(recipe.horizon)
+    # A run-up (the stop's) unwinds its turns in front of the stored cycle, as the run did.
+    assert ob.posecontrol.unwind_run_up == pytest.approx(recipe.run_up)
+    assert read.horizon == pytest.approx(rebased_horizon(recipe, base_graph)
+                                         if base_graph is not None else recipe.horizon)
     assert (read.start.pitch, read.start.samples, read.start.pitch_jitter) == pytest.approx(
         (recipe.start.pitch, recipe.start.samples, recipe.start.pitch_jitter))
     assert read.start.joint_vector(recipe.creature) == pytest.approx(
@@ -65,6 +68,23 @@ def test_a_leap_term_reads_back_as_set(blank):
     store_recipe(ob, recipe, base_graph=recipe.base.graph)
     assert (ob.posecontrol.leap_weight, ob.posecontrol.leap_ratio) == pytest.approx((3.0, 1.6))
     assert read_request(ob).recipe.objective == recipe.objective
+
+
+def test_the_run_up_unwinds_more_turns_of_the_scenes_cycle_in_front(blank):
+    # The stop's recipe on the fast hop's 0.45-s sketch: 2 s of it before A@4 takes two more
+    # turns, so the searched copies are the sixth and the horizon 0.9 s longer.
+    recipe = recipes.load(EXAMPLES / "luxo_stop.toml")
+    ob = _armature("luxo")
+    store_recipe(ob, recipe, base_graph=recipe.base.graph)
+    s = ob.posecontrol
+    read = read_request(ob).recipe
+    assert [n.name for n in read.graph.states if n.modifiable] == ["A@6", "B@6", "C@6"]
+    assert read.horizon == pytest.approx(4.9)
+    assert read.graph.modifiable_span(read.horizon)[0] == pytest.approx(2.25)
+    s.unwind_run_up = 0.0
+    plain = read_request(ob).recipe
+    assert [n.name for n in plain.graph.states if n.modifiable] == ["A@4", "B@4", "C@4"]
+    assert plain.horizon == pytest.approx(4.0)
 
 
 def test_an_unwound_recipe_is_refused_without_the_cycle_it_unwinds(blank):
