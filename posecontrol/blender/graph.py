@@ -62,7 +62,7 @@ class GraphSettings:
                                     "STATE@TURN separated by spaces (\"A@4 B@4 C@4\": the "
                                     "fourth turn only); empty: every turn of each state whose "
                                     "pose is searched")
-    # A stop after four turns of a 0.23-s cycle stops a gait still getting under way.
+    # A stop after three turns of a 0.23-s cycle stops a gait still getting under way.
     unwind_run_up: FloatProperty(name="Run-Up", default=0.0, min=0.0, soft_max=10.0,
                                  unit="TIME_ABSOLUTE",
                                  description="Seconds the cycle runs before the first searched "

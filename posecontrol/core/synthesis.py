@@ -316,8 +316,8 @@ def run_up_cycles(recipe: Recipe, base_graph: PoseGraph) -> int:
     """How many copies of ``base_graph``'s cycle ``rebase`` unwinds in front of the recipe's
     chain so that the base runs ``recipe.run_up`` s before the first modifiable copy.
 
-    A cycle of 0.23 s unwound four times is 0.9 s of a gait still getting under way; the
-    recipe's cycle count cannot know the period its base will synthesize."""
+    Three turns of a 0.23-s cycle before a stop are 0.7 s of a gait still getting under
+    way; the recipe's cycle count cannot know the period its base will synthesize."""
     if not recipe.run_up:
         return 0
     cycles, mod, _ = unwinding(recipe.graph)

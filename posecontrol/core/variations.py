@@ -151,12 +151,12 @@ class Palette:
         # every edge is a fall a few % away: nine members an animator cannot tell apart.
         v0 = self.nominal_value
         widest = max(abs(v.value - v0) for v in self.variations) / max(abs(v0), 1e-12)
+        falling = sum(v.edge in ("fell", "gait") for v in self.variations)
         return [f"only {self.distinct()} of the {len(self.variations)} variations differ from "
                 f"the nominal's {self.similarity.metric} by {DISTINCT:.0%} or more (the widest "
-                f"by {widest:.1%}): the nominal falls a small step away in nearly every "
-                f"direction, so its variations look alike. Another seed of its search, or a "
-                f"search that keeps a margin (objective pitch_margin), gives a nominal with "
-                f"room to vary"]
+                f"by {widest:.1%}; {falling} end where a step further falls or fails the gait "
+                f"check): they look alike. Another seed of its search, or a search that keeps "
+                f"a margin (objective pitch_margin), gives a nominal with room to vary"]
 
     def summary(self, space=None) -> dict:
         lo, hi = self.similarity.band(self.nominal_value)

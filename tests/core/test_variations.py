@@ -163,7 +163,7 @@ def test_a_palette_of_near_copies_says_its_nominal_has_no_room_to_vary():
     summary = copies.summary()
     assert summary["distinct"] == 0
     (warning,) = summary["warnings"]
-    assert "only 0 of the 9 variations differ" in warning and "0.5%" in warning
+    assert "only 0 of the 9 variations differ" in warning and "0.5%; 9 end where" in warning
     assert "room to vary" in warning
     two = palette([0.8, 0.85, 0.99, 0.995, 1.0, 1.0, 1.001, 1.002, 1.004])
     assert two.distinct() == 2 and two.warnings()
