@@ -455,6 +455,11 @@ def cycle_order(graph: PoseGraph) -> list[str]:
     return order
 
 
+def cycle_period(graph: PoseGraph) -> float:
+    """Seconds once around a graph that is one cycle through its start."""
+    return sum(graph.arc_from(name).duration for name in cycle_order(graph))
+
+
 def unwind(graph: PoseGraph, cycles: int, modifiable: Sequence[str], *,
            then: str = "cycle") -> PoseGraph:
     """Unroll ``cycles`` turns of a cyclic graph into a chain of copies (Figure 5).

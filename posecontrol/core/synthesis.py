@@ -16,7 +16,7 @@ import numpy as np
 from . import cost
 from .controller import Controller
 from .creature import Creature, CreatureModel
-from .graph import GraphError, PoseGraph, cycle_order, unwind, unwinding
+from .graph import GraphError, PoseGraph, cycle_order, cycle_period, unwind, unwinding
 from .objectives import (
     Objective,
     body_length,
@@ -306,10 +306,7 @@ def rebased_horizon(recipe: Recipe, base_graph: PoseGraph) -> float:
     """The derived recipe's horizon once ``rebase`` has unwound its run-up: the run-up's
     cycles come before the chain, so the time after the chain stays what the recipe says."""
     lead = run_up_cycles(recipe, base_graph) if recipe.graph.topology == "unwound" else 0
-    if not lead:
-        return recipe.horizon
-    period = sum(base_graph.arc_from(name).duration for name in cycle_order(base_graph))
-    return recipe.horizon + lead * period
+    return recipe.horizon + lead * cycle_period(base_graph) if lead else recipe.horizon
 
 
 def run_up_cycles(recipe: Recipe, base_graph: PoseGraph) -> int:
@@ -320,15 +317,13 @@ def run_up_cycles(recipe: Recipe, base_graph: PoseGraph) -> int:
     way; the recipe's cycle count cannot know the period its base will synthesize."""
     if not recipe.run_up:
         return 0
-    cycles, mod, _ = unwinding(recipe.graph)
-    order = cycle_order(base_graph)
-    period = sum(base_graph.arc_from(name).duration for name in order)
-    # Time from the chain's start to the first modifiable copy, at the base's durations.
-    chain = [f"{name}@{k}" for k in range(1, cycles + 1) for name in order]
-    first = min((chain.index(name) for name in mod), default=None)
-    if first is None:
+    cycles, mod, then = unwinding(recipe.graph)
+    if not mod:
         return 0
-    before = sum(base_graph.arc_from(name.split("@")[0]).duration for name in chain[:first])
+    period = cycle_period(base_graph)
+    # When the first modifiable copy begins, at the base's durations.
+    before = unwind(base_graph, cycles, mod, then=then).modifiable_span(
+        (cycles + 1) * period)[0]
     lead = max(0, int(np.ceil((recipe.run_up - before) / period - 1e-9)))
     if cycles + lead > MAX_CYCLES:
         raise GraphError(f"{recipe.name!r}: a run-up of {recipe.run_up:g} s of a "
@@ -346,7 +341,7 @@ def held_on(chain: PoseGraph, base: PoseGraph, horizon: float) -> tuple[PoseGrap
     would hold a pose from mid-hop and fall."""
     order = cycle_order(base)
     cycles = sum(1 for s in chain.states if s.name.startswith(order[0] + "@"))
-    period = sum(base.arc_from(name).duration for name in order)
+    period = cycle_period(base)
     total = max(cycles, int(np.ceil(horizon / period)) + 1)
     extra = [f"{name}@{k}" for k in range(cycles + 1, total + 1) for name in order]
     plain = replace(base, arcs=tuple(replace(a, nominal=None) for a in base.arcs))
