@@ -53,6 +53,9 @@ class POSECONTROL_PG_result(bpy.types.PropertyGroup):
     blend_text: StringProperty(name="Blend Check", description="The blend check's outcome "
                                "(empty: not checked)")
     blend_passed: BoolProperty(name="Blend Check Passed")
+    schedule_text: StringProperty(name="Searched States", description="When an unwound "
+                                  "chain's searched states begin, after its run-up (empty: "
+                                  "not unwound)")
     warnings: StringProperty(name="Warnings", description="What to distrust about this "
                              "result, one per line")
 
@@ -129,6 +132,9 @@ def store_outcome(result, summary: dict, rig: Rig) -> None:
     blends = summary.get("blend_check")
     result.blend_text = blend_check_text(blends) if blends else ""
     result.blend_passed = bool(blends and blends["passed"])
+    begins = summary.get("modifiable_begins_s")
+    result.schedule_text = ("" if begins is None else
+                            f"searched states begin at {begins:.2f} s of {summary['sim_s']:.2f} s")
     result.warnings = "\n".join(bone_terms(w, rig) for w in summary.get("warnings", ()))
 
 

@@ -242,9 +242,12 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
             # The base's own distance over its own horizon: what a derived motion grew from.
             **({"base_seed": base_result.summary["seed"],
                 "base_distance_m": base_result.summary["distance_m"],
-                "run_up_cycles": lead,
-                "modifiable_begins_s": round(chosen_graph.modifiable_span(recipe.horizon)[0], 4)}
+                "run_up_cycles": lead}
                if base_result is not None else {}),
+            # When the searched copies of an unwound chain begin: where a stop or a leap
+            # should be seen, after the run-up.
+            **({"modifiable_begins_s": round(chosen_graph.modifiable_span(recipe.horizon)[0], 4)}
+               if chosen_graph.topology == "unwound" else {}),
             "check_trials": problem.checks_run,
             "check_s": round(problem.checks_s, 3),
             "threads": problem.simulator.threads,

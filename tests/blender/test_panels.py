@@ -76,6 +76,7 @@ def test_result_entry_and_panel_lines_for_a_passing_and_a_failing_gait(blank):
     standing = hopper_with_poses([(0.0, 0.0, 0.0, 0.0)] * 2)
     passed, level, message = synthesize_now(standing)
     assert passed.gait_outcome == "PASSED" and passed.trusted and not passed.warnings
+    assert passed.schedule_text == ""  # a cycle has no searched copies to place
     assert level == "INFO" and "gait check: stays up for 2× horizon ✓" in message
     lines = panels.result_lines(passed)
     assert lines[0][0].startswith("Score ") and lines[0][0].endswith(" m")
@@ -121,6 +122,8 @@ def test_a_blend_checked_result_says_how_its_blends_went(blank):
     assert (f"Blend check: {text}", "ERROR") in lines
     assert "fails the blend check" in result.warnings
     assert not any("fails the blend check" in line for line, _ in lines)  # said once
+    # where in the motion to look for what the search made of the chain: A@2, one 0.6-s turn in
+    assert ("Searched states begin at 0.60 s of 1.50 s", "TIME") in lines
     result.blend_text, result.blend_passed = "17 blends stand, leap monotone (rho 1.00) ✓", True
     assert ("Blend check: 17 blends stand, leap monotone (rho 1.00) ✓", "CHECKMARK") in _lines(
         _draw(panels.VIEW3D_PT_posecontrol_synthesize, standing))
@@ -128,6 +131,9 @@ def test_a_blend_checked_result_says_how_its_blends_went(blank):
     unchecked, _, message = synthesize_now(standing)
     assert unchecked.blend_text == "" and "blend check" not in message
     assert not any(line.startswith("Blend check") for line, _ in panels.result_lines(unchecked))
+    s.unwind_run_up = 1.0  # a turn more in front, and the horizon grows by it
+    run_up, _, _ = synthesize_now(standing)
+    assert ("Searched states begin at 1.20 s of 2.10 s", "TIME") in panels.result_lines(run_up)
 
 
 def test_a_diverged_synthesis_names_the_bone_and_shows_no_distance(blank):

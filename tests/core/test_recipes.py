@@ -453,6 +453,7 @@ def test_a_run_up_unwinds_the_base_long_enough_before_the_modifiable_cycle(tmp_p
     assert ran.summary["run_up_cycles"] == 3
     assert ran.summary["modifiable_begins_s"] == pytest.approx(2.4)
     assert ran.summary["sim_s"] == pytest.approx(2.8, abs=0.01)
+    assert "modifiable_begins_s" not in ran.base.summary  # a cycle has no searched copies
     graph = ran.controller.graph
     assert sorted(s.name for s in graph.states if s.modifiable) == ["A@5", "B@5", "C@5"]
     base = ran.base.controller.graph
