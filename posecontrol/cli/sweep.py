@@ -37,14 +37,15 @@ TABLE = "sweep.json"  # what marks a folder as a sweep's
 
 # -- one task, in a worker: its files as bytes, so they can come back from any node ---------
 
-def run_task(job: tuple[sweeps.Task, str, int]) -> dict:
-    task, out, threads = job
+def run_task(job: tuple[sweeps.Task, str, int, str]) -> dict:
+    task, out, threads, backend = job
     started, mark = time.perf_counter(), WARNINGS.count
     with tempfile.TemporaryDirectory(prefix="posecontrol-task-") as tmp:
         staging = Path(tmp)
         if task.command == "family":
-            return _family(task, staging, out, threads, started, mark)
-        result = run_recipe(task.recipe, seed=task.seed, trials=task.trials, threads=threads)
+            return _family(task, staging, out, threads, backend, started, mark)
+        result = run_recipe(task.recipe, seed=task.seed, trials=task.trials, threads=threads,
+                            backend=backend)
         if task.command == "variations":
             summary = _palette(task, result.controller, staging, out, threads, mark)
         else:
@@ -62,12 +63,13 @@ def _packed(staging: Path, summary: dict, started: float) -> dict:
             "task_s": round(time.perf_counter() - started, 2), "pid": os.getpid()}
 
 
-def _family(task, staging: Path, out: str, threads: int, started: float, mark: int) -> dict:
+def _family(task, staging: Path, out: str, threads: int, backend: str, started: float,
+            mark: int) -> dict:
     options, exp = task.family, task.experiment
     value = exp.value if options["value"] is None else options["value"]
     fam, solution, summary = experiments.run_family(
         exp, value, tolerance=options["tolerance"], strict=not options["closest"],
-        threads=threads, trials=task.trials)
+        threads=threads, trials=task.trials, backend=backend)
     summary = write_family(staging, Path(out), fam, solution,
                            {**summary, **mujoco_warnings(mark)})
     return _packed(staging, summary, started)
@@ -189,10 +191,11 @@ def cmd_sweep(args) -> int:
                       "--workers, --ray")
     executor, threads = _executor(args, len(sweep.tasks))
     head = {"sweep": sweep.name, "spec": str(sweep.path), "out": str(out),
-            "executor": executor.name, "workers": executor.workers, "threads": threads}
+            "executor": executor.name, "workers": executor.workers, "threads": threads,
+            "backend": args.backend}
     rows = [{**task.columns(), "status": "pending"} for task in sweep.tasks]
     progress = Progress(f"sweep {sweep.name}", len(sweep.tasks))
-    jobs = [(task, str(out / task.id), threads) for task in sweep.tasks]
+    jobs = [(task, str(out / task.id), threads, args.backend) for task in sweep.tasks]
     counts = {"done": 0, "failed": 0, "diverged": 0}
     cancelled = False
     started = time.perf_counter()
@@ -259,7 +262,10 @@ def configure(sub) -> None:
     p.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS",
                    help="run the tasks on Ray: a running cluster's address (auto, "
                    "ray://HOST:PORT), or none to start a local one")
-    add_budget_options(p, "threads", threads="simulation threads per task (default: the "
-                       "cores shared out over the workers; on Ray 1, and each task asks "
-                       "for that many CPUs)")
+    add_budget_options(p, "threads", "backend", threads="simulation threads per task "
+                       "(default: the cores shared out over the workers; on Ray 1, and each "
+                       "task asks for that many CPUs)",
+                       backend="where each task's search trials run: mujoco (default) or warp "
+                       "(MuJoCo Warp, on each worker's GPU); every result is re-simulated on "
+                       "mujoco")
     p.set_defaults(func=cmd_sweep)

@@ -122,9 +122,10 @@ def _objective(table: dict) -> Objective:
 # -- families ------------------------------------------------------------------------------
 
 def family(exp: Experiment, *, threads: int | None = 1, synthesis: Synthesis | None = None,
-           trials: int | None = None) -> tuple[Family, Synthesis]:
-    """The experiment's family and the synthesis its controllers came from."""
-    syn = synthesis or run_recipe(exp.recipe, trials=trials, threads=threads)
+           trials: int | None = None, backend: str = "mujoco") -> tuple[Family, Synthesis]:
+    """The experiment's family and the synthesis its controllers came from (its search's
+    trials on ``backend``; the family's blends on C MuJoCo)."""
+    syn = synthesis or run_recipe(exp.recipe, trials=trials, threads=threads, backend=backend)
     if exp.recipe.base is not None and not exp.optimize:
         nominal, optimized = derived_ends(exp.recipe, syn)
     else:
@@ -145,8 +146,9 @@ def request(fam: Family, value: float | str) -> float:
 
 
 def run_family(exp: Experiment, value: float | str | None = None, *, tolerance=None,
-               strict: bool = True, threads: int | None = 1, trials: int | None = None):
-    fam, syn = family(exp, threads=threads, trials=trials)
+               strict: bool = True, threads: int | None = 1, trials: int | None = None,
+               backend: str = "mujoco"):
+    fam, syn = family(exp, threads=threads, trials=trials, backend=backend)
     try:
         target = request(fam, exp.value if value is None else value)
         solution = fam.solve(target, tolerance=tolerance, strict=strict)

@@ -72,6 +72,7 @@ def test_serial_and_pool_give_the_same_controllers_byte_for_byte(tmp_path, capsy
         printed = capsys.readouterr()
         summary = json.loads(printed.out.strip().splitlines()[-1])
         assert summary["executor"] == ("serial" if workers == 1 else "pool")
+        assert summary["backend"] == "mujoco"  # the default, in the table's head
         assert (summary["done"], summary["failed"]) == (3, 0)
         assert "sweep hop: 3/3 tasks ended, 0 failed" in printed.err
     rows = table(outs[2])
@@ -193,3 +194,16 @@ def test_a_family_sweep_writes_each_familys_ends_and_its_blend(tmp_path, capsys)
     middle = (summary["nominal_value"] + summary["optimized_value"]) / 2  # 4 places each
     assert summary["request"]["target"] == pytest.approx(middle, abs=1e-4)
     assert json.loads((folder / "nominal.json").read_text())["seed"] == 1
+
+
+@pytest.mark.skipif(importlib.util.find_spec("mujoco_warp") is not None,
+                    reason="the warp extras are installed here")
+def test_sweep_refuses_a_missing_backend_before_any_task(tmp_path, capsys):
+    """Where the extras are absent, a GPU sweep asked for by --backend warp is bad input
+    (exit 2) before any task runs, not a table of failed tasks."""
+    path = sweep_spec(tmp_path, '[sweep]\nrecipes = ["HOP"]\nseeds = [1, 2]\ntrials = 4\n')
+    assert cli.main(["sweep", str(path), "--out", str(tmp_path / "out"),
+                     "--backend", "warp"]) == 2
+    err = capsys.readouterr().err
+    assert "--backend" in err and "requirements-extras.txt" in err
+    assert not (tmp_path / "out").exists()

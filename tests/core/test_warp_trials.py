@@ -129,6 +129,27 @@ def test_search_on_warp_is_rechecked_on_the_cpu_reference():
     json.dumps(s, allow_nan=False)
 
 
+@needs_warp
+def test_a_sweep_runs_each_tasks_search_on_warp(tmp_path, capsys):
+    """``sweep --backend warp``: each task's search on Warp, its result C MuJoCo's."""
+    from testkit import sweep_spec
+
+    from posecontrol import cli
+
+    path = sweep_spec(tmp_path, '[sweep]\nrecipes = ["HOP"]\nseeds = [1, 2]\ntrials = 8\n'
+                                '[overrides]\n"recipe.horizon" = 1.0\n'
+                                '"recipe.validate_gait" = false\n')
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(path), "--out", str(out), "--workers", "1",
+                     "--backend", "warp"]) == 0
+    head = json.loads((out / "sweep.json").read_text())
+    assert head["backend"] == "warp"
+    for row in head["tasks"]:
+        s = json.loads((out / row["task"] / "summary.json").read_text())
+        assert s["backend"] == "warp" and s["backend_check"]["rechecked_on"] == "mujoco"
+        assert s["score"] == s["backend_check"]["reference_score"]
+
+
 def test_the_reference_backend_is_the_default():
     recipe = replace(recipes.load(EXAMPLES / "luxo_hop.toml"), horizon=0.5,
                      validate_gait=False)
