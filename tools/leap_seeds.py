@@ -119,7 +119,7 @@ def cells(m: dict) -> list[str]:
     if m["cycle"] is None:
         leap = flight = "no flight"
     else:
-        leap = f"{m['ratio']:.1f} ({m['advance_m']:.2f} m)"
+        leap = f"{m['ratio']:.2f} ({m['advance_m']:.2f} m)"
         what = "yes" if m["longest_lasting"] else "longest, not the longest-lasting"
         flight = f"{what}: {m['length_m']:.2f} m, {m['duration_s']:.2f} s"
     b = m["blends"]
