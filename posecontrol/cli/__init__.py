@@ -164,6 +164,7 @@ def build_parser(extensions: Iterable[Extension] = ()) -> argparse.ArgumentParse
     f.add_argument("--horizon", type=horizon,
                    help="with --schedule: seconds simulated (default: the recipe's horizon)")
     _parameterized_budget(f)
+    add_budget_options(f, "backend")
     f.set_defaults(func=cmd_family)
 
     g = sub.add_parser("figure12", help="Figure 12: controller vs kinematic interpolation")

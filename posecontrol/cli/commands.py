@@ -197,7 +197,8 @@ def cmd_family(args) -> int:
     try:
         fam, solution, summary = experiments.run_family(
             exp, value if value == "mid" else float(value), tolerance=args.tolerance,
-            strict=not args.closest, threads=args.threads, trials=args.trials)
+            strict=not args.closest, threads=args.threads, trials=args.trials,
+            backend=args.backend)
     except FamilyRangeError as exc:
         return _range_refused(exp, exc)
     if out is not None:
@@ -223,7 +224,8 @@ def _family_schedule(args, exp, out: Path | None) -> int:
 
     times, values = args.schedule
     fn = keyed(times, values, interpolation="linear" if args.ramp else "step")
-    fam, _ = experiments.family(exp, threads=args.threads, trials=args.trials)
+    fam, _ = experiments.family(exp, threads=args.threads, trials=args.trials,
+                                backend=args.backend)
     try:
         run = schedule(fam, fn, horizon=args.horizon, tolerance=args.tolerance,
                        strict=not args.closest)

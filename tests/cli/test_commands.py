@@ -3,6 +3,7 @@ python -m posecontrol ..., or cli.main in this process."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -186,3 +187,20 @@ def test_a_failing_after_run_hook_keeps_the_search_result(tmp_path, capsys):
     assert "could not save scene.blend" in message and str(out) in message
     assert (out / "controller.json").is_file()
     assert "could not save" in json.loads((out / "summary.json").read_text())["warnings"][-1]
+
+
+def test_family_runs_its_synthesis_on_the_backend_asked_for(monkeypatch, capsys):
+    seen = {}
+
+    def cut_short(exp, value, **options):
+        seen.update(options)
+        raise KeyboardInterrupt  # as Ctrl-C: the family would run a whole search
+
+    monkeypatch.setattr(cli.commands.experiments, "run_family", cut_short)
+    assert main(["family", HOP, "--backend", "mujoco"]) == cli.EXIT_CANCELLED
+    assert seen["backend"] == "mujoco"
+    if importlib.util.find_spec("mujoco_warp") is None:
+        # without the extras, warp is refused before any work, saying what to install
+        seen.clear()
+        assert main(["family", HOP, "--backend", "warp"]) == 2
+        assert "requirements-extras.txt" in capsys.readouterr().err and not seen
