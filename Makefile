@@ -45,9 +45,10 @@ demo: venv
 	@echo "results are in $(DEMO_OUT)/: summary.json, controller.json, filmstrip.png, score.png,"
 	@echo "scene.blend (open it in Blender 4.5+), clip.mp4, strobe.png and frames/"
 
+# The slowest tests are listed after each run, so that a suite grown slower says where.
 test: venv venv311 lint
-	$(PYTHON) -m pytest -q tests
-	$(PYTHON311) -m pytest -q tests
+	$(PYTHON) -m pytest -q --durations=15 tests
+	$(PYTHON311) -m pytest -q --durations=15 tests
 
 lint: venv
 	$(PYTHON) -m ruff check .
