@@ -54,8 +54,8 @@ class POSECONTROL_PG_result(bpy.types.PropertyGroup):
                                "(empty: not checked)")
     blend_passed: BoolProperty(name="Blend Check Passed")
     schedule_text: StringProperty(name="Searched States", description="When an unwound "
-                                  "chain's searched states begin, after its run-up (empty: "
-                                  "not unwound)")
+                                  "chain's searched states begin, after its run-up, of the "
+                                  "horizon (empty: not unwound)")
     warnings: StringProperty(name="Warnings", description="What to distrust about this "
                              "result, one per line")
 
@@ -134,7 +134,7 @@ def store_outcome(result, summary: dict, rig: Rig) -> None:
     result.blend_passed = bool(blends and blends["passed"])
     begins = summary.get("modifiable_begins_s")
     result.schedule_text = ("" if begins is None else
-                            f"searched states begin at {begins:.2f} s of {summary['sim_s']:.2f} s")
+                            f"{begins:.2f} s of {summary['sim_s']:.2f} s")
     result.warnings = "\n".join(bone_terms(w, rig) for w in summary.get("warnings", ()))
 
 

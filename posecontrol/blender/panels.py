@@ -50,7 +50,7 @@ def result_lines(result) -> list[tuple[str, str]]:
     else:
         lines.append((f"Gait check: {result.gait_text}", GAIT_ICONS[result.gait_outcome]))
     if result.schedule_text:
-        lines.append((result.schedule_text[0].upper() + result.schedule_text[1:], "TIME"))
+        lines.append((f"Searched states begin at {result.schedule_text}", "TIME"))
     if result.blend_text:
         lines.append((f"Blend check: {result.blend_text}",
                       "CHECKMARK" if result.blend_passed else "ERROR"))

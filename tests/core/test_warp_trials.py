@@ -16,8 +16,9 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from testkit import EXAMPLES, REPO
+from testkit import EXAMPLES, REPO, sweep_spec
 
+from posecontrol import cli
 from posecontrol.core import recipes
 from posecontrol.core import validation as v
 from posecontrol.core.backends import backend_simulator
@@ -132,10 +133,6 @@ def test_search_on_warp_is_rechecked_on_the_cpu_reference():
 @needs_warp
 def test_a_sweep_runs_each_tasks_search_on_warp(tmp_path, capsys):
     """``sweep --backend warp``: each task's search on Warp, its result C MuJoCo's."""
-    from testkit import sweep_spec
-
-    from posecontrol import cli
-
     path = sweep_spec(tmp_path, '[sweep]\nrecipes = ["HOP"]\nseeds = [1, 2]\ntrials = 8\n'
                                 '[overrides]\n"recipe.horizon" = 1.0\n'
                                 '"recipe.validate_gait" = false\n')
