@@ -140,6 +140,8 @@ def build_parser(extensions: Iterable[Extension] = ()) -> argparse.ArgumentParse
                      default=0.30, help="relative (default 0.30)")
     var.add_argument("--allow-falls", action="store_true", help="similar may fall")
     _parameterized_budget(var)
+    add_budget_options(var, "backend", backend="where the recipe is synthesized: its search's "
+                       "trials on this backend, as run's (the variations run on mujoco)")
     var.set_defaults(func=cmd_variations, cancellable=True)
 
     f = sub.add_parser("family", help="the blend of a motion family that reaches a value")
@@ -172,6 +174,8 @@ def build_parser(extensions: Iterable[Extension] = ()) -> argparse.ArgumentParse
     g.add_argument("--out", help="folder for A/B/C/E controllers, summary.json and "
                    "figure12.png (A-E as strobes over the ground)")
     _parameterized_budget(g)
+    add_budget_options(g, "backend", backend="the nominal's search on this backend, as run's "
+                       "(the variations, blends and fast gait run on mujoco)")
     g.set_defaults(func=cmd_figure12)
 
     sweep.configure(sub)

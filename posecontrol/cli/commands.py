@@ -129,12 +129,12 @@ def cmd_mjcf(args) -> int:
 
 # -- parameterized motions (section 4): variations, family, figure12 -----------------------
 
-def _nominal(source: str, *, seed, trials, threads, cancel=None) -> Controller:
-    """A controller.json as is, or a recipe synthesized."""
+def _nominal(source: str, *, seed, trials, threads, backend, cancel=None) -> Controller:
+    """A controller.json as is, or a recipe synthesized (its trials on ``backend``)."""
     if Path(source).suffix == ".json":
         return Controller.load(source)
     return run_recipe(experiments.load_recipe(source), seed=seed, trials=trials,
-                      threads=threads, cancel=cancel).controller
+                      threads=threads, backend=backend, cancel=cancel).controller
 
 
 def write_palette(staging: Path, out: Path, palette, nominal: Controller, *, threads,
@@ -161,7 +161,7 @@ def cmd_variations(args) -> int:
     out = check_out(args.out, force=args.force)
     mark = WARNINGS.count
     nominal = _nominal(args.recipe, seed=args.seed, trials=args.trials, threads=args.threads,
-                       cancel=args.cancel)
+                       backend=args.backend, cancel=args.cancel)
     palette = explore(nominal, count=args.count, seed=args.palette_seed, threads=args.threads,
                       similarity=Similarity(args.metric, args.tolerance,
                                             upright=not args.allow_falls), cancel=args.cancel)
@@ -250,7 +250,8 @@ def _family_schedule(args, exp, out: Path | None) -> int:
 def cmd_figure12(args) -> int:
     out = check_out(args.out, force=args.force) if args.out else None
     exp = experiments.load(args.recipe)
-    result = experiments.figure12(exp, threads=args.threads, trials=args.trials)
+    result = experiments.figure12(exp, threads=args.threads, trials=args.trials,
+                                  backend=args.backend)
     summary = result["summary"]
     if out is not None:
         with result_folder(out, force=args.force) as staging:

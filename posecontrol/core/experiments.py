@@ -172,12 +172,13 @@ def _pick_variation(palette, pick: str) -> int:
 
 
 def figure12(exp: Experiment, *, threads: int | None = 1, trials: int | None = None,
-             picture: str | Path | None = None) -> dict:
+             picture: str | Path | None = None, backend: str = "mujoco") -> dict:
     """A nominal, B a variation, C their controller midpoint, D the kinematic midpoint,
     E = C blended with a fast gait; returns their measured values and, given ``picture``, draws
     the five as strobes over the same ground (``figures.strobe_rows``: D's penetration, sliding
-    and floating show) and returns its path as ``picture``."""
-    syn = run_recipe(exp.recipe, trials=trials, threads=threads)
+    and floating show) and returns its path as ``picture``. The nominal's search runs its
+    trials on ``backend``, the rest on C MuJoCo."""
+    syn = run_recipe(exp.recipe, trials=trials, threads=threads, backend=backend)
     a = syn.controller
     var = exp.variations
     palette = explore(a, seed=int(var.get("seed", 0)), threads=threads,

@@ -189,18 +189,31 @@ def test_a_failing_after_run_hook_keeps_the_search_result(tmp_path, capsys):
     assert "could not save" in json.loads((out / "summary.json").read_text())["warnings"][-1]
 
 
-def test_family_runs_its_synthesis_on_the_backend_asked_for(monkeypatch, capsys):
+# Each command's first step that searches: cut short there, as Ctrl-C, since the command
+# would run a whole search.
+SEARCHES = {"family": ("experiments", "run_family"), "variations": (None, "run_recipe"),
+            "figure12": ("experiments", "figure12")}
+
+
+@pytest.mark.parametrize("command", sorted(SEARCHES))
+def test_a_parameterized_command_searches_on_the_backend_asked_for(command, monkeypatch,
+                                                                   capsys, tmp_path):
     seen = {}
 
-    def cut_short(exp, value, **options):
+    def cut_short(*args, **options):
         seen.update(options)
-        raise KeyboardInterrupt  # as Ctrl-C: the family would run a whole search
+        raise KeyboardInterrupt
 
-    monkeypatch.setattr(cli.commands.experiments, "run_family", cut_short)
-    assert main(["family", HOP, "--backend", "mujoco"]) == cli.EXIT_CANCELLED
+    module, name = SEARCHES[command]
+    owner = getattr(cli.commands, module) if module else cli.commands
+    monkeypatch.setattr(owner, name, cut_short)
+    recipe = str(EXAMPLES / "luxo_figure12.toml") if command == "figure12" else HOP
+    argv = [command, recipe, "--out", str(tmp_path / "out")]
+    assert main([*argv, "--backend", "mujoco"]) == cli.EXIT_CANCELLED
     assert seen["backend"] == "mujoco"
+    assert not (tmp_path / "out").exists()
     if importlib.util.find_spec("mujoco_warp") is None:
         # without the extras, warp is refused before any work, saying what to install
         seen.clear()
-        assert main(["family", HOP, "--backend", "warp"]) == 2
+        assert main([*argv, "--backend", "warp"]) == 2
         assert "requirements-extras.txt" in capsys.readouterr().err and not seen
