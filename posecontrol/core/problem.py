@@ -17,7 +17,7 @@ from .graph import ParameterSpace, PoseGraph
 from .mjcf import build_model
 from .objectives import MEASURES, Objective, distance, spearman
 from .recipes import Start
-from .trials import Simulator, Trials, diagnose_divergence
+from .trials import Simulator, Trials, diagnose_divergence, fall_cause
 
 HALF_STEP_TOLERANCE = 0.10  # relative distance change allowed when the timestep is halved
 BLEND_SAMPLES = 17  # blends t = 0, 1/16, ..., 1 with the base: the t a family samples
@@ -164,6 +164,8 @@ class Problem:
         diverged = bool(long.diverged[0] or fine.diverged[0])
         divergence = (diagnose_divergence(long, self.cm) if long.diverged[0] else
                       diagnose_divergence(fine, self._fine))
+        # The first fall's cause: the long run's, else the fine one's (same rules).
+        cause = fall_cause(self.cm.creature, long) or fall_cause(self.cm.creature, fine)
         return {
             "horizon_s": round(2.0 * self.horizon, 6),
             "fell_2x_horizon": bool(long.fell[0]),
@@ -173,6 +175,7 @@ class Problem:
             "half_step_distance_change": None if diverged else round(change, 4),
             "diverged": diverged,
             **({"divergence": divergence} if diverged else {}),
+            **({"fall_cause": cause} if cause else {}),
             "passed": bool(not long.fell[0] and not fine.fell[0] and not diverged
                            and change <= HALF_STEP_TOLERANCE),
         }
@@ -221,7 +224,8 @@ def blend_check_text(check: dict) -> str:
 
 
 def gait_check_text(check: dict | None) -> str:
-    """One line for a person: "stays up for 2× horizon ✓" or "falls at 7.3 s"."""
+    """One line for a person: "stays up for 2× horizon ✓" or "falls at 7.3 s: the root
+    tilted more than 69°"."""
     if check is None:
         return "no gait check (the graph does not cycle)"
     if check["passed"]:
@@ -229,9 +233,10 @@ def gait_check_text(check: dict | None) -> str:
     if check["diverged"]:
         cause = check["divergence"]
         return f"diverges at {cause['at_s']} s: {cause['what']}"
+    why = f": {check['fall_cause']}" if check.get("fall_cause") else ""
     if check["fell_2x_horizon"]:
-        return f"falls at {check['fell_at_s']:.1f} s"
+        return f"falls at {check['fell_at_s']:.1f} s{why}"
     if check["fell_half_step"]:
-        return f"falls at {check['fell_half_step_at_s']:.1f} s at half the timestep"
+        return f"falls at {check['fell_half_step_at_s']:.1f} s at half the timestep{why}"
     return (f"distance changes {100 * check['half_step_distance_change']:.0f} % at half the "
             f"timestep")

@@ -29,10 +29,10 @@ from .objectives import (
     rest_frame,
     strike_speed,
 )
-from .problem import Problem, gait_check_text, is_cyclic
+from .problem import Problem, fall_rules_for, gait_check_text, is_cyclic
 from .recipes import Recipe
 from .search import EVAL_CHUNK, Progress, SearchResult, SearchSettings, synthesize
-from .trials import Trials, diagnose_divergence
+from .trials import Trials, diagnose_divergence, fall_cause
 from .validation import MAX_CYCLES
 
 
@@ -49,7 +49,8 @@ def divergence_fields(trials: Trials, creature_model: CreatureModel, index: int 
 def summarize(trials: Trials, objective: Objective, allowed: np.ndarray, *,
               creature: Creature | None = None, graph: PoseGraph | None = None) -> dict:
     """The first trial's outcome; with the creature and graph, also how it met the ground
-    (see ``penetration``, ``contact_slip``, ``body_length``, ``cycle_advance``, ``flights``)."""
+    (see ``penetration``, ``contact_slip``, ``body_length``, ``cycle_advance``, ``flights``)
+    and, where it fell, which fall rule it broke (``fall_cause``)."""
     d = float(distance(trials)[0])
     horizon = float(trials.times[-1])
     windows = {}
@@ -70,6 +71,10 @@ def summarize(trials: Trials, objective: Objective, allowed: np.ndarray, *,
             "cycle_advance_m": [round(v, 4) for v in cycle_advance(trials, graph)[0]],
             "flights": flights(trials)[0],
         }
+        # Judged by the rules the trials were: those the objective leaves on.
+        cause = fall_cause(fall_rules_for(creature, objective), trials)
+        if cause:
+            contact["fall_cause"] = cause
     if graph is not None and not is_cyclic(graph):
         contact.update(rest_fields(trials, graph))
     return {
@@ -206,9 +211,11 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
                             f"{summary['divergence']['what']}")
         if final.fell[0] and not final.diverged[0] and recipe.objective.falls == "reject":
             # Falls are rejected, so a best that falls means none of the search's trials stood.
+            why = f": {summary['fall_cause']}" if "fall_cause" in summary else ""
             warnings.append(f"the best controller falls at "
-                            f"{float(final.times[final.fall_frame[0]]):.2f} s: no controller "
-                            f"the search tried stays up for the {recipe.horizon:g} s horizon")
+                            f"{float(final.times[final.fall_frame[0]]):.2f} s{why}; no "
+                            f"controller the search tried stays up for the {recipe.horizon:g} s "
+                            f"horizon")
         if checks is not None and not checks["passed"]:
             warnings.append(f"the best controller fails the gait check: "
                             f"{gait_check_text(checks)}")

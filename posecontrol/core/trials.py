@@ -133,6 +133,47 @@ def fallen_frames(creature, pitch: np.ndarray, forbidden_contact: np.ndarray,
     return fallen
 
 
+def fall_cause(creature, trials: Trials, index: int = 0) -> str | None:
+    """Which of ``creature``'s fall rules trial ``index`` broke where it fell, for a person:
+    "body touched the ground (only tail may)", "the root turned more than 90° from its
+    start"; None where it did not fall or diverged (``diagnose_divergence`` says why)
+    or where none of these rules holds there (the trials were judged by other rules).
+    ``creature`` is the one the trials were judged by (a problem's, whose rules an objective
+    may have changed). A rig whose resting contacts are not what its animator thinks (a tail
+    that rests on the ground, a foot that does not) falls on its first step: the cause says
+    which link to look at, and which rule to edit."""
+    if not trials.fell[index] or trials.diverged[index]:
+        return None
+    frame = min(int(trials.fall_frame[index]), len(trials.times) - 1)
+    allowed = creature.ground_allowed
+    names = [link.name for link in creature.links]
+    touching = [n for n, on, ok in zip(names, trials.touching[index, frame], allowed,
+                                       strict=True) if on and not ok]
+    if touching:
+        may = [n for n, ok in zip(names, allowed, strict=True) if ok]
+        return (f"{', '.join(touching)} touched the ground "
+                f"({'only ' + ', '.join(may) + ' may' if may else 'no link may'})")
+    # The first frame down is the first past a limit: "more than" the limit says it all.
+    pitch = trials.qpos[index, :, 2]
+    turned = abs(float(pitch[frame] - pitch[0]))
+    if creature.fall_turn is not None and turned > creature.fall_turn:
+        return f"the root turned more than {_degrees(creature.fall_turn)} from its start"
+    tilt = abs(float(np.remainder(pitch[frame] + np.pi, 2.0 * np.pi) - np.pi))
+    if creature.fall_pitch is not None and tilt > creature.fall_pitch:
+        return f"the root tilted more than {_degrees(creature.fall_pitch)}"
+    root = names.index(creature.root.name)
+    height = float(trials.endpoints[index, frame, root, 0, 2])
+    if creature.fall_height is not None and height < creature.fall_height:
+        return f"the root's head dropped below {creature.fall_height:g} m"
+    return None  # judged by other rules than ``creature``'s
+
+
+def _degrees(rad: float) -> str:
+    """90°, 69°; a limit under a degree with its figures (0.057°), not as 0°."""
+    deg = float(np.degrees(rad))
+    return f"{deg:.0f}°" if deg >= 1.0 else f"{deg:.2g}°"
+
+
 def first_fall(fallen: np.ndarray, hold_frames: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """(fell, fall_frame) per trial from (nbatch, nframe) fallen frames.
 

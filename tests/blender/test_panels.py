@@ -90,7 +90,8 @@ def test_result_entry_and_panel_lines_for_a_passing_and_a_failing_gait(blank):
     failed, _, _ = synthesize_now(tumbling)
     assert failed.gait_outcome == "FAILED" and failed.fell
     assert "fails the gait check" in failed.warnings
-    text = f"Gait check: falls at {failed.gait_fell_at:.1f} s"
+    assert failed.gait_text.startswith(f"falls at {failed.gait_fell_at:.1f} s: ")
+    text = f"Gait check: {failed.gait_text}"
     assert (text, "ERROR") in panels.result_lines(failed)
     assert len(panels.result_lines(failed)) == 2  # the warning is that line, not said twice
     # drawn: in the result box, and the list marks the result

@@ -215,6 +215,26 @@ def _turn(result) -> float:
     return float(np.max(np.abs(pitch - pitch[0])))
 
 
+def test_a_fall_on_a_link_that_may_not_touch_names_it_in_the_rigs_bone_names(blank):
+    # Drawn with Automatic ground contact, only the shins rest on the ground: the body hitting
+    # it is the fall, and the result says so in the rig's own names (shin.L, not shin_L), so
+    # that the animator knows which bone's Ground Contact to look at.
+    ob = hopper_with_poses(TUMBLE, duration=TUMBLE_S)
+    allowed = [link.name for link in read_rig(ob).creature.links if link.ground_contact_allowed]
+    assert allowed == ["shin_L", "shin_R"]
+    tumbled, level, message = synthesize_now(ob)
+    assert tumbled.gait_outcome == "FAILED" and not tumbled.trusted
+    assert tumbled.gait_text == (f"falls at {tumbled.gait_fell_at:.1f} s: body touched the "
+                                 f"ground (only shin.L, shin.R may)")
+    assert tumbled.gait_text in tumbled.warnings and tumbled.gait_text in message
+    # the body really is on the ground then, in the core's simulation of the result
+    trials = simulate_controller(stored_controller(tumbled), horizon=2 * ob.posecontrol.horizon)
+    frame = int(trials.fall_frame[0])
+    assert trials.times[frame] == pytest.approx(tumbled.gait_fell_at, abs=1e-6)
+    assert trials.touching[0, frame, [link.name for link in read_rig(ob).creature.links
+                                      ].index("body")]
+
+
 def test_a_hand_drawn_rig_that_cartwheels_has_fallen_by_default(blank):
     ob = hopper_with_poses(TUMBLE, duration=TUMBLE_S)
     for bone in ob.data.bones:  # every link may touch the ground: only turning can fall
@@ -224,8 +244,11 @@ def test_a_hand_drawn_rig_that_cartwheels_has_fallen_by_default(blank):
     tumbled, level, message = synthesize_now(ob)
     assert _turn(tumbled) > 2 * math.pi  # it really goes head over heels
     assert tumbled.fell and tumbled.gait_outcome == "FAILED" and not tumbled.trusted
-    assert 0 < tumbled.gait_fell_at < 1.0 and tumbled.gait_text.startswith("falls at")
-    assert level == "WARNING" and "do not trust" in message and "falls at" in message
+    assert 0 < tumbled.gait_fell_at < 1.0
+    # the rule it broke, where it is edited: the turn (Fall Turn, 90° by default)
+    assert tumbled.gait_text == (f"falls at {tumbled.gait_fell_at:.1f} s: the root turned more "
+                                 f"than 90° from its start")
+    assert level == "WARNING" and "do not trust" in message and tumbled.gait_text in message
 
     # the same motion with the rule off is no fall: the turn was the reason
     ob.posecontrol.use_fall_turn = False

@@ -59,7 +59,11 @@ def test_the_gait_check_says_when_a_gait_falls_after_the_horizon():
     assert check["fell_2x_horizon"] and not check["passed"]
     assert check["fell_at_s"] == pytest.approx(fell_at, abs=1e-9)
     assert horizon < check["fell_at_s"] < check["horizon_s"] == pytest.approx(2 * horizon)
-    assert gait_check_text(check) == f"falls at {fell_at:.1f} s"
+    # and which rule it broke, in words: the head came down where only the base may touch
+    names = [link.name for link in controller.creature.links]
+    assert long.touching[0, long.fall_frame[0], names.index("head")]
+    assert check["fall_cause"] == "head touched the ground (only base may)"
+    assert gait_check_text(check) == f"falls at {fell_at:.1f} s: {check['fall_cause']}"
 
 
 def test_the_gait_check_passes_a_standing_gait_and_skips_a_one_off_motion():

@@ -475,14 +475,17 @@ def test_a_best_that_falls_says_no_trial_stood(tmp_path):
         'kind = "distance"', 'kind = "distance"\nfalls = "reject"')
     summary = run_recipe(recipes.load(write(tmp_path, text)), threads=1).summary
     assert summary["fell"]
-    assert any(re.fullmatch(r"the best controller falls at \d\.\d\d s: no controller the "
-                            r"search tried stays up for the 1 s horizon", w)
+    # and which rule it broke: the root's turn, whose limit the recipe set to a thousandth
+    assert summary["fall_cause"] == "the root turned more than 0.057° from its start"
+    assert any(re.fullmatch(r"the best controller falls at \d\.\d\d s: the root turned more "
+                            r"than 0\.057° from its start; no controller the search tried "
+                            r"stays up for the 1 s horizon", w)
                for w in summary["warnings"]), summary["warnings"]
     # The rest pose stands, and competes with the random controllers as the start.
     still = GOOD.replace("lower_arm = 0.3", "lower_arm = 0.0").replace(
         'kind = "distance"', 'kind = "distance"\nfalls = "reject"')
     standing = run_recipe(recipes.load(write(tmp_path, still)), threads=1).summary
-    assert not standing["fell"]
+    assert not standing["fell"] and "fall_cause" not in standing
     assert not any("falls at" in w for w in standing["warnings"])
 
 
