@@ -67,9 +67,11 @@ def matches_motion(action, ob, trials, horizon: float | None = None, prefix: str
         np.allclose(got[k][:, 1], want[k], atol=1e-5) for k in want)
 
 
-# Two kicks that tumble the hopper head over heels (three turns in 3 s; found by trying 300
-# random two-state graphs with tools at hand, not tuned against these tests).
-TUMBLE = ((-1.53, -0.05, -1.0, 1.48), (1.25, 1.45, 0.33, 0.05))
+# Two kicks that tumble the hopper head over heels (three turns in 3 s, 1.3 in 1.5 s; found
+# by trying 300 random two-state graphs with every link allowed on the ground and no turn
+# rule, not tuned against these tests; again on 2026-12-24, when the automatic rotor
+# inertia grew and the kicks of before turned 1.8 times in 3 s).
+TUMBLE = ((-1.14, -0.73, 1.51, 0.65), (0.7, 1.5, -0.99, 1.25))
 TUMBLE_S = 0.43  # s per state
 
 

@@ -34,6 +34,11 @@ PLACEMENT_TOLERANCE = 1e-4  # tilt (|cos| off 1) and scale mismatch an armature 
 DENSITY = 1000.0  # kg / m^3, for bones without a mass of their own (about water)
 RADIUS_FRACTION = 0.1  # of the bone's length, for bones without a radius of their own
 DEFAULT_RANGE = (-math.pi / 2, math.pi / 2)  # rad, for bones without rotation limits
+# Automatic rotor inertia, in timesteps times the joint's kd at the least: the implicit step
+# adds timestep * kd to a joint's inertia that MuJoCo's contact force does not allow for
+# (mjcf.py), so a light foot on a stiff joint pushes through the ground. A drawn kangaroo's
+# foot at 0.002 supported * lever^2 (1 g m^2 against timestep * kd = 34) sank 9.3 mm.
+ROTOR_STEPS = 4.0
 SUPPORTED_CONSTRAINTS = {"LIMIT_ROTATION"}
 
 
@@ -287,8 +292,10 @@ def read_rig(ob) -> Rig:
                 fields.update(kp=typed(s.kp), kd=typed(s.kd), torque_limit=typed(s.torque_limit),
                               armature=typed(s.rotor_inertia))
             else:
-                fields.update(pd_gains(supported, lever),
-                              armature=0.002 * supported * lever * lever)
+                gains = pd_gains(supported, lever)
+                fields.update(gains, armature=max(
+                    0.002 * supported * lever * lever,
+                    ROTOR_STEPS * typed(settings.timestep) * gains["kd"]))
         links.append(Link(**fields))
     rules = _fall_rules(settings)
     try:

@@ -1,12 +1,17 @@
 import math
 
 import bpy
+import numpy as np
 import pytest
 from blenderkit import HOPPER, draw_rig, roll_bone
 
+from posecontrol.blender import rig as rig_module
 from posecontrol.blender.rig import RigError, read_rig
+from posecontrol.core import graph
 from posecontrol.core.creatures import BUNDLED
 from posecontrol.core.mjcf import build_model
+from posecontrol.core.objectives import penetration
+from posecontrol.core.trials import Simulator
 
 
 @pytest.mark.parametrize("name", sorted(BUNDLED))
@@ -37,6 +42,45 @@ def test_hand_drawn_rig_gets_working_defaults(blank):
         assert link.kp > 0 and link.torque_limit > 0 and link.mass > 0
         assert link.joint_range == pytest.approx((-math.pi / 2, math.pi / 2))
     build_model(c)  # MuJoCo accepts it
+
+
+# A kangaroo drawn in front view: it rests on its tail and its foot, whose light bone hangs
+# on a stiff automatic joint (kd sized for the whole body it lifts).
+KANGAROO = [
+    ("body", None, (0.0, 0, 0.45), (0.35, 0, 0.6)),
+    ("head", "body", (0.35, 0, 0.6), (0.5, 0, 0.7)),
+    ("tail", "body", (0.0, 0, 0.45), (-0.45, 0, 0.03)),
+    ("thigh", "body", (0.1, 0, 0.45), (0.2, 0, 0.28)),
+    ("shin", "thigh", (0.2, 0, 0.28), (0.05, 0, 0.1)),
+    ("foot", "shin", (0.05, 0, 0.1), (0.25, 0, 0.02)),
+]
+
+
+def _sinks_mm(ob) -> np.ndarray:
+    """The deepest sink (mm) of each of 40 random two-state gaits (seeded) that stays up."""
+    creature = read_rig(ob).creature
+    ranges = 0.5 * creature.joint_ranges
+    rng = np.random.default_rng(7)
+    gaits = [graph.cyclic(creature.joint_names, ["A", "B"], 0.5,
+                          {name: list(rng.uniform(ranges[:, 0], ranges[:, 1]))
+                           for name in ("A", "B")}) for _ in range(40)]
+    with Simulator(build_model(creature), threads=1) as sim:
+        trials = sim.run_graphs(gaits, 3.0)
+    radii = np.array([link.radius for link in creature.links])
+    return 1000 * penetration(trials, radii)[~trials.fell]
+
+
+def test_a_drawn_rigs_light_foot_does_not_punch_through_the_ground(blank, monkeypatch):
+    ob = draw_rig(KANGAROO, "kangaroo")
+    ob.data.bones["foot"].posecontrol.ground_contact = "YES"
+    sinks = _sinks_mm(ob)
+    assert len(sinks) >= 8  # enough of them stand to judge by
+    # 2026-12-24: median 4.8 mm, the deepest 7.0, of the 11 standing
+    assert np.median(sinks) < 5.0 and sinks.max() < 10.0
+    # the automatic rotor inertia is what holds it: without it the same gaits sank the foot
+    # 27 mm (median), 34 at the deepest
+    monkeypatch.setattr(rig_module, "ROTOR_STEPS", 0.0)
+    assert np.median(_sinks_mm(ob)) > 20.0
 
 
 def test_limit_rotation_and_ik_limits_set_joint_ranges(blank):

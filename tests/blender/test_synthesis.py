@@ -216,23 +216,23 @@ def _turn(result) -> float:
 
 
 def test_a_fall_on_a_link_that_may_not_touch_names_it_in_the_rigs_bone_names(blank):
-    # Drawn with Automatic ground contact, only the shins rest on the ground: the body hitting
-    # it is the fall, and the result says so in the rig's own names (shin.L, not shin_L), so
-    # that the animator knows which bone's Ground Contact to look at.
+    # Drawn with Automatic ground contact, only the shins rest on the ground: the thigh
+    # hitting it is the fall, and the result says so in the rig's own names (leg.L, not
+    # leg_L), so that the animator knows which bone's Ground Contact to look at.
     ob = hopper_with_poses(TUMBLE, duration=TUMBLE_S)
     allowed = [link.name for link in read_rig(ob).creature.links if link.ground_contact_allowed]
     assert allowed == ["shin_L", "shin_R"]
     tumbled, level, message = synthesize_now(ob)
     assert tumbled.gait_outcome == "FAILED" and not tumbled.trusted
-    assert tumbled.gait_text == (f"falls at {tumbled.gait_fell_at:.1f} s: body touched the "
+    assert tumbled.gait_text == (f"falls at {tumbled.gait_fell_at:.1f} s: leg.L touched the "
                                  f"ground (only shin.L, shin.R may)")
     assert tumbled.gait_text in tumbled.warnings and tumbled.gait_text in message
-    # the body really is on the ground then, in the core's simulation of the result
+    # the thigh really is on the ground then, in the core's simulation of the result
     trials = simulate_controller(stored_controller(tumbled), horizon=2 * ob.posecontrol.horizon)
     frame = int(trials.fall_frame[0])
     assert trials.times[frame] == pytest.approx(tumbled.gait_fell_at, abs=1e-6)
     assert trials.touching[0, frame, [link.name for link in read_rig(ob).creature.links
-                                      ].index("body")]
+                                      ].index("leg_L")]
 
 
 def test_a_hand_drawn_rig_that_cartwheels_has_fallen_by_default(blank):
