@@ -37,7 +37,7 @@ DEFAULT_RANGE = (-math.pi / 2, math.pi / 2)  # rad, for bones without rotation l
 # Automatic rotor inertia, in timesteps times the joint's kd at the least: the implicit step
 # adds timestep * kd to a joint's inertia that MuJoCo's contact force does not allow for
 # (mjcf.py), so a light foot on a stiff joint pushes through the ground. A drawn kangaroo's
-# foot at 0.002 supported * lever^2 (1 g m^2 against timestep * kd = 34) sank 9.3 mm.
+# foot at 0.002 supported * lever^2 (1 g m^2, against timestep * kd = 34 g m^2) sank 9.3 mm.
 ROTOR_STEPS = 4.0
 SUPPORTED_CONSTRAINTS = {"LIMIT_ROTATION"}
 
