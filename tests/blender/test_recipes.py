@@ -60,13 +60,13 @@ def test_a_stored_recipe_reads_back_as_the_recipe(blank, name):
 
 
 def test_a_leap_term_reads_back_as_set(blank):
-    # No bundled recipe sets it, so the test above sees only its defaults.
+    # The bundled leap sets the weight and keeps the default ratio: both, set otherwise.
     recipe = recipes.load(EXAMPLES / "luxo_leap.toml")
-    recipe = replace(recipe, objective=replace(recipe.objective, leap_weight=3.0,
+    recipe = replace(recipe, objective=replace(recipe.objective, leap_weight=5.0,
                                                leap_ratio=1.6))
     ob = _armature("luxo")
     store_recipe(ob, recipe, base_graph=recipe.base.graph)
-    assert (ob.posecontrol.leap_weight, ob.posecontrol.leap_ratio) == pytest.approx((3.0, 1.6))
+    assert (ob.posecontrol.leap_weight, ob.posecontrol.leap_ratio) == pytest.approx((5.0, 1.6))
     assert read_request(ob).recipe.objective == recipe.objective
 
 
