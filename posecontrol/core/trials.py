@@ -112,24 +112,35 @@ class Trials:
         return Trials(**fields)
 
 
-def fallen_frames(creature, pitch: np.ndarray, forbidden_contact: np.ndarray,
-                  root_height: np.ndarray) -> np.ndarray:
-    """(nbatch, nframe) bool: the frames in which the creature's fall rules say it is down.
-
-    ``pitch`` is the root's (unwrapped) pitch, rad; ``forbidden_contact`` (nbatch, nframe,
-    nlinks) the links on the ground that may not touch it; ``root_height`` the root's head, m.
-    """
-    fallen = forbidden_contact.any(axis=-1)
+def broken_fall_rules(creature, pitch: np.ndarray, forbidden_contact: np.ndarray,
+                      root_height: np.ndarray) -> dict[str, np.ndarray]:
+    """(nbatch, nframe) bool per fall rule of ``creature`` that is on, by name ("contact",
+    "turn", "pitch", "height", in that order): the frames in which it says the creature is
+    down. ``pitch`` is the root's (unwrapped) pitch, rad; ``forbidden_contact`` (nbatch,
+    nframe, nlinks) the links on the ground that may not touch it; ``root_height`` the
+    root's head, m."""
+    broken = {"contact": forbidden_contact.any(axis=-1)}
+    if creature.fall_turn is not None:
+        # From the start pitch, unwrapped: a cartwheel turns 2 pi and ends upright.
+        broken["turn"] = np.abs(pitch - pitch[:, :1]) > creature.fall_turn
     if creature.fall_pitch is not None:
         # An orientation: a root that flipped all the way round is upright again (the turn
         # rule is what calls the flip a fall).
-        tilt = np.abs(np.remainder(pitch + np.pi, 2.0 * np.pi) - np.pi)
-        fallen |= tilt > creature.fall_pitch
+        broken["pitch"] = np.abs(np.remainder(pitch + np.pi, 2.0 * np.pi) - np.pi) > (
+            creature.fall_pitch)
     if creature.fall_height is not None:
-        fallen |= root_height < creature.fall_height
-    if creature.fall_turn is not None:
-        # From the start pitch, unwrapped: a cartwheel turns 2 pi and ends upright.
-        fallen |= np.abs(pitch - pitch[:, :1]) > creature.fall_turn
+        broken["height"] = root_height < creature.fall_height
+    return broken
+
+
+def fallen_frames(creature, pitch: np.ndarray, forbidden_contact: np.ndarray,
+                  root_height: np.ndarray) -> np.ndarray:
+    """(nbatch, nframe) bool: the frames in which any of the creature's fall rules says it
+    is down (``broken_fall_rules``, the same arguments)."""
+    rules = iter(broken_fall_rules(creature, pitch, forbidden_contact, root_height).values())
+    fallen = next(rules)  # the contact rule's own array, fresh: safe to OR into
+    for broken in rules:
+        fallen |= broken
     return fallen
 
 
@@ -145,25 +156,25 @@ def fall_cause(creature, trials: Trials, index: int = 0) -> str | None:
     if not trials.fell[index] or trials.diverged[index]:
         return None
     frame = min(int(trials.fall_frame[index]), len(trials.times) - 1)
+    one = slice(index, index + 1)
     allowed = creature.ground_allowed
-    names = [link.name for link in creature.links]
-    touching = [n for n, on, ok in zip(names, trials.touching[index, frame], allowed,
-                                       strict=True) if on and not ok]
-    if touching:
+    forbidden = trials.touching[one] & ~allowed
+    root = [link.parent for link in creature.links].index(None)
+    broken = broken_fall_rules(creature, trials.qpos[one, :, 2], forbidden,
+                               trials.endpoints[one, :, root, 0, 2])
+    rule = next((rule for rule, down in broken.items() if down[0, frame]), None)
+    # The first frame down is the first past a limit: "more than" the limit says it all.
+    if rule == "contact":
+        names = [link.name for link in creature.links]
+        touching = [n for n, on in zip(names, forbidden[0, frame], strict=True) if on]
         may = [n for n, ok in zip(names, allowed, strict=True) if ok]
         return (f"{', '.join(touching)} touched the ground "
                 f"({'only ' + ', '.join(may) + ' may' if may else 'no link may'})")
-    # The first frame down is the first past a limit: "more than" the limit says it all.
-    pitch = trials.qpos[index, :, 2]
-    turned = abs(float(pitch[frame] - pitch[0]))
-    if creature.fall_turn is not None and turned > creature.fall_turn:
+    if rule == "turn":
         return f"the root turned more than {_degrees(creature.fall_turn)} from its start"
-    tilt = abs(float(np.remainder(pitch[frame] + np.pi, 2.0 * np.pi) - np.pi))
-    if creature.fall_pitch is not None and tilt > creature.fall_pitch:
+    if rule == "pitch":
         return f"the root tilted more than {_degrees(creature.fall_pitch)}"
-    root = names.index(creature.root.name)
-    height = float(trials.endpoints[index, frame, root, 0, 2])
-    if creature.fall_height is not None and height < creature.fall_height:
+    if rule == "height":
         return f"the root's head dropped below {creature.fall_height:g} m"
     return None  # judged by other rules than ``creature``'s
 

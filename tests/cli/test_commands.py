@@ -191,8 +191,8 @@ def test_a_failing_after_run_hook_keeps_the_search_result(tmp_path, capsys):
 
 # Each command's first step that searches: cut short there, as Ctrl-C, since the command
 # would run a whole search.
-SEARCHES = {"family": ("experiments", "run_family"), "variations": (None, "run_recipe"),
-            "figure12": ("experiments", "figure12")}
+SEARCHES = {"family": "experiments.run_family", "variations": "run_recipe",
+            "figure12": "experiments.figure12"}
 
 
 @pytest.mark.parametrize("command", sorted(SEARCHES))
@@ -204,9 +204,7 @@ def test_a_parameterized_command_searches_on_the_backend_asked_for(command, monk
         seen.update(options)
         raise KeyboardInterrupt
 
-    module, name = SEARCHES[command]
-    owner = getattr(cli.commands, module) if module else cli.commands
-    monkeypatch.setattr(owner, name, cut_short)
+    monkeypatch.setattr(f"posecontrol.cli.commands.{SEARCHES[command]}", cut_short)
     recipe = str(EXAMPLES / "luxo_figure12.toml") if command == "figure12" else HOP
     argv = [command, recipe, "--out", str(tmp_path / "out")]
     assert main([*argv, "--backend", "mujoco"]) == cli.EXIT_CANCELLED
