@@ -35,6 +35,18 @@ from .search import EVAL_CHUNK, Progress, SearchResult, SearchSettings, synthesi
 from .trials import Trials, diagnose_divergence, fall_cause
 from .validation import MAX_CYCLES
 
+# The depth at which a contact is seen to sink into the floor (issue 7's bar for the bundled
+# creatures, which their timesteps are sized to meet).
+VISIBLE_SINK_M = 0.005
+# A link arriving at v m/s goes up to v * timestep into the ground before the contact exists
+# (mjcf.py), and the contact's time constant is two steps, so the sink shrinks with the step
+# about in proportion. Measured: two drawn rigs' synthesized gaits, resimulated, sank 7.8, 5.5,
+# 3.7 and 2.1 mm at 4, 2.5, 2 and 1 ms (a kangaroo) and 15.5, 5.9 and 4.6 mm at 4, 2 and 1 ms
+# (a two-legged hopper); Luxo's hop searched at 6 ms sank 12.3 mm and at the 1.9 ms suggested
+# 3.0 mm, the cheetah's bound 17.4 mm at 6 ms and 4.6 mm at 1.3 ms. The step suggested keeps
+# this much room below the proportion.
+SINK_STEP_ROOM = 0.8
+
 
 def divergence_fields(trials: Trials, creature_model: CreatureModel, index: int = 0) -> dict:
     """Summary fields for trial ``index``: ``{"diverged": False}``, or for a diverged one
@@ -44,6 +56,23 @@ def divergence_fields(trials: Trials, creature_model: CreatureModel, index: int 
         return {"diverged": False}
     return {"diverged": True, "divergence": diagnosis, "score": None, "distance_m": None,
             "speed_mps": None, "energy_j": None}
+
+
+def timestep_for_sink(summary: dict, timestep: float) -> float | None:
+    """For a result whose contacts sink visibly into the ground, the creature's timestep (s)
+    that should keep them within ``VISIBLE_SINK_M``; None if they do already."""
+    sink = summary.get("penetration_max_m")
+    if summary.get("diverged") or sink is None or sink <= VISIBLE_SINK_M:
+        return None
+    step = timestep * SINK_STEP_ROOM * VISIBLE_SINK_M / sink
+    return max(1.0e-4, float(np.floor(step * 1.0e4)) / 1.0e4)  # rounded down, to 0.1 ms
+
+
+def sink_warning(summary: dict, timestep: float, suggested: float) -> str:
+    return (f"contacts sink up to {summary['penetration_max_m'] * 1000:.1f} mm into the "
+            f"ground, striking it at up to {summary['strike_speed_mps']:.1f} m/s over "
+            f"{timestep * 1000:g}-ms steps: a timestep of {suggested * 1000:g} ms or less "
+            f"should keep them within {VISIBLE_SINK_M * 1000:g} mm")
 
 
 def summarize(trials: Trials, objective: Objective, allowed: np.ndarray, *,
@@ -216,6 +245,10 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
                             f"{float(final.times[final.fall_frame[0]]):.2f} s{why}; no "
                             f"controller the search tried stays up for the {recipe.horizon:g} s "
                             f"horizon")
+        timestep = recipe.creature.timestep
+        if (suggested := timestep_for_sink(summary, timestep)) is not None:
+            summary["suggested_timestep_s"] = suggested
+            warnings.append(sink_warning(summary, timestep, suggested))
         if checks is not None and not checks["passed"]:
             warnings.append(f"the best controller fails the gait check: "
                             f"{gait_check_text(checks)}")

@@ -4,6 +4,7 @@ on its feet, the same by seed), every result's gait check and its contact with t
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -99,6 +100,27 @@ def test_run_recipe_checks_every_gait_and_says_so_when_the_best_fails(tmp_path):
     linear = run_recipe(recipes.load(EXAMPLES / "luxo_recover_front.toml"), trials=4,
                         threads=1)
     assert linear.summary["gait_check"] is None
+
+
+def test_a_result_that_sinks_into_the_ground_says_so_and_which_timestep_would_not():
+    """Luxo searched at 4-ms steps (its own are 1.5 ms) lands hard enough to sink visibly;
+    the result warns with a timestep, and searched again at that timestep it stays within
+    5 mm and no longer warns. A drawn rig's default step (4 ms) is this case."""
+    recipe = recipes.load(EXAMPLES / "luxo_hop.toml")
+    coarse = replace(recipe, creature=replace(recipe.creature, timestep=0.004))
+    sinking = run_recipe(coarse, trials=200, threads=1).summary
+    assert sinking["penetration_max_m"] > 0.005
+    suggested = sinking["suggested_timestep_s"]
+    assert 0.001 < suggested < 0.004
+    (warning,) = [w for w in sinking["warnings"] if "sink" in w]
+    assert f"{sinking['penetration_max_m'] * 1000:.1f} mm" in warning
+    assert f"{suggested * 1000:g} ms" in warning
+    finer = replace(recipe, creature=replace(recipe.creature, timestep=suggested))
+    followed = run_recipe(finer, trials=200, threads=1).summary
+    assert not followed["fell"] and followed["distance_m"] > 1.0
+    assert followed["penetration_max_m"] <= 0.005
+    assert "suggested_timestep_s" not in followed
+    assert not any("sink" in w for w in followed["warnings"])
 
 
 @pytest.mark.parametrize("name", ["luxo_hop", "cheetah_bound", "walker_walk"])
