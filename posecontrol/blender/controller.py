@@ -58,6 +58,10 @@ class POSECONTROL_PG_result(bpy.types.PropertyGroup):
                                   "horizon (empty: not unwound)")
     warnings: StringProperty(name="Warnings", description="What to distrust about this "
                              "result, one per line")
+    suggested_timestep: FloatProperty(name="Suggested Timestep", unit="TIME_ABSOLUTE",
+                                      precision=4, description="The creature's timestep "
+                                      "that should keep this result's contacts within 5 mm "
+                                      "of the ground surface (0: they are within it)")
 
     @property
     def trusted(self) -> bool:
@@ -136,6 +140,7 @@ def store_outcome(result, summary: dict, rig: Rig) -> None:
     result.schedule_text = ("" if begins is None else
                             f"{begins:.2f} s of {summary['sim_s']:.2f} s")
     result.warnings = "\n".join(bone_terms(w, rig) for w in summary.get("warnings", ()))
+    result.suggested_timestep = float(summary.get("suggested_timestep_s") or 0.0)
 
 
 def outcome_line(result, summary: dict) -> str:
@@ -194,5 +199,26 @@ class POSECONTROL_OT_rebake(bpy.types.Operator):
         return {"FINISHED"}
 
 
-classes = (POSECONTROL_OT_rebake,)
+class POSECONTROL_OT_use_suggested_timestep(bpy.types.Operator):
+    """Set the creature's timestep to the one the active result suggests, so that the next
+    synthesis keeps its contacts within 5 mm of the ground (it costs that much more time)"""
+
+    bl_idname = "posecontrol.use_suggested_timestep"
+    bl_label = "Use Suggested Timestep"
+    bl_options = {"REGISTER", "UNDO"}
+
+    poll = classmethod(armature_poll_with(
+        lambda s: [r for i, r in enumerate(s.results)
+                   if i == s.active_result and r.suggested_timestep > 0.0],
+        "The active result's contacts stay within 5 mm of the ground"))
+
+    def execute(self, context):
+        s = context.active_object.posecontrol
+        before, s.timestep = s.timestep, s.results[s.active_result].suggested_timestep
+        self.report({"INFO"}, f"Timestep {1000 * s.timestep:g} ms (was {1000 * before:g} ms): "
+                              "synthesize again for a result that does not sink")
+        return {"FINISHED"}
+
+
+classes = (POSECONTROL_OT_rebake, POSECONTROL_OT_use_suggested_timestep)
 register, unregister = bpy.utils.register_classes_factory(classes)

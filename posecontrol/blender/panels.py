@@ -222,6 +222,9 @@ class VIEW3D_PT_posecontrol_synthesize(_Tab, bpy.types.Panel):
             col.prop(result, "action")
             col.prop(result, "controller")
             col.operator("posecontrol.rebake", icon="FILE_REFRESH")
+            if result.suggested_timestep:
+                col.operator("posecontrol.use_suggested_timestep", icon="TIME",
+                             text=f"Use {1000 * result.suggested_timestep:g}-ms Timestep")
 
 
 class VIEW3D_PT_posecontrol_bake(_Tab, bpy.types.Panel):

@@ -60,9 +60,10 @@ def divergence_fields(trials: Trials, creature_model: CreatureModel, index: int 
 
 def timestep_for_sink(summary: dict, timestep: float) -> float | None:
     """For a result whose contacts sink visibly into the ground, the creature's timestep (s)
-    that should keep them within ``VISIBLE_SINK_M``; None if they do already."""
+    that should keep them within ``VISIBLE_SINK_M``; None if they do already, or if it fell
+    or diverged: a body crashing down sinks too, and the step is not what to mend there."""
     sink = summary.get("penetration_max_m")
-    if summary.get("diverged") or sink is None or sink <= VISIBLE_SINK_M:
+    if summary.get("diverged") or summary.get("fell") or sink is None or sink <= VISIBLE_SINK_M:
         return None
     step = timestep * SINK_STEP_ROOM * VISIBLE_SINK_M / sink
     return max(1.0e-4, float(np.floor(step * 1.0e4)) / 1.0e4)  # rounded down, to 0.1 ms

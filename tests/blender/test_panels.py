@@ -2,8 +2,11 @@
 fall rules, and each result's lines and list icon say how its gait check went or where its
 simulation diverged (in the rig's bone names)."""
 
+import types
+
 import bpy
 import numpy as np
+import pytest
 from blenderkit import HOPPER, TUMBLE, TUMBLE_S, draw_rig, hopper_with_poses, keys, synthesize_now
 
 from posecontrol.blender import panels
@@ -13,9 +16,10 @@ class Layout:
     """Stands in for a panel's layout: records its labels as (text, icon) and the settings it
     shows; rows, columns and boxes record into the same lists."""
 
-    def __init__(self, labels=None, props=None):
+    def __init__(self, labels=None, props=None, operators=None):
         self.labels = [] if labels is None else labels
         self.props = [] if props is None else props
+        self.operators = [] if operators is None else operators  # (idname, text)
 
     def label(self, text="", icon="NONE"):
         self.labels.append((text, icon))
@@ -26,8 +30,12 @@ class Layout:
     def panel(self, idname, default_closed=False):
         return self._nested(), self._nested()  # drawn open
 
+    def operator(self, idname, text="", **_kw):
+        self.operators.append((idname, text))
+        return types.SimpleNamespace()  # its properties, which a panel may set
+
     def _nested(self, *_args, **_kw):
-        return Layout(self.labels, self.props)
+        return Layout(self.labels, self.props, self.operators)
 
     def __getattr__(self, name):  # row, column, box, operator, template_list, ...
         return self._nested
@@ -159,6 +167,36 @@ def test_a_diverged_synthesis_names_the_bone_and_shows_no_distance(blank):
     assert baked and all(np.isfinite(k).all() for k in baked.values())
     assert bpy.ops.posecontrol.rebake() == {"FINISHED"}
     assert all(np.isfinite(k).all() for k in keys(result.action).values())
+
+
+def test_a_result_that_sinks_offers_the_timestep_that_would_not(blank):
+    """The drawn hopper's 60-trial gait (seed 3) strikes the ground at 3.5 m/s and sinks 13 mm
+    at the default 4-ms step: its result box says so and offers the timestep it suggests,
+    and synthesized again at that step the gait stays within 5 mm of the ground."""
+    ob = draw_rig(HOPPER)
+    for _ in range(2):
+        assert bpy.ops.posecontrol.state_add() == {"FINISHED"}
+    s = ob.posecontrol
+    for state in s.states:
+        state.duration = 0.25
+    s.random_trials, s.local_trials, s.horizon, s.threads, s.seed = 40, 20, 2.0, 1, 3
+    assert not bpy.ops.posecontrol.use_suggested_timestep.poll()  # no result yet
+    sinking, _, _ = synthesize_now(ob)
+    suggested = sinking.suggested_timestep
+    assert 0.0 < suggested < s.timestep
+    assert any(text.startswith("Contacts sink up to") and icon == "ERROR"
+               for text, icon in panels.result_lines(sinking))
+    button = ("posecontrol.use_suggested_timestep", f"Use {1000 * suggested:g}-ms Timestep")
+    assert button in _draw(panels.VIEW3D_PT_posecontrol_synthesize, ob).operators
+    assert bpy.ops.posecontrol.use_suggested_timestep() == {"FINISHED"}
+    assert s.timestep == pytest.approx(suggested)
+
+    followed, _, _ = synthesize_now(ob)
+    assert followed.suggested_timestep == 0.0 and "sink" not in followed.warnings
+    assert not followed.fell and followed.gait_outcome == "PASSED"
+    assert not bpy.ops.posecontrol.use_suggested_timestep.poll()
+    assert not any(name == button[0]
+                   for name, _ in _draw(panels.VIEW3D_PT_posecontrol_synthesize, ob).operators)
 
 
 def test_every_recipe_setting_is_in_the_panels(blank):
