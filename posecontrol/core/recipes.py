@@ -101,6 +101,10 @@ class Recipe:
     # and the horizon grows by their time, so a stop or a leap begins from the gait under
     # way rather than from its first few steps. 0: the chain as ``cycles`` unwinds it.
     run_up: float = 0.0
+    # The same chain with more copies searched, for a second search from the same base when
+    # no trial of the first stays up (``[graph] fallback_modifiable``): a stop from a fast
+    # hop may need the landing before it too. None: no second search.
+    fallback_graph: graphs.PoseGraph | None = None
 
 
 _RECIPE_KEYS = {"name", "creature", "horizon", "base", "description", "validate_gait",
@@ -108,7 +112,7 @@ _RECIPE_KEYS = {"name", "creature", "horizon", "base", "description", "validate_
 _GRAPH_KEYS = {  # per topology: a key that does not apply is an error, not ignored
     "cyclic": {"topology", "states", "period", "durations", "poses", "fixed_timing", "mirror"},
     "linear": {"topology", "states", "durations", "poses", "fixed", "fixed_timing"},
-    "unwound": {"topology", "cycles", "modifiable", "then", "run_up"},
+    "unwound": {"topology", "cycles", "modifiable", "then", "run_up", "fallback_modifiable"},
 }
 
 
@@ -207,6 +211,20 @@ def _build(data: dict, path: Path, chain: tuple) -> Recipe:
     g = _graph(graph_table, creature, base, horizon)
     run_up = v.number(graph_table.get("run_up", 0.0), "graph.run_up", low=0.0,
                       high=v.MAX_HORIZON, unit="s")
+    fallback = None
+    if "fallback_modifiable" in graph_table:
+        wider = v.string_list(graph_table["fallback_modifiable"], "graph.fallback_modifiable",
+                              nonempty=True, unique=True)
+        try:
+            fallback = _graph({**graph_table, "modifiable": wider}, creature, base, horizon)
+        except graphs.GraphError as exc:
+            raise FieldError("graph.fallback_modifiable", str(exc)) from None
+        missing = sorted({s.name for s in g.states if s.modifiable}
+                         - {s.name for s in fallback.states if s.modifiable})
+        if missing:
+            raise FieldError("graph.fallback_modifiable",
+                             f"searches again with more copies, not others: {missing} are "
+                             f"modifiable but not in it")
 
     obj_table = _section(data, "objective", {f.name for f in fields(Objective)})
     inherited = base.objective.to_dict() if base else {}
@@ -246,6 +264,7 @@ def _build(data: dict, path: Path, chain: tuple) -> Recipe:
         blend_check=_blend_check(head, base),
         blend_guard=_blend_guard(head),
         run_up=run_up,
+        fallback_graph=fallback,
     )
 
 

@@ -150,12 +150,17 @@ class Synthesis:
 
 def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = None,
                threads: int | None = None, progress: Callable[[Progress], None] | None = None,
-               cancel=None, backend: str = "mujoco") -> Synthesis:
-    """Synthesize the recipe's controller; a derived recipe first synthesizes its base.
+               cancel=None, backend: str = "mujoco",
+               _base: Synthesis | None = None) -> Synthesis:
+    """Synthesize the recipe's controller; a derived recipe first synthesizes its base
+    (``_base``: its result already synthesized).
 
     ``backend`` runs the search's trials ("mujoco", or "warp": MuJoCo Warp); whatever ran
     them, the chosen controller is simulated and checked on C MuJoCo, and that is the
-    result (``summary["backend_check"]`` compares the two scores)."""
+    result (``summary["backend_check"]`` compares the two scores). Where no trial stays up
+    and the recipe has a ``fallback_graph``, that graph is searched from the same base, and
+    the summary's ``fallback`` says what the first search reached."""
+    given = recipe
     started = time.perf_counter()
     settings = recipe.search if seed is None else replace(recipe.search, seed=seed)
     if trials is not None:
@@ -165,8 +170,8 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
     if recipe.base is not None:
         # A seed given for a derived recipe reseeds its base too: the derived motion is only
         # as seed-independent as the base it is built on, and must be checkable as such.
-        base_result = run_recipe(recipe.base, seed=seed, threads=threads, progress=progress,
-                                 cancel=cancel, backend=backend)
+        base_result = _base or run_recipe(recipe.base, seed=seed, threads=threads,
+                                          progress=progress, cancel=cancel, backend=backend)
         graph = rebase(recipe, base_result.controller.graph)
         lead = run_up_cycles(recipe, base_result.controller.graph)
         recipe = replace(recipe, horizon=rebased_horizon(recipe, base_result.controller.graph))
@@ -299,11 +304,27 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
                if blends is not None else {}),
             "wall_s": round(time.perf_counter() - started, 3),
         }
-        return Synthesis(controller, final, result, summary, base_result)
+        outcome = Synthesis(controller, final, result, summary, base_result)
     finally:
         problem.close()
         if family is not problem:
             family.close()
+    if not (given.fallback_graph is not None and summary["fell"] and not summary["diverged"]
+            and recipe.objective.falls == "reject" and not result.cancelled):
+        return outcome
+    # Falls are rejected, so a best that falls means no trial stood: search the wider chain.
+    wider = run_recipe(replace(given, graph=given.fallback_graph, fallback_graph=None),
+                       seed=seed, trials=trials, threads=threads, progress=progress,
+                       cancel=cancel, backend=backend, _base=base_result)
+    first = {"modifiable": [s.name for s in given.graph.states if s.modifiable],
+             "score": summary["score"],
+             "fell_at_s": round(float(final.times[final.fall_frame[0]]), 3),
+             "fall_cause": summary.get("fall_cause"), "trials": summary["trials"]}
+    wider.summary.update(
+        fallback={"first_search": first,
+                  "modifiable": [s.name for s in given.fallback_graph.states if s.modifiable]},
+        wall_s=round(time.perf_counter() - started, 3))
+    return wider
 
 
 def _backend_check(problem: Problem, chosen, reference: float | None,

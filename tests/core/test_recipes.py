@@ -468,6 +468,70 @@ def test_a_run_up_unwinds_the_base_long_enough_before_the_modifiable_cycle(tmp_p
                            "cyclic.toml"))
 
 
+LEANING_BASE = GOOD.replace(
+    "[graph.poses.A]\nlower_arm = 0.3", "[graph.poses.C]\nlower_arm = -1.0").replace(
+    "period = 0.6", "period = 0.6\nfixed_timing = true").replace(
+    "random_trials = 4\nlocal_trials = 4", "random_trials = 0\nlocal_trials = 0")
+STOP_WITH_FALLBACK = """
+[recipe]
+name = "stop"
+base = "base.toml"
+horizon = 1.4
+
+[graph]
+topology = "unwound"
+cycles = 2
+modifiable = {modifiable}
+fallback_modifiable = {fallback}
+then = "hold"
+
+[objective]
+kind = "stop"
+falls = "reject"
+
+[search]
+random_trials = 0
+local_trials = 40
+"""
+
+
+def test_a_chain_where_no_trial_stands_is_searched_again_with_its_fallback_copies(tmp_path):
+    # The base swings its arm back in its last state and out of it again; held in that pose
+    # after the second cycle with nothing searched, it topples onto its head.
+    write(tmp_path, LEANING_BASE, "base.toml")
+    text = STOP_WITH_FALLBACK.format(modifiable="[]", fallback='["A@2", "B@2", "C@2"]')
+    recipe = recipes.load(write(tmp_path, text, "stop.toml"))
+    assert [st.name for st in recipe.fallback_graph.states if st.modifiable] == [
+        "A@2", "B@2", "C@2"]
+    ran = run_recipe(recipe, threads=1)
+    s = ran.summary
+    first = s["fallback"]["first_search"]
+    assert first["modifiable"] == [] and first["fell_at_s"] < 1.4
+    assert first["fall_cause"] == "head touched the ground (only base may)"
+    assert s["fallback"]["modifiable"] == ["A@2", "B@2", "C@2"]
+    # the second search stands, on the wider chain, and says nothing of the first's fall
+    assert not s["fell"] and not any("falls at" in w for w in s["warnings"])
+    assert sorted(st.name for st in ran.controller.graph.states if st.modifiable) == [
+        "A@2", "B@2", "C@2"]
+    assert s["trials"] == 41
+
+    # A first search that stands is the result: no second search.
+    standing = run_recipe(recipes.load(write(tmp_path, STOP_WITH_FALLBACK.format(
+        modifiable='["A@2", "B@2", "C@2"]', fallback='["C@1", "A@2", "B@2", "C@2"]'),
+        "stop.toml")), threads=1)
+    assert not standing.summary["fell"] and "fallback" not in standing.summary
+
+    for fallback, problem in (('["A@2"]', r"more copies, not others: \['B@2', 'C@2'\]"),
+                              ('["A@2", "B@2", "C@2", "D@2"]', "not states of the chain"),
+                              ("[]", "must not be empty")):
+        with pytest.raises(RecipeError, match=r"\[graph.fallback_modifiable\].*" + problem):
+            recipes.load(write(tmp_path, STOP_WITH_FALLBACK.format(
+                modifiable='["A@2", "B@2", "C@2"]', fallback=fallback), "stop.toml"))
+    with pytest.raises(RecipeError, match=r"\[graph\].*fallback_modifiable"):
+        recipes.load(write(tmp_path, GOOD.replace(
+            "period = 0.6", 'period = 0.6\nfallback_modifiable = ["A"]'), "cyclic.toml"))
+
+
 def test_a_best_that_falls_says_no_trial_stood(tmp_path):
     # Falls are rejected, so when even the best falls the search found nothing standing: the
     # summary says so in words, not only in its "fell" field.
