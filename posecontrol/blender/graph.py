@@ -62,6 +62,13 @@ class GraphSettings:
                                     "STATE@TURN separated by spaces (\"A@4 B@4 C@4\": the "
                                     "fourth turn only); empty: every turn of each state whose "
                                     "pose is searched")
+    # A fast hop can come down too hard for a stop's one searched turn to absorb.
+    unwind_fallback: StringProperty(name="If None Stands",
+                                    description="Where no trial of the search stays up, "
+                                    "search again with these copies, as STATE@TURN separated "
+                                    "by spaces (\"C@3 A@4 B@4 C@4\": the landing before the "
+                                    "stop too), every searched copy among them; empty: no "
+                                    "second search")
     # A stop after three turns of a 0.23-s cycle stops a gait still getting under way.
     unwind_run_up: FloatProperty(name="Run-Up", default=0.0, min=0.0, soft_max=10.0,
                                  unit="TIME_ABSOLUTE",
@@ -156,7 +163,7 @@ def store_graph(ob, rig: Rig, graph: PoseGraph, unwound: PoseGraph | None = None
     settings = ob.posecontrol
     settings.topology = graph.topology
     settings.unwind_cycles, settings.unwind_then, settings.unwind_searched = 0, "cycle", ""
-    settings.unwind_run_up = 0.0
+    settings.unwind_run_up, settings.unwind_fallback = 0.0, ""
     if unwound is not None:
         cycles, searched, then = unwinding(unwound)
         unwind(graph, cycles, searched, then=then)  # refused here if not made of ``graph``

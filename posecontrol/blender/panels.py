@@ -160,6 +160,9 @@ class VIEW3D_PT_posecontrol_graph(_Tab, bpy.types.Panel):
         sub = layout.row()
         sub.enabled = s.unwind_cycles > 0
         sub.prop(s, "unwind_run_up")
+        sub = layout.row()
+        sub.enabled = s.unwind_cycles > 0
+        sub.prop(s, "unwind_fallback")
         layout.prop(s, "start_pitch")
         layout.prop(s, "start_pose")
 

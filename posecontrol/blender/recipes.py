@@ -12,7 +12,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 
 from ..core.graph import GraphError
 from ..core.objectives import Objective
-from ..core.recipes import Recipe, Start, fixed_period
+from ..core.recipes import Recipe, Start, fallback_chain, fixed_period
 from ..core.search import SearchSettings
 from ..core.synthesis import rebase, rebased_horizon
 from . import poselib
@@ -211,15 +211,32 @@ def read_request(ob, *, trials: int | None = None) -> Request:
         validate_gait=s.gait_check and graph.topology == "cyclic",
         **_blend_check(s, rig, graph),
         run_up=typed(s.unwind_run_up) if graph.topology == "unwound" else 0.0,
+        fallback_graph=_fallback(s, rig, graph),
     )
     if recipe.run_up:
         # The scene's cycle is what the chain unwinds, as a base's synthesized cycle is for
         # a recipe: the run-up's turns are unwound in front of it here, before the search.
         cycle = graph_from_settings(s, rig, unwound=False)
-        recipe = replace(recipe, graph=rebase(recipe, cycle),
+        fallback = None if recipe.fallback_graph is None else rebase(
+            replace(recipe, graph=recipe.fallback_graph), cycle)
+        recipe = replace(recipe, graph=rebase(recipe, cycle), fallback_graph=fallback,
                          horizon=rebased_horizon(recipe, cycle), run_up=0.0)
     return Request(ob.name, rig, recipe, trials or None, s.threads or None,
                    object_uid=ob.session_uid, states=state_poses(s))
+
+
+def _fallback(s, rig: Rig, graph):
+    """The chain with If None Stands's copies searched (None: no second search)."""
+    searched = s.unwind_fallback.replace(",", " ").split()
+    if not searched:
+        return None
+    if graph.topology != "unwound":
+        raise GraphError(f"If None Stands ({s.unwind_fallback}) searches more copies of an "
+                         "unwound chain: set Unwind Cycles, or clear it")
+    try:
+        return fallback_chain(graph, graph_from_settings(s, rig, unwound=False), searched)
+    except GraphError as exc:
+        raise GraphError(f"If None Stands: {exc}") from None
 
 
 def _blend_check(s, rig: Rig, graph) -> dict:
@@ -268,6 +285,9 @@ def store_recipe(ob, recipe, base_graph=None) -> None:
         store_graph(ob, rig, base_graph, unwound=recipe.graph)
         # Read back, the run-up unwinds its turns in front of the stored cycle, as the run did.
         s.unwind_run_up = recipe.run_up
+        if recipe.fallback_graph is not None:
+            s.unwind_fallback = " ".join(
+                st.name for st in recipe.fallback_graph.states if st.modifiable)
     else:
         store_graph(ob, rig, recipe.graph)
     start = recipe.start.joint_vector(rig.creature)

@@ -216,15 +216,9 @@ def _build(data: dict, path: Path, chain: tuple) -> Recipe:
         wider = v.string_list(graph_table["fallback_modifiable"], "graph.fallback_modifiable",
                               nonempty=True, unique=True)
         try:
-            fallback = _graph({**graph_table, "modifiable": wider}, creature, base, horizon)
+            fallback = fallback_chain(g, base.graph, wider)
         except graphs.GraphError as exc:
             raise FieldError("graph.fallback_modifiable", str(exc)) from None
-        missing = sorted({s.name for s in g.states if s.modifiable}
-                         - {s.name for s in fallback.states if s.modifiable})
-        if missing:
-            raise FieldError("graph.fallback_modifiable",
-                             f"searches again with more copies, not others: {missing} are "
-                             f"modifiable but not in it")
 
     obj_table = _section(data, "objective", {f.name for f in fields(Objective)})
     inherited = base.objective.to_dict() if base else {}
@@ -266,6 +260,20 @@ def _build(data: dict, path: Path, chain: tuple) -> Recipe:
         run_up=run_up,
         fallback_graph=fallback,
     )
+
+
+def fallback_chain(chain: graphs.PoseGraph, cycle: graphs.PoseGraph,
+                   searched: list[str]) -> graphs.PoseGraph:
+    """``chain``, unwound from ``cycle``, with the copies ``searched`` modifiable: the graph
+    of a second search where no trial of the first stays up. It searches more copies, not
+    others, so every copy modifiable in ``chain`` must be among them."""
+    cycles, modifiable, then = graphs.unwinding(chain)
+    wider = graphs.unwind(cycle, cycles, searched, then=then)
+    missing = [name for name in modifiable if name not in searched]
+    if missing:
+        raise graphs.GraphError(f"searches again with more copies, not others: {missing} are "
+                                f"modifiable but not among them")
+    return wider
 
 
 def _blend_check(head: dict, base: Recipe | None) -> str:

@@ -54,6 +54,13 @@ def test_a_stored_recipe_reads_back_as_the_recipe(blank, name):
         [a.duration for a in expected.arcs])
     assert read.search == recipe.search
     assert (read.blend_check, read.blend_guard) == (recipe.blend_check, recipe.blend_guard)
+    # The second search's chain (a stop's landing before it too), renumbered as the first's.
+    if recipe.fallback_graph is None:
+        assert read.fallback_graph is None
+    else:
+        wider = rebase(replace(recipe, graph=recipe.fallback_graph), base_graph)
+        assert [(s.name, s.modifiable) for s in read.fallback_graph.states] == [
+            (s.name, s.modifiable) for s in wider.states]
     if recipe.blend_check:  # blended with the cycle the chain was unwound from
         assert [(s.name, s.pose) for s in read.unwound_from.states] == [
             (s.name, pytest.approx(s.pose, abs=1e-6)) for s in base_graph.states]
@@ -79,11 +86,24 @@ def test_the_run_up_unwinds_more_turns_of_the_scenes_cycle_in_front(blank):
     s = ob.posecontrol
     read = read_request(ob).recipe
     assert [n.name for n in read.graph.states if n.modifiable] == ["A@6", "B@6", "C@6"]
+    assert [n.name for n in read.fallback_graph.states if n.modifiable] == [
+        "C@5", "A@6", "B@6", "C@6"]
     assert read.horizon == pytest.approx(4.9)
     assert read.graph.modifiable_span(read.horizon)[0] == pytest.approx(2.25)
     s.unwind_run_up = 0.0
     plain = read_request(ob).recipe
     assert [n.name for n in plain.graph.states if n.modifiable] == ["A@4", "B@4", "C@4"]
+    assert [n.name for n in plain.fallback_graph.states if n.modifiable] == [
+        "C@3", "A@4", "B@4", "C@4"]
+    # It searches more copies, not others; and only of an unwound chain.
+    s.unwind_fallback = "C@3 A@4"
+    with pytest.raises(GraphError, match=r"If None Stands: .*\['B@4', 'C@4'\]"):
+        read_request(ob)
+    s.unwind_fallback, s.unwind_cycles, s.blend_check = "C@3 A@4 B@4 C@4", 0, "none"
+    with pytest.raises(GraphError, match="If None Stands"):
+        read_request(ob)
+    s.unwind_fallback = ""
+    assert read_request(ob).recipe.fallback_graph is None
     assert plain.horizon == pytest.approx(4.0)
 
 
