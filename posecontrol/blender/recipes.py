@@ -14,7 +14,7 @@ from ..core.graph import GraphError
 from ..core.objectives import Objective
 from ..core.recipes import Recipe, Start, fallback_chain, fixed_period
 from ..core.search import SearchSettings
-from ..core.synthesis import rebase, rebased_horizon
+from ..core.synthesis import rebase, rebased_horizon, run_up_cycles
 from . import poselib
 from .graph import graph_from_settings, read_start_joints, state_poses, store_graph
 from .rig import Rig, read_rig, typed
@@ -217,8 +217,9 @@ def read_request(ob, *, trials: int | None = None) -> Request:
         # The scene's cycle is what the chain unwinds, as a base's synthesized cycle is for
         # a recipe: the run-up's turns are unwound in front of it here, before the search.
         cycle = graph_from_settings(s, rig, unwound=False)
+        # The same chain with more copies searched: the first chain's run-up (core's run).
         fallback = None if recipe.fallback_graph is None else rebase(
-            replace(recipe, graph=recipe.fallback_graph), cycle)
+            replace(recipe, graph=recipe.fallback_graph), cycle, run_up_cycles(recipe, cycle))
         recipe = replace(recipe, graph=rebase(recipe, cycle), fallback_graph=fallback,
                          horizon=rebased_horizon(recipe, cycle), run_up=0.0)
     return Request(ob.name, rig, recipe, trials or None, s.threads or None,

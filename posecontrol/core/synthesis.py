@@ -313,9 +313,16 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
             and recipe.objective.falls == "reject" and not result.cancelled):
         return outcome
     # Falls are rejected, so a best that falls means no trial stood: search the wider chain.
-    wider = run_recipe(replace(given, graph=given.fallback_graph, fallback_graph=None),
-                       seed=seed, trials=trials, threads=threads, progress=progress,
+    # It is the same chain with more copies searched, so the run-up is the first's (counted
+    # from its own first searched copy, an earlier one would start the chain a turn later).
+    wide = replace(given, graph=given.fallback_graph, fallback_graph=None)
+    if base_result is not None:
+        wide = replace(wide, graph=rebase(wide, base_result.controller.graph, lead),
+                       horizon=recipe.horizon, run_up=0.0)
+    wider = run_recipe(wide, seed=seed, trials=trials, threads=threads, progress=progress,
                        cancel=cancel, backend=backend, _base=base_result)
+    if base_result is not None:
+        wider.summary["run_up_cycles"] = lead
     first = {"modifiable": [s.name for s in given.graph.states if s.modifiable],
              "score": summary["score"],
              "fell_at_s": round(float(final.times[final.fall_frame[0]]), 3),
@@ -353,15 +360,17 @@ def _backend_check(problem: Problem, chosen, reference: float | None,
     }
 
 
-def rebase(recipe: Recipe, base_graph: PoseGraph) -> PoseGraph:
-    """The derived recipe's graph rebuilt on the base recipe's synthesized graph."""
+def rebase(recipe: Recipe, base_graph: PoseGraph, lead: int | None = None) -> PoseGraph:
+    """The derived recipe's graph rebuilt on the base recipe's synthesized graph, ``lead``
+    copies of its cycle in front (None: the run-up's, ``run_up_cycles``)."""
     if recipe.graph.topology != "unwound":
         return recipe.graph
     cycles, mod, then = unwinding(recipe.graph)
     # The base's synthesized durations become the "original" ones the derived search steps
     # from (5 % of them) and bounds against.
     synthesized = replace(base_graph, arcs=tuple(replace(a, nominal=None) for a in base_graph.arcs))
-    lead = run_up_cycles(recipe, synthesized)
+    if lead is None:
+        lead = run_up_cycles(recipe, synthesized)
     if lead:
         mod = [f"{name.split('@')[0]}@{int(name.split('@')[1]) + lead}" for name in mod]
     return unwind(synthesized, cycles + lead, mod, then=then)

@@ -90,9 +90,18 @@ def test_a_derived_recipes_scene_redoes_its_search_on_the_base_cycle(blank, tmp_
     assert [s.name for s in graph.states if s.modifiable] == [f"{n}@{last}" for n in "ABC"]
     assert recipe.horizon == pytest.approx(json.loads((out / "controller.json").read_text())
                                            ["horizon"])
+    # At 4 trials no stop stands, so the run searched again with the landing before the stop
+    # too: the scene holds that second chain, the same chain with one more copy searched.
+    searched = [s["name"] for s in chosen["states"] if s["modifiable"]]
+    assert [s.name for s in recipe.fallback_graph.states if s.modifiable] == [
+        f"C@{last - 1}", *(f"{n}@{last}" for n in "ABC")]
+    if "fallback" in summary:
+        assert searched == [s.name for s in recipe.fallback_graph.states if s.modifiable]
+    else:
+        assert searched == [s.name for s in graph.states if s.modifiable]
     # The copies search leaves alone are the base's hop, as the run had them.
     for state, ran in zip(graph.states, chosen["states"]):
-        if not state.modifiable:
+        if ran["name"] not in searched:
             assert state.pose == pytest.approx(ran["pose"], abs=1e-6), state.name
 
 

@@ -515,6 +515,16 @@ def test_a_chain_where_no_trial_stands_is_searched_again_with_its_fallback_copie
         "A@2", "B@2", "C@2"]
     assert s["trials"] == 41
 
+    # With a run-up it is the same chain with more copies searched: the run-up counts to the
+    # first search's copies (none searched: no turn in front), not to the second's C@1,
+    # which begins at 0.4 s, before the 0.5 s, and would put a turn in front of it.
+    text = STOP_WITH_FALLBACK.format(modifiable="[]", fallback='["C@1", "A@2", "B@2", "C@2"]')
+    leaning = run_recipe(recipes.load(write(tmp_path, text.replace(
+        'then = "hold"', 'then = "hold"\nrun_up = 0.5'), "stop.toml")), threads=1).summary
+    assert leaning["fallback"]["first_search"]["fell_at_s"] < 1.4
+    assert leaning["run_up_cycles"] == 0
+    assert leaning["modifiable_begins_s"] == pytest.approx(0.4)
+
     # A first search that stands is the result: no second search.
     standing = run_recipe(recipes.load(write(tmp_path, STOP_WITH_FALLBACK.format(
         modifiable='["A@2", "B@2", "C@2"]', fallback='["C@1", "A@2", "B@2", "C@2"]'),
