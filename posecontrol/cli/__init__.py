@@ -112,7 +112,8 @@ def build_parser(extensions: Iterable[Extension] = ()) -> argparse.ArgumentParse
     sim.add_argument("controller", help="controller.json written by 'run'")
     sim.add_argument("--horizon", type=horizon, help="simulated seconds (default: as stored)")
     sim.add_argument("--timestep", type=flag_type(v.flag_timestep, "--timestep"),
-                     help="override the timestep (s)")
+                     help="simulate at this timestep (s), the ground contact sized to it as "
+                          "for a creature of that step (what a sink warning suggests)")
     sim.add_argument("--out", help="folder for trajectory.npz, summary.json (and the filmstrip)")
     sim.add_argument("--filmstrip", action="store_true")
     sim.set_defaults(func=cmd_simulate)

@@ -71,14 +71,22 @@ def cmd_run(args) -> int:
 
 def cmd_simulate(args) -> int:
     controller = Controller.load(args.controller)
+    if args.timestep is not None:
+        # As the creature would be at that step, its ground contact sized to it too (as a
+        # sink warning's suggested timestep is meant): the step alone, with the contact's
+        # time constant left at the stored step's, sank the kangaroo 6.6 mm at 1 ms where
+        # a creature of 1-ms steps sinks 2.1 (2026-12-24).
+        controller = replace(controller,
+                             creature=replace(controller.creature, timestep=args.timestep))
     out = check_out(args.out, force=args.force) if args.out else None
     mark = WARNINGS.count
-    trials = simulate_controller(controller, horizon=args.horizon, timestep=args.timestep)
+    trials = simulate_controller(controller, horizon=args.horizon)
     allowed = controller.creature.ground_allowed
     summary = {"recipe": controller.recipe, "creature": controller.creature.name,
                **summarize(trials, controller.objective, allowed, creature=controller.creature,
                            graph=controller.graph), "seed": controller.seed}
-    summary.update(divergence_fields(trials, build_model(controller.creature, args.timestep)))
+    summary["timestep"] = controller.timestep
+    summary.update(divergence_fields(trials, build_model(controller.creature)))
     summary.update(mujoco_warnings(mark))
     if out is not None:
         with result_folder(out, force=args.force) as staging:

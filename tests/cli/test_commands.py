@@ -75,6 +75,28 @@ def test_simulate_reproduces_the_run(hop_run):
     assert again["recipe"] == "luxo_hop" and again["seed"] == 5
 
 
+def test_simulate_at_another_timestep_is_the_creature_at_that_step(hop_run, tmp_path, capsys):
+    """A finer step from a sink warning is tried with ``simulate --timestep``: the result is
+    the creature's at that step, its ground contact sized to it too, not the stored contact's
+    time constant stepped finer."""
+    from dataclasses import replace
+
+    from posecontrol.core.controller import Controller
+
+    out, _ = hop_run
+    controller = Controller.load(out / "controller.json")
+    finer = controller.timestep / 2
+    assert main(["simulate", str(out / "controller.json"), "--timestep", str(finer)]) == 0
+    stepped = last_json(capsys.readouterr().out)
+    assert stepped["timestep"] == finer
+    replace(controller, creature=replace(controller.creature, timestep=finer)).save(
+        tmp_path / "finer.json")
+    assert main(["simulate", str(tmp_path / "finer.json")]) == 0
+    rebuilt = last_json(capsys.readouterr().out)
+    for key in ("score", "distance_m", "penetration_max_m", "timestep"):
+        assert stepped[key] == rebuilt[key], key
+
+
 def test_bad_recipe_exits_non_zero_naming_file_and_key(tmp_path):
     text = (REPO / "examples" / "luxo_hop.toml").read_text()
     bad = tmp_path / "broken_hop.toml"
