@@ -125,6 +125,12 @@ def state_changes(settings, before) -> str | None:
     return None
 
 
+def state_names(text: str) -> list[str]:
+    """The state names (STATE or STATE@TURN) typed in a text field, split at commas or
+    spaces."""
+    return text.replace(",", " ").split()
+
+
 def graph_from_settings(settings, rig: Rig, *, unwound: bool = True) -> PoseGraph:
     """The states as a core graph, unwound as Unwind Cycles says (``unwound=False``: the
     cycle itself)."""
@@ -146,7 +152,7 @@ def graph_from_settings(settings, rig: Rig, *, unwound: bool = True) -> PoseGrap
     if unwound and settings.unwind_cycles > 0:
         if settings.topology != "cyclic":
             raise GraphError("only a cyclic graph can be unwound")
-        mod = settings.unwind_searched.replace(",", " ").split() or [
+        mod = state_names(settings.unwind_searched) or [
             f"{s.name}@{k}" for k in range(1, settings.unwind_cycles + 1)
             for s in settings.states if s.modifiable]
         graph = unwind(graph, settings.unwind_cycles, mod, then=settings.unwind_then)

@@ -16,7 +16,13 @@ from ..core.recipes import Recipe, Start, fallback_chain, fixed_period
 from ..core.search import SearchSettings
 from ..core.synthesis import rebase, rebased_horizon, run_up_cycles
 from . import poselib
-from .graph import graph_from_settings, read_start_joints, state_poses, store_graph
+from .graph import (
+    graph_from_settings,
+    read_start_joints,
+    state_names,
+    state_poses,
+    store_graph,
+)
 from .rig import Rig, read_rig, typed
 
 OBJECTIVES = [("distance", "Distance", "Travel as far forward as possible"),
@@ -178,6 +184,9 @@ def read_request(ob, *, trials: int | None = None) -> Request:
     rig = read_rig(ob)
     s = ob.posecontrol
     graph = graph_from_settings(s, rig)
+    # The scene's cycle, which an unwound chain is made of: what the blend check blends with,
+    # the run-up unwinds in front and the fallback searches more copies of.
+    cycle = graph_from_settings(s, rig, unwound=False) if graph.topology == "unwound" else None
     recipe = Recipe(
         name=ob.name,
         path=None,
@@ -193,7 +202,7 @@ def read_request(ob, *, trials: int | None = None) -> Request:
                             lift_weight=typed(s.lift_weight),
                             lift_target=typed(s.lift_target),
                             flight_weight=typed(s.flight_weight), flight_from=s.flight_from,
-                            flight_states=tuple(s.flight_states.replace(",", " ").split()),
+                            flight_states=tuple(state_names(s.flight_states)),
                             leap_weight=typed(s.leap_weight), leap_ratio=typed(s.leap_ratio),
                             settle_weight=typed(s.settle_weight),
                             settle_after=typed(s.settle_after),
@@ -209,14 +218,13 @@ def read_request(ob, *, trials: int | None = None) -> Request:
         start=Start(pitch=typed(s.start_pitch), joints=read_start_joints(ob, rig),
                     samples=s.start_samples, pitch_jitter=typed(s.start_pitch_jitter)),
         validate_gait=s.gait_check and graph.topology == "cyclic",
-        **_blend_check(s, rig, graph),
+        **_blend_check(s, cycle),
         run_up=typed(s.unwind_run_up) if graph.topology == "unwound" else 0.0,
-        fallback_graph=_fallback(s, rig, graph),
+        fallback_graph=_fallback(s, graph, cycle),
     )
     if recipe.run_up:
         # The scene's cycle is what the chain unwinds, as a base's synthesized cycle is for
         # a recipe: the run-up's turns are unwound in front of it here, before the search.
-        cycle = graph_from_settings(s, rig, unwound=False)
         # The same chain with more copies searched: the first chain's run-up (core's run).
         fallback = None if recipe.fallback_graph is None else rebase(
             replace(recipe, graph=recipe.fallback_graph), cycle, run_up_cycles(recipe, cycle))
@@ -226,29 +234,28 @@ def read_request(ob, *, trials: int | None = None) -> Request:
                    object_uid=ob.session_uid, states=state_poses(s))
 
 
-def _fallback(s, rig: Rig, graph):
+def _fallback(s, graph, cycle):
     """The chain with If None Stands's copies searched (None: no second search)."""
-    searched = s.unwind_fallback.replace(",", " ").split()
+    searched = state_names(s.unwind_fallback)
     if not searched:
         return None
-    if graph.topology != "unwound":
+    if cycle is None:
         raise GraphError(f"If None Stands ({s.unwind_fallback}) searches more copies of an "
                          "unwound chain: set Unwind Cycles, or clear it")
     try:
-        return fallback_chain(graph, graph_from_settings(s, rig, unwound=False), searched)
+        return fallback_chain(graph, cycle, searched)
     except GraphError as exc:
         raise GraphError(f"If None Stands: {exc}") from None
 
 
-def _blend_check(s, rig: Rig, graph) -> dict:
+def _blend_check(s, cycle) -> dict:
     """The recipe's blend check and the cycle it blends with (the states before unwinding)."""
     if s.blend_check == "none":
         return {}
-    if graph.topology != "unwound":
+    if cycle is None:
         raise GraphError(f"Blend Check ({s.blend_check}) blends the searched states with the "
                          "cycle they were unwound from: set Unwind Cycles, or Blend Check to "
                          "None")
-    cycle = graph_from_settings(s, rig, unwound=False)
     return {"blend_check": s.blend_check, "blend_guard": s.blend_guard, "unwound_from": cycle}
 
 
