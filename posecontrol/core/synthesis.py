@@ -319,17 +319,23 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
     if base_result is not None:
         wide = replace(wide, graph=rebase(wide, base_result.controller.graph, lead),
                        horizon=recipe.horizon, run_up=0.0)
-    wider = run_recipe(wide, seed=seed, trials=trials, threads=threads, progress=progress,
+    # Its progress counts from its own first trial again: the phase says why.
+    again = None if progress is None else (
+        lambda p: progress(replace(p, phase=f"{p.phase} (searching again: none stood)")))
+    wider = run_recipe(wide, seed=seed, trials=trials, threads=threads, progress=again,
                        cancel=cancel, backend=backend, _base=base_result)
     if base_result is not None:
         wider.summary["run_up_cycles"] = lead
-    first = {"modifiable": [s.name for s in given.graph.states if s.modifiable],
+    # The copies by the names the searched chains give them (after the run-up's turns), as
+    # the controllers do.
+    first = {"modifiable": [s.name for s in graph.states if s.modifiable],
              "score": summary["score"],
              "fell_at_s": round(float(final.times[final.fall_frame[0]]), 3),
              "fall_cause": summary.get("fall_cause"), "trials": summary["trials"]}
     wider.summary.update(
         fallback={"first_search": first,
-                  "modifiable": [s.name for s in given.fallback_graph.states if s.modifiable]},
+                  "modifiable": [s.name for s in wider.controller.graph.states
+                                 if s.modifiable]},
         wall_s=round(time.perf_counter() - started, 3))
     return wider
 

@@ -503,8 +503,13 @@ def test_a_chain_where_no_trial_stands_is_searched_again_with_its_fallback_copie
     recipe = recipes.load(write(tmp_path, text, "stop.toml"))
     assert [st.name for st in recipe.fallback_graph.states if st.modifiable] == [
         "A@2", "B@2", "C@2"]
-    ran = run_recipe(recipe, threads=1)
+    phases = []
+    ran = run_recipe(recipe, threads=1, progress=lambda p: phases.append(p.phase))
     s = ran.summary
+    # a progress bar that starts again from zero says why
+    restart = next(i for i, ph in enumerate(phases) if "searching again" in ph)
+    assert restart > 0
+    assert all(ph.endswith("(searching again: none stood)") for ph in phases[restart:])
     first = s["fallback"]["first_search"]
     assert first["modifiable"] == [] and first["fell_at_s"] < 1.4
     assert first["fall_cause"] == "head touched the ground (only base may)"
