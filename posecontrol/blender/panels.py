@@ -186,6 +186,9 @@ class VIEW3D_PT_posecontrol_objective(_Tab, bpy.types.Panel):
         row.enabled = s.flight_from != "anywhere"
         row.prop(s, "leap_weight")
         row.prop(s, "leap_ratio")
+        row = layout.row()
+        row.enabled = s.flight_from != "anywhere" and s.leap_weight > 0
+        row.prop(s, "leap_penalty")
         for name in ("settle_weight", "settle_after", "pitch_margin", "horizon", "gait_check",
                      "blend_check"):
             layout.prop(s, name)

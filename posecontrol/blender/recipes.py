@@ -96,6 +96,10 @@ class RecipeSettings:
     leap_ratio: FloatProperty(name="Leap Ratio", default=1.5, min=1.0,
                               description="How many times the other hops' median advance "
                               "the leap's hop should advance")
+    leap_penalty: FloatProperty(name="Leap Penalty", default=0.0, min=0.0,
+                                description="Score units taken from every trial that is not "
+                                "yet a leap (or falls): as large as the scores differ, any "
+                                "leap outranks every hop that runs further")
     settle_weight: FloatProperty(name="Settle Weight", default=0.0, min=0.0,
                                  description="Score units per s by which the body comes to "
                                  "rest later than Settle After (a stop within one hop)")
@@ -204,6 +208,7 @@ def read_request(ob, *, trials: int | None = None) -> Request:
                             flight_weight=typed(s.flight_weight), flight_from=s.flight_from,
                             flight_states=tuple(state_names(s.flight_states)),
                             leap_weight=typed(s.leap_weight), leap_ratio=typed(s.leap_ratio),
+                            leap_penalty=typed(s.leap_penalty),
                             settle_weight=typed(s.settle_weight),
                             settle_after=typed(s.settle_after),
                             cycle_s=fixed_period(graph) if s.objective == "cycle_speed" else 0.0),
@@ -276,7 +281,7 @@ def store_recipe(ob, recipe, base_graph=None) -> None:
     s.lift_weight, s.lift_target = o.lift_weight, o.lift_target
     s.flight_weight, s.flight_from = o.flight_weight, o.flight_from
     s.flight_states = " ".join(o.flight_states)
-    s.leap_weight, s.leap_ratio = o.leap_weight, o.leap_ratio
+    s.leap_weight, s.leap_ratio, s.leap_penalty = o.leap_weight, o.leap_ratio, o.leap_penalty
     s.settle_weight, s.settle_after = o.settle_weight, o.settle_after
     s.horizon, s.start_pitch = recipe.horizon, recipe.start.pitch
     s.gait_check = recipe.validate_gait

@@ -257,6 +257,11 @@ class Objective:
     # flight while another hop stays in the air as long.
     leap_weight: float = 0.0
     leap_ratio: float = 1.5
+    # score units taken once from every trial that is not yet a leap (its shortfall above 0):
+    # the leap's targets as a gate. With the shortfall alone, a climb whose hops run further
+    # outscores one that leaps (Luxo seeds 1 and 4, 2026-12-24); as large as the score's
+    # range, any leap outranks every trial that is not one.
+    leap_penalty: float = 0.0
 
     def __post_init__(self):
         v.string(self.kind, "objective.kind", choices=KINDS)
@@ -272,7 +277,7 @@ class Objective:
                                "flight_from = 'states', and only then")
         for name in ("energy_weight", "slide_weight", "fall_penalty", "airborne_weight",
                      "flight_weight", "strike_weight", "lift_weight", "settle_weight",
-                     "leap_weight"):
+                     "leap_weight", "leap_penalty"):
             # A weight of inf or nan makes every score non-finite: every trial would tie at
             # DIVERGED_SCORE and the search would learn nothing.
             value = v.number(getattr(self, name), f"objective.{name}", low=0.0,
@@ -289,6 +294,10 @@ class Objective:
             self.settle_after, "objective.settle_after", low=0.0, high=v.MAX_HORIZON, unit="s"))
         object.__setattr__(self, "leap_ratio", v.number(
             self.leap_ratio, "objective.leap_ratio", low=1.0, high=v.MAX_WEIGHT))
+        if self.leap_penalty and not self.leap_weight:
+            raise v.FieldError("objective.leap_penalty",
+                               "is taken from a trial short of the leap that leap_weight "
+                               "measures: set leap_weight")
         if self.leap_weight and self.flight_from == "anywhere":
             raise v.FieldError("objective.leap_weight",
                                "judges the flight that takes off in the leap's states: set "
@@ -411,8 +420,11 @@ class Objective:
             late = unsettled_time(trials, modifiable[:, 0] + self.settle_after)
             value = value - self.settle_weight * late
         if self.leap_weight:
-            value = value - self.leap_weight * leap_shortfall(trials, takeoff, cycles,
-                                                              self.leap_ratio)
+            short = leap_shortfall(trials, takeoff, cycles, self.leap_ratio)
+            # A fall is never the leap: a tumble's flight and advance can pass for one, and
+            # rewarded, it drags the search to where every trial tumbles (Luxo seed 4).
+            missed = (short > 0) | trials.fell
+            value = value - self.leap_weight * short - self.leap_penalty * missed
         value = np.where(trials.diverged | ~np.isfinite(value), DIVERGED_SCORE, value)
         return value
 
@@ -433,7 +445,8 @@ class Objective:
                 **({"settle_weight": self.settle_weight, "settle_after": self.settle_after}
                    if self.settle_weight else {}),
                 **({"leap_weight": self.leap_weight, "leap_ratio": self.leap_ratio}
-                   if self.leap_weight else {})}
+                   if self.leap_weight else {}),
+                **({"leap_penalty": self.leap_penalty} if self.leap_penalty else {})}
 
 
 def state_span(graph, names, horizon: float) -> tuple[float, float]:

@@ -67,13 +67,15 @@ def test_a_stored_recipe_reads_back_as_the_recipe(blank, name):
 
 
 def test_a_leap_term_reads_back_as_set(blank):
-    # The bundled leap sets the weight and keeps the default ratio: both, set otherwise.
+    # The bundled leap sets the weight and the penalty and keeps the default ratio: all
+    # three, set otherwise.
     recipe = recipes.load(EXAMPLES / "luxo_leap.toml")
     recipe = replace(recipe, objective=replace(recipe.objective, leap_weight=5.0,
-                                               leap_ratio=1.6))
+                                               leap_ratio=1.6, leap_penalty=12.0))
     ob = _armature("luxo")
     store_recipe(ob, recipe, base_graph=recipe.base.graph)
-    assert (ob.posecontrol.leap_weight, ob.posecontrol.leap_ratio) == pytest.approx((5.0, 1.6))
+    s = ob.posecontrol
+    assert (s.leap_weight, s.leap_ratio, s.leap_penalty) == pytest.approx((5.0, 1.6, 12.0))
     assert read_request(ob).recipe.objective == recipe.objective
 
 

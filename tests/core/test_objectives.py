@@ -502,6 +502,29 @@ def test_leap_weight_counts_against_longer_hops_all_round_and_a_tied_flight():
     np.testing.assert_allclose(leap_shortfall(grounded, THIRD_HOP, [HOP], 1.5), [3.6])
 
 
+def test_leap_penalty_ranks_every_standing_leap_above_every_hop_that_is_not_one():
+    # Hops that run further score higher on distance, but are no leap; with the penalty as
+    # large as the scores differ, the leap outranks them, and a leap that falls does not.
+    leaping = hops([0.2, 0.2, 0.5, 0.2], [10, 10, 15, 10])
+    longer = hops([0.6, 0.6, 0.6, 0.6], [10, 10, 10, 10])
+    trials = make_trials(np.vstack([leaping.com[..., 0], longer.com[..., 0],
+                                    leaping.com[..., 0]]), fell=[False, False, True])
+    trials.touching[:] = np.concatenate([leaping.touching, longer.touching,
+                                         leaping.touching])
+    window = np.repeat(THIRD_HOP, 3, axis=0)
+    scored = {}
+    for penalty in (0.0, 10.0):
+        leap = Objective("distance", flight_from="modifiable", leap_weight=2.0,
+                         leap_penalty=penalty)
+        scored[penalty] = leap.score(trials, ALLOWED, window, cycles=[HOP] * 3)
+        assert Objective(**leap.to_dict()) == leap
+    assert scored[0.0][1] > scored[0.0][0]  # without it the longer hops win
+    assert scored[10.0][0] > scored[10.0][1]
+    np.testing.assert_allclose(scored[0.0] - scored[10.0], [0.0, 10.0, 10.0])
+    with pytest.raises(ValueError, match="objective.leap_penalty.*leap_weight"):
+        Objective("distance", flight_from="modifiable", leap_penalty=1.0)
+
+
 def test_leap_weight_needs_a_window_to_find_the_leap_in():
     with pytest.raises(ValueError, match="objective.leap_weight.*flight_from"):
         Objective("distance", leap_weight=1.0)
