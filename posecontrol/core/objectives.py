@@ -257,10 +257,10 @@ class Objective:
     # flight while another hop stays in the air as long.
     leap_weight: float = 0.0
     leap_ratio: float = 1.5
-    # score units taken once from every trial that is not yet a leap (its shortfall above 0):
-    # the leap's targets as a gate. With the shortfall alone, a climb whose hops run further
-    # outscores one that leaps (Luxo seeds 1 and 4, 2026-12-24); as large as the score's
-    # range, any leap outranks every trial that is not one.
+    # score units taken once from every trial that is not yet a leap (its shortfall above 0)
+    # or that falls: the leap's targets as a gate. With the shortfall alone, a climb whose
+    # hops run further outscores one that leaps (Luxo seeds 1 and 4, 2026-12-24); as large
+    # as the score's range, any leap that stands outranks every trial that is not one.
     leap_penalty: float = 0.0
 
     def __post_init__(self):
