@@ -529,6 +529,14 @@ def test_a_chain_where_no_trial_stands_is_searched_again_with_its_fallback_copie
     assert leaning["fallback"]["first_search"]["fell_at_s"] < 1.4
     assert leaning["run_up_cycles"] == 0
     assert leaning["modifiable_begins_s"] == pytest.approx(0.4)
+    # A run-up of one turn (A@2 begins at 0.6 s, 1 s needs one more cycle) renames both
+    # searches' copies the way their controllers name them, not as the recipe wrote them.
+    text = STOP_WITH_FALLBACK.format(modifiable='["A@2"]', fallback='["A@2", "B@2", "C@2"]')
+    late = run_recipe(recipes.load(write(tmp_path, text.replace(
+        'then = "hold"', 'then = "hold"\nrun_up = 1.0'), "stop.toml")), threads=1).summary
+    assert late["run_up_cycles"] == 1
+    assert late["fallback"]["first_search"]["modifiable"] == ["A@3"]
+    assert late["fallback"]["modifiable"] == ["A@3", "B@3", "C@3"]
 
     # A first search that stands is the result: no second search.
     standing = run_recipe(recipes.load(write(tmp_path, STOP_WITH_FALLBACK.format(
