@@ -17,18 +17,8 @@ from . import cost
 from .controller import Controller
 from .creature import Creature, CreatureModel
 from .graph import GraphError, PoseGraph, cycle_order, cycle_period, unwind, unwinding
-from .objectives import (
-    Objective,
-    body_length,
-    contact_slip,
-    cycle_advance,
-    distance,
-    flights,
-    foot_lift,
-    penetration,
-    rest_frame,
-    strike_speed,
-)
+from .measurements import body_length, contact_slip, cycle_advance, flights, penetration
+from .objectives import Objective, distance, foot_lift, rest_frame, strike_speed
 from .problem import Problem, fall_rules_for, gait_check_text, is_cyclic
 from .recipes import Recipe
 from .search import EVAL_CHUNK, Progress, SearchResult, SearchSettings, synthesize

@@ -9,8 +9,8 @@ from posecontrol.blender import rig as rig_module
 from posecontrol.blender.rig import RigError, read_rig
 from posecontrol.core import graph
 from posecontrol.core.creatures import BUNDLED
+from posecontrol.core.measurements import penetration
 from posecontrol.core.mjcf import build_model
-from posecontrol.core.objectives import penetration
 from posecontrol.core.trials import Simulator
 
 

@@ -11,8 +11,8 @@ import pytest
 from testkit import G, rod, trial_from_rest
 
 from posecontrol.core.creatures import BUNDLED, bundled
+from posecontrol.core.measurements import penetration
 from posecontrol.core.mjcf import build_model, to_mjcf
-from posecontrol.core.objectives import penetration
 from posecontrol.core.trials import Simulator
 
 NAMED_TAGS = ("body", "joint", "geom", "site", "camera", "light", "material", "texture")

@@ -2,28 +2,22 @@
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
 import pytest
-from testkit import RADIUS, G, arm_swing_problem, rod, trial_from_rest, wheel
+from testkit import G, arm_swing_problem, rod, trial_from_rest
 
-from posecontrol.core.creatures import walker
-from posecontrol.core.graph import cyclic, linear, unwind
+from posecontrol.core.graph import cyclic, unwind
+from posecontrol.core.measurements import cycle_advance, penetration
 from posecontrol.core.objectives import (
     DIVERGED_SCORE,
     Objective,
     airborne_time,
-    body_length,
-    contact_slip,
-    cycle_advance,
     distance,
-    flights,
     getting_up,
     leap_shortfall,
     longest_flight,
-    penetration,
     rest_frame,
     speed,
     stop_distance,
@@ -564,16 +558,7 @@ def test_strike_weight_takes_off_the_fastest_strike_on_the_ground():
     np.testing.assert_allclose(plain - free, [0.0])
 
 
-# -- contact measures, on constructed motions with a known answer ------------------------
-
-def test_penetration_is_the_deepest_point_below_the_ground():
-    trials, cm = trial_from_rest(rod(), 1.0)
-    resting = penetration(trials, cm.radii)[0]
-    endpoints = trials.endpoints.copy()
-    endpoints[0, 100, 0, :, 2] -= 0.01  # the rod pushed 1 cm down in one frame
-    pushed = dataclasses.replace(trials, endpoints=endpoints)
-    assert penetration(pushed, cm.radii)[0] == pytest.approx(0.01, abs=resting + 1e-4)
-
+# -- the strike, on a constructed motion with a known answer -------------------------------
 
 def test_strike_speed_is_how_fast_a_link_came_down_onto_the_ground():
     """Dropped from 20 cm the rod strikes at sqrt(2 g h) = 1.98 m/s; at rest it strikes at
@@ -583,66 +568,6 @@ def test_strike_speed_is_how_fast_a_link_came_down_onto_the_ground():
     assert penetration(trials, cm.radii)[0] <= strike_speed(trials)[0] * cm.model.opt.timestep
     resting, _ = trial_from_rest(rod(), 1.0)
     assert strike_speed(resting)[0] < 0.1  # settling its 0.2 mm into the ground
-
-
-def test_a_sliding_rod_slips_as_far_as_friction_lets_it():
-    """Pushed at 1 m/s on ground with friction 0.2, the rod slides v^2 / (2 mu g) = 25 cm,
-    all of it slip."""
-    trials, cm = trial_from_rest(rod(friction=0.2), 1.0, vx=1.0)
-    slide = 1.0**2 / (2 * 0.2 * G)
-    travel = trials.com[0, -1, 0] - trials.com[0, 0, 0]
-    assert travel == pytest.approx(slide, rel=0.05)
-    assert contact_slip(trials, cm.radii)[0] == pytest.approx(slide, rel=0.05)
-
-
-def test_a_rolling_wheel_does_not_slip():
-    """Rolling at 1 m/s (spin v / r), the wheel travels about a metre and slips almost nil."""
-    trials, cm = trial_from_rest(wheel(), 1.0, vx=1.0, pitch_rate=1.0 / 0.1)
-    travel = trials.com[0, -1, 0] - trials.com[0, 0, 0]
-    assert travel > 0.9
-    assert contact_slip(trials, cm.radii)[0] < 0.02 * travel
-
-
-def test_a_dropped_rod_flies_once_for_its_fall_time():
-    """From 20 cm up at 0.5 m/s: one flight from t = 0 lasting sqrt(2 h / g), 0.5 m/s long."""
-    trials, cm = trial_from_rest(rod(), 1.0, vx=0.5, lift=0.2)
-    (flight,) = flights(trials)[0]
-    fall = math.sqrt(2 * 0.2 / G)
-    step = cm.model.opt.timestep
-    assert flight["start_s"] == 0.0
-    assert flight["duration_s"] == pytest.approx(fall, abs=2 * step)
-    assert flight["length_m"] == pytest.approx(0.5 * fall, abs=0.01)
-
-
-def test_a_rod_on_the_ground_never_flies():
-    trials, _ = trial_from_rest(rod(), 1.0)
-    assert flights(trials)[0] == []
-
-
-def test_body_length_is_the_rest_pose_extent_with_radii():
-    assert body_length(rod()) == pytest.approx(0.6 + 2 * RADIUS)
-    # The walker is widest at its feet: heel at -0.06 m, toe at 0.20 m, 5-cm radius.
-    assert body_length(walker()) == pytest.approx(0.26 + 2 * 0.05)
-
-
-def _moving_at(trials, speed):
-    com = trials.com.copy()
-    com[..., 0] = speed * trials.times
-    return dataclasses.replace(trials, com=com)
-
-
-def test_cycle_advance_is_the_travel_over_each_cycle():
-    """At 0.5 m/s, each 0.3-s cycle advances 0.15 m: four whole cycles in 1.2 s, for the
-    cyclic graph and for its unwound chain alike; a chain with no cycle has one entry."""
-    creature = walker()
-    trials, _ = trial_from_rest(creature, 1.2)
-    trials = _moving_at(trials, 0.5)
-    loop = cyclic(creature.joint_names, ["A", "B", "C"], 0.3)
-    assert cycle_advance(trials, loop)[0] == pytest.approx([0.15] * 4, abs=1e-9)
-    chain = unwind(loop, 2, [])
-    assert cycle_advance(trials, chain)[0] == pytest.approx([0.15] * 4, abs=1e-9)
-    once = linear(creature.joint_names, ["A", "B"], [0.5])
-    assert cycle_advance(trials, once)[0] == pytest.approx([0.6], abs=1e-9)
 
 
 def test_airborne_time_counts_frames_with_no_foot_down(small_creature):
