@@ -10,11 +10,11 @@ from dataclasses import dataclass, replace
 
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
 
+from ..core.derived import rebase, rebased_horizon, run_up_cycles
 from ..core.graph import GraphError
 from ..core.objectives import Objective
 from ..core.recipes import Recipe, Start, fallback_chain, fixed_period
 from ..core.search import SearchSettings
-from ..core.synthesis import rebase, rebased_horizon, run_up_cycles
 from . import poselib
 from .graph import (
     graph_from_settings,

@@ -18,12 +18,13 @@ import numpy as np
 
 from .blend import ControllerSpace
 from .controller import Controller
+from .derived import held_on, rebase
 from .graph import PoseGraph
 from .objectives import MEASURES, Objective, spearman
 from .problem import Problem, is_cyclic
 from .recipes import Recipe
 from .search import SearchSettings, synthesize
-from .synthesis import Synthesis, held_on, rebase
+from .synthesis import Synthesis
 from .trials import Trials
 from .variations import STEPS, Similarity, sensitivity
 
@@ -260,7 +261,7 @@ def derived_ends(recipe: Recipe, synthesis: Synthesis) -> tuple[Controller, Cont
     """A derived recipe's family ends: its base's controller (t = 0) and its own (t = 1).
 
     For a chain that holds its last pose (a stop) both are expressed in the chain unwound on
-    past the horizon (``synthesis.held_on``): the nominal is the base gait running on (the
+    past the horizon (``derived.held_on``): the nominal is the base gait running on (the
     paper's Figure 7A, where frozen in the chain it would hold a pose from mid-hop and
     fall), the optimized end holds its last pose in every later copy, as the stop does.
     """

@@ -97,7 +97,7 @@ class Recipe:
     # stop) blends it with this cycle running on. With a base, the base's result is used.
     unwound_from: graphs.PoseGraph | None = None
     # s of the base's synthesized cycle that run before the unwound chain's first modifiable
-    # copy: where that cycle is short, more copies are unwound in front (``synthesis.rebase``)
+    # copy: where that cycle is short, more copies are unwound in front (``derived.rebase``)
     # and the horizon grows by their time, so a stop or a leap begins from the gait under
     # way rather than from its first few steps. 0: the chain as ``cycles`` unwinds it.
     run_up: float = 0.0

@@ -12,8 +12,8 @@ from testkit import EXAMPLES  # noqa: E402
 
 from posecontrol.blender.recipes import read_request, store_recipe  # noqa: E402
 from posecontrol.core import recipes  # noqa: E402
+from posecontrol.core.derived import rebase, rebased_horizon  # noqa: E402
 from posecontrol.core.graph import GraphError  # noqa: E402
-from posecontrol.core.synthesis import rebase, rebased_horizon  # noqa: E402
 
 # Every synthesis recipe; a [parameterized] file builds a figure on recipes and is not one.
 RECIPES = sorted(p.name for p in EXAMPLES.glob("*.toml")

@@ -288,7 +288,7 @@ def test_wrong_pose_length_and_start():
 
 
 def test_a_held_chain_runs_on_from_the_base_and_holds_from_its_own_values():
-    from posecontrol.core.synthesis import held_on
+    from posecontrol.core.derived import held_on
 
     base = hop()
     chain = g.unwind(base, 2, ["A@2", "B@2", "C@2"], then="hold")

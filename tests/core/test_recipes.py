@@ -378,8 +378,8 @@ def test_a_stops_blend_check_runs_on_the_cycle_it_was_unwound_from(tmp_path):
     # the same search with the same check runs as the derived recipe did with its base.
     from dataclasses import replace
 
+    from posecontrol.core.derived import rebase
     from posecontrol.core.graph import GraphError
-    from posecontrol.core.synthesis import rebase
 
     write(tmp_path, GOOD, "base.toml")
     path = write(tmp_path, """
