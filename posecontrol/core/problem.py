@@ -127,14 +127,15 @@ class Problem:
         """``evaluate``, with a controller counted as fallen when one of its blends with
         ``origin`` at the t in ``guard`` falls: a family is only usable if its in-between
         motions stay up, and a search that never sees them wanders where only its own result
-        stands."""
+        stands. The second array counts the falls, the controller's own and its blends'
+        (0: all stand), so that the search ranks fewer falls first (``search.Evaluate``)."""
         vectors = np.atleast_2d(vectors)
         ts = np.asarray(guard, dtype=float)
         blends = origin[None, None, :] + ts[None, :, None] * (vectors - origin)[:, None, :]
         scores, fell = self.evaluate(np.vstack([vectors, blends.reshape(-1, vectors.shape[1])]))
         n = len(vectors)
-        blend_fell = fell[n:].reshape(n, len(ts)).any(axis=1)
-        return scores[:n], fell[:n] | blend_fell
+        blend_falls = fell[n:].reshape(n, len(ts)).sum(axis=1)
+        return scores[:n], fell[:n].astype(int) + blend_falls
 
     def robustness(self, vector: np.ndarray) -> dict:
         """Gait checks in one rollout call: upright for twice the horizon, and at half the

@@ -96,6 +96,13 @@ class Candidate:
     vector: np.ndarray
     score: float
     fell: bool
+    # How many of the motions its trial ran fell (its own and, blend-checked, its guard
+    # blends'): among trials that fall, fewer falls rank first.
+    falls: int = -1
+
+    def __post_init__(self):
+        if self.falls < 0:
+            self.falls = int(self.fell)
 
 
 @dataclass
@@ -110,6 +117,8 @@ class SearchResult:
     validated: bool | None = None  # whether ``best`` passed the check (None: no check)
 
 
+# Scores a batch: (scores, fell), fell either whether each trial fell or how many of the
+# motions it ran fell (0: it stands).
 Evaluate = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 Check = Callable[[np.ndarray], bool]
 
@@ -132,7 +141,7 @@ class _Bookkeeper:
 
     def record(self, phase, vectors, scores, fell):
         for x, s, f in zip(vectors, scores, fell):
-            cand = Candidate(np.array(x, dtype=float), float(s), bool(f))
+            cand = Candidate(np.array(x, dtype=float), float(s), bool(f), int(f))
             self.scores.append(cand.score)
             if self.best is None or better(cand, self.best):
                 self.best = cand
@@ -154,11 +163,11 @@ class _Bookkeeper:
 
 
 def rank_key(c: Candidate):
-    return (c.fell, -c.score)
+    return (c.falls, -c.score)
 
 
 def better(a: Candidate, b: Candidate) -> bool:
-    """Standing beats fallen; otherwise the higher score wins."""
+    """Standing beats fallen, fewer falls beat more; otherwise the higher score wins."""
     return rank_key(a) < rank_key(b)
 
 
@@ -195,7 +204,8 @@ def synthesize(space: ParameterSpace, evaluate: Evaluate, settings: SearchSettin
         first, remaining = [], remaining - count
         scores, fell = evaluate(chunk)
         book.record("generate", chunk, scores, fell)
-        kept += [Candidate(x.copy(), float(s), bool(f)) for x, s, f in zip(chunk, scores, fell)]
+        kept += [Candidate(x.copy(), float(s), bool(f), int(f))
+                 for x, s, f in zip(chunk, scores, fell)]
         kept = sorted(kept, key=rank_key)[: settings.keep]
     phase_trials = {"generate": len(book.scores)}
     if book.best is None:
@@ -273,12 +283,13 @@ def _anneal(space, evaluate, settings, rng, origin, kept, book, reject_falls, ch
         scores, fell = evaluate(proposals)
         done += count
         book.record("modify", proposals, scores, fell)
-        order = sorted(range(count), key=lambda i: (bool(fell[i]), -float(scores[i])))
-        pick = Candidate(proposals[order[0]], float(scores[order[0]]), bool(fell[order[0]]))
+        order = sorted(range(count), key=lambda i: (int(fell[i]), -float(scores[i])))
+        pick = Candidate(proposals[order[0]], float(scores[order[0]]), bool(fell[order[0]]),
+                         int(fell[order[0]]))
         draw = rng.random()  # drawn every step so the stream does not depend on outcomes
         if reject_falls and pick.fell and not current.fell:
             continue
-        if better(pick, current) or pick.score >= current.score and pick.fell == current.fell:
+        if better(pick, current) or pick.score >= current.score and pick.falls == current.falls:
             accept = True
         elif settings.method == "anneal":
             temperature = t0 * settings.cooling ** (step / max(1, steps - 1))
@@ -330,12 +341,13 @@ def _cma(space, evaluate, settings, rng, origin, kept, book, reject_falls, check
         book.record("modify", vectors, scores, fell)
         if check is not None:
             # The generation's best is checked when it would be the best that passed so far.
-            i = min(range(count), key=lambda j: (bool(fell[j]), -float(scores[j])))
-            cand = Candidate(vectors[i], float(scores[i]), bool(fell[i]))
+            i = min(range(count), key=lambda j: (int(fell[j]), -float(scores[j])))
+            cand = Candidate(vectors[i], float(scores[i]), bool(fell[i]), int(fell[i]))
             if not cand.fell and (book.best_valid is None or better(cand, book.best_valid)) \
                     and check(cand.vector):
                 book.validated(cand)
         if count < popsize:
             break
-        penalty = np.where(fell & reject_falls, 1.0e3, 0.0)
+        # Rejected falls rank below every trial that stands, and more falls lower still.
+        penalty = 1.0e3 * np.asarray(fell, dtype=float) * reject_falls
         es.tell(units, list(-(np.asarray(scores) - penalty)))

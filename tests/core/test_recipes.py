@@ -333,12 +333,15 @@ def test_the_blend_check_simulates_the_blends_with_the_base(tmp_path):
         assert check["blends_fell"] >= 1 and not check["passed"]
         assert problem.checks_run == BLEND_SAMPLES
         # The guarded evaluation counts a controller as fallen when a blend with the base
-        # falls, and scores it as the plain evaluation does.
+        # falls, and scores it as the plain evaluation does; it counts the falls, its own and
+        # its blends' at t = 1/4, 1/2, 3/4.
         near = origin + 0.02 * problem.space.span
         scores, fell = problem.evaluate(np.array([near, far]))
         guarded_scores, guarded_fell = problem.evaluate_guarded(np.array([near, far]), origin)
         np.testing.assert_array_equal(scores, guarded_scores)
         assert guarded_fell[1] and guarded_fell[0] == fell[0]
+        blends = origin + np.array([[0.25], [0.5], [0.75]]) * (far - origin)
+        assert guarded_fell[1] == 1 + problem.evaluate(blends)[1].sum()
         # The guard's blends are the t it is given: blended from the falling controller, the
         # rest pose (which stands) falls with a blend close to that one, not with one close
         # to itself.

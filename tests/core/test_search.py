@@ -11,7 +11,7 @@ import pytest
 from posecontrol.core import graph as g
 from posecontrol.core import recipes
 from posecontrol.core.graph import ParameterSpace
-from posecontrol.core.search import SearchSettings, better, synthesize
+from posecontrol.core.search import Candidate, SearchSettings, better, synthesize
 from posecontrol.core.synthesis import run_recipe
 
 HOP = """
@@ -179,6 +179,39 @@ def test_falls_rank_below_standing():
     result = synthesize(space, falls_when_high, settings, reject_falls=True)
     assert not result.best.fell
     assert result.best.vector[0] <= 0.0
+
+
+def test_fewer_falls_rank_first_where_a_trial_counts_them():
+    # A blend-checked trial runs its guard blends too: one blend falling is nearer a family
+    # that stands than three, whatever the scores.
+    x = np.zeros(2)
+    stands, one, three = Candidate(x, -5.0, False), Candidate(x, 0.0, True, 1), Candidate(
+        x, 9.0, True, 3)
+    assert better(stands, one) and better(one, three) and not better(three, one)
+    assert Candidate(x, 0.0, True).falls == 1 and Candidate(x, 0.0, False).falls == 0
+
+
+def test_a_search_where_every_trial_falls_climbs_toward_fewer_falls():
+    # Two rules, each a fall: a <= -0.4 in state A and in state B. The bowl's optimum has
+    # a = 0.5 in A, so the score leads away from standing; only the count says which way
+    # standing lies. Told only that a trial fell, CMA-ES climbs the score.
+    space, evaluate, _ = bowl_problem()
+
+    def counted(x):
+        scores, _ = evaluate(x)
+        return scores, (x[:, 0] > -0.4).astype(int) + (x[:, 2] > -0.4).astype(int)
+
+    def any_fall(x):
+        scores, falls = counted(x)
+        return scores, falls > 0
+
+    stood = {}
+    for name, how in (("counted", counted), ("any", any_fall)):
+        stood[name] = [not synthesize(space, how, SearchSettings(
+            random_trials=1, keep=1, local_trials=160, method="cma", seed=seed),
+            start=space.value, reject_falls=True).best.fell for seed in range(6)]
+    assert sum(stood["counted"]) > sum(stood["any"])
+    assert sum(stood["counted"]) >= 5
 
 
 def test_same_seed_same_search_and_another_seed_differs():
