@@ -20,8 +20,8 @@ def slow_down_synthesis():
     and the synthesis it came from."""
     exp = experiments.load(EXAMPLES / "luxo_slow_down.toml")
     # The recipe's own seed (hop and stop): its 17 blends with the hop going on all stand, so
-    # the solver has a family to solve in; so they do on seeds 2-6, 8 and 9, while on 7 and
-    # 10 some fall (README, "The Luxo figures, per seed").
+    # the solver has a family to solve in; so they do on seeds 1-10 (README, "The Luxo
+    # figures, per seed").
     syn = run_recipe(exp.recipe, seed=1, threads=2)
     assert syn.summary["blend_check"]["passed"], syn.summary["blend_check"]
     fam, _ = experiments.family(exp, synthesis=syn)
