@@ -19,7 +19,14 @@ from .creature import Creature, CreatureModel
 from .derived import held_on, rebase, rebased_horizon, run_up_cycles
 from .graph import GraphError, PoseGraph
 from .measurements import body_length, contact_slip, cycle_advance, flights, penetration
-from .objectives import Objective, distance, foot_lift, rest_frame, strike_speed
+from .objectives import (
+    Objective,
+    distance,
+    foot_lift,
+    leap_shortfall,
+    rest_frame,
+    strike_speed,
+)
 from .problem import Problem, fall_rules_for, gait_check_text, is_cyclic
 from .recipes import Recipe
 from .search import EVAL_CHUNK, Progress, SearchResult, SearchSettings, synthesize
@@ -97,6 +104,10 @@ def summarize(trials: Trials, objective: Objective, allowed: np.ndarray, *,
             contact["fall_cause"] = cause
     if graph is not None and not is_cyclic(graph):
         contact.update(rest_fields(trials, graph))
+    if objective.leap_weight and graph is not None:
+        # How far the motion is from the leap its objective asks for (0: it is one).
+        contact["leap_shortfall"] = round(float(leap_shortfall(
+            trials, windows["takeoff"], [graph], objective.leap_ratio)[0]), 4)
     return {
         "score": float(objective.score(trials, allowed, **windows)[0]),
         "distance_m": round(d, 4),
@@ -248,6 +259,11 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         if checks is not None and not checks["passed"]:
             warnings.append(f"the best controller fails the gait check: "
                             f"{gait_check_text(checks)}")
+        if summary.get("leap_shortfall", 0.0) > 0:
+            warnings.append(
+                f"the best controller is no leap (shortfall {summary['leap_shortfall']:g}): "
+                f"a leap's cycle advances {recipe.objective.leap_ratio:g}x the median of the "
+                f"others and its flight outlasts and outreaches every other by 5 %")
         backend_check = _backend_check(problem, chosen, summary["score"], final)
         if backend_check is not None and backend_check["reference_fell"] != chosen.fell:
             warnings.append(

@@ -26,7 +26,7 @@ from posecontrol.core.objectives import (
     uprightness,
 )
 from posecontrol.core.recipes import Start
-from posecontrol.core.synthesis import rest_fields
+from posecontrol.core.synthesis import rest_fields, summarize
 from posecontrol.core.trials import Trials
 
 DT = 0.01
@@ -494,6 +494,19 @@ def test_leap_weight_counts_against_longer_hops_all_round_and_a_tied_flight():
     # No flight takes off in the window at all: the most it can be short.
     grounded = hops([0.3, 0.3, 0.3, 0.3], [0, 0, 0, 0])
     np.testing.assert_allclose(leap_shortfall(grounded, THIRD_HOP, [HOP], 1.5), [3.6])
+
+
+def test_the_summary_says_how_far_a_leap_objectives_motion_is_from_a_leap():
+    # The chain of four hops whose third is searched: a leap there has no shortfall, four
+    # even hops are 0.6 short (as above); an objective without the leap term says nothing.
+    chain = unwind(HOP, 4, ["A@3", "B@3"])
+    leap = Objective("distance", flight_from="modifiable", leap_weight=2.0)
+    leapt = summarize(hops([0.2, 0.2, 0.5, 0.2], [10, 10, 15, 10]), leap, ALLOWED, graph=chain)
+    assert leapt["leap_shortfall"] == 0.0
+    even = summarize(hops([0.3] * 4, [10] * 4), leap, ALLOWED, graph=chain)
+    assert even["leap_shortfall"] == pytest.approx(0.6)
+    assert "leap_shortfall" not in summarize(hops([0.3] * 4, [10] * 4), Objective("distance"),
+                                             ALLOWED, graph=chain)
 
 
 def test_leap_penalty_ranks_every_standing_leap_above_every_hop_that_is_not_one():

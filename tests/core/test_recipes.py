@@ -654,3 +654,35 @@ def test_the_walker_recovery_starts_lying_on_its_back():
     assert recipe.start.pitch == pytest.approx(-1.57)
     assert recipe.graph.topology == "linear" and len(recipe.graph.states) == 4
     assert [s.modifiable for s in recipe.graph.states] == [True, True, True, False]
+
+
+def test_a_leap_search_that_ends_on_no_leap_says_so(tmp_path):
+    # Four trials from the base hop cannot make its searched hop fifty times the others: the
+    # summary says how far it is from that leap, in its warnings too, not only in a number.
+    write(tmp_path, GOOD, "base.toml")
+    leap = """
+[recipe]
+name = "leap"
+base = "base.toml"
+horizon = 1.8
+
+[graph]
+topology = "unwound"
+cycles = 3
+modifiable = ["A@2", "B@2", "C@2"]
+then = "cycle"
+
+[objective]
+kind = "distance"
+flight_from = "modifiable"
+leap_weight = 1.0
+leap_ratio = 50.0
+
+[search]
+random_trials = 0
+local_trials = 4
+"""
+    summary = run_recipe(recipes.load(write(tmp_path, leap, "leap.toml")), threads=1).summary
+    assert summary["leap_shortfall"] > 0
+    assert any(w.startswith(f"the best controller is no leap (shortfall "
+                            f"{summary['leap_shortfall']:g})") for w in summary["warnings"])
