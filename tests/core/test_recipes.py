@@ -339,9 +339,10 @@ def test_the_blend_check_simulates_the_blends_with_the_base(tmp_path):
         scores, fell = problem.evaluate(np.array([near, far]))
         guarded_scores, guarded_fell = problem.evaluate_guarded(np.array([near, far]), origin)
         np.testing.assert_array_equal(scores, guarded_scores)
-        assert guarded_fell[1] and guarded_fell[0] == fell[0]
-        blends = origin + np.array([[0.25], [0.5], [0.75]]) * (far - origin)
-        assert guarded_fell[1] == 1 + problem.evaluate(blends)[1].sum()
+        assert guarded_fell[1]
+        for x, own, counted in zip((near, far), fell, guarded_fell, strict=True):
+            blends = origin + np.array([[0.25], [0.5], [0.75]]) * (x - origin)
+            assert counted == int(own) + problem.evaluate(blends)[1].sum()
         # The guard's blends are the t it is given: blended from the falling controller, the
         # rest pose (which stands) falls with a blend close to that one, not with one close
         # to itself.
