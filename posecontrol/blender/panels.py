@@ -197,7 +197,7 @@ class VIEW3D_PT_posecontrol_objective(_Tab, bpy.types.Panel):
         row.prop(s, "blend_guard")
         layout.separator()
         for name in ("random_trials", "keep", "local_trials", "method", "batch", "seed",
-                     "threads", "cma_sigma", "popsize", "restarts", "restart_sigma",
+                     "threads", "cma_sigma", "popsize", "restarts", "restart_sigma", "count_falls",
                      "random_spread", "temperature", "cooling", "paper_exact",
                      "start_samples", "start_pitch_jitter"):
             layout.prop(s, name)

@@ -149,6 +149,9 @@ class RecipeSettings:
     restart_sigma: FloatProperty(name="Restart Step", default=0.0, min=0.0, max=1.0,
                                  description="CMA-ES initial step of every climb after the "
                                  "first (0: the CMA Step)")
+    count_falls: BoolProperty(name="Count Falls", default=True,
+                              description="Among trials that fall, rank those with fewer "
+                              "falls (their own and their guard blends') first")
     random_spread: FloatProperty(name="Random Spread", default=1.0, min=1e-6, max=1.0,
                                  description="Random poses span this fraction of each joint "
                                  "range about rest")
@@ -216,6 +219,7 @@ def read_request(ob, *, trials: int | None = None) -> Request:
                               local_trials=s.local_trials, method=s.method, batch=s.batch,
                               seed=s.seed, cma_sigma=typed(s.cma_sigma), popsize=s.popsize,
                               restarts=s.restarts, restart_sigma=typed(s.restart_sigma),
+                              count_falls=s.count_falls,
                               random_spread=typed(s.random_spread),
                               temperature=typed(s.temperature) or None,
                               cooling=typed(s.cooling), paper_exact=s.paper_exact),
@@ -289,7 +293,7 @@ def store_recipe(ob, recipe, base_graph=None) -> None:
     s.random_trials, s.keep, s.local_trials = sr.random_trials, sr.keep, sr.local_trials
     s.method, s.batch, s.seed = sr.method, sr.batch, sr.seed
     s.cma_sigma, s.popsize, s.restarts = sr.cma_sigma, sr.popsize, sr.restarts
-    s.restart_sigma = sr.restart_sigma
+    s.restart_sigma, s.count_falls = sr.restart_sigma, sr.count_falls
     s.random_spread, s.cooling, s.paper_exact = sr.random_spread, sr.cooling, sr.paper_exact
     s.temperature = sr.temperature or 0.0
     s.start_samples, s.start_pitch_jitter = recipe.start.samples, recipe.start.pitch_jitter

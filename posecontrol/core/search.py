@@ -47,6 +47,9 @@ class SearchSettings:
     # equal share of local_trials; the best result of all the climbs is returned. 1: only
     # from the best generated controller. More than are kept: the kept are climbed from again.
     restarts: int = 1
+    # Among trials that fall, fewer falls (a blend-checked trial's own and its guard blends')
+    # rank first. False: a fall is a fall, however many.
+    count_falls: bool = True
 
     def __post_init__(self):
         # Keys as a recipe spells them, so the recipe reader can name the file and the key.
@@ -74,6 +77,7 @@ class SearchSettings:
             "restarts": v.integer(self.restarts, "search.restarts", low=1, high=v.MAX_KEEP),
             "restart_sigma": v.number(self.restart_sigma, "search.restart_sigma", low=0.0,
                                       high=1.0),
+            "count_falls": v.boolean(self.count_falls, "search.count_falls"),
         }
         for name, value in checked.items():
             object.__setattr__(self, name, value)
@@ -185,6 +189,8 @@ def synthesize(space: ParameterSpace, evaluate: Evaluate, settings: SearchSettin
     batches, and the best controller so far is returned either way.
     """
     rng = np.random.default_rng(settings.seed)
+    if not settings.count_falls:
+        evaluate = _any_fall(evaluate)
     # The start takes the place of one random controller (or is the only one tested).
     random_count = max(0, settings.random_trials - (start is not None))
     total = random_count + settings.local_trials + (start is not None)
@@ -246,6 +252,13 @@ def synthesize(space: ParameterSpace, evaluate: Evaluate, settings: SearchSettin
     return SearchResult(best=best, archive=book.archive, history=book.history(),
                         trials=len(book.scores), cancelled=book.cancelled(), start=origin,
                         phase_trials=phase_trials, validated=validated)
+
+
+def _any_fall(evaluate: Evaluate) -> Evaluate:
+    def whether_fell(vectors):
+        scores, fell = evaluate(vectors)
+        return scores, np.asarray(fell) > 0
+    return whether_fell
 
 
 def perturb(space: ParameterSpace, x: np.ndarray, rng: np.random.Generator, count: int):

@@ -212,6 +212,16 @@ def test_a_search_where_every_trial_falls_climbs_toward_fewer_falls():
             start=space.value, reject_falls=True).best.fell for seed in range(6)]
     assert sum(stood["counted"]) > sum(stood["any"])
     assert sum(stood["counted"]) >= 5
+    # count_falls = false: a fall is a fall, as if the count had never been given.
+    for seed in range(3):
+        settings = SearchSettings(random_trials=1, keep=1, local_trials=160, method="cma",
+                                  seed=seed)
+        plain = synthesize(space, any_fall, settings, start=space.value, reject_falls=True)
+        uncounted = synthesize(space, counted, replace(settings, count_falls=False),
+                               start=space.value, reject_falls=True)
+        np.testing.assert_array_equal(uncounted.history, plain.history)
+    with pytest.raises(ValueError, match="search.count_falls"):
+        SearchSettings(count_falls="yes")
 
 
 def test_same_seed_same_search_and_another_seed_differs():
