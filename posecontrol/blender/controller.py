@@ -27,9 +27,11 @@ from . import bake
 from .rig import Rig, RigError, armature_poll_with, checked_rig
 
 GAIT_CHECKS = [("NONE", "Not Checked", "The graph does not cycle: a one-off motion"),
-               ("PASSED", "Passed", "Stays up for twice the horizon, and at half the timestep"),
+               ("PASSED", "Passed", "Stays up for twice the horizon, keeping its pace, and at "
+                "half the timestep"),
                ("FAILED", "Failed", "Falls within twice the horizon or at half the timestep, "
-                "or goes another distance at half the timestep"),
+                "goes another distance at half the timestep, or slows to under half its pace "
+                "past the horizon"),
                ("DIVERGED", "Diverged", "The gait check's simulation blew up")]
 
 

@@ -136,12 +136,15 @@ class Controller:
 
 def gait_check(controller: Controller, *, threads: int | None = None) -> dict | None:
     """The gait check of a controller with a cyclic graph: it must stay up for twice its
-    horizon, and at half the timestep stay up and go the same distance (within
+    horizon and keep its pace (cover at least ``KEEPS_PACE`` of its first horizon's travel
+    again in the second), and at half the timestep stay up and go the same distance (within
     ``HALF_STEP_TOLERANCE``). None for a graph that does not cycle (a one-off motion).
 
     The result is plain data: ``passed``, ``horizon_s`` (the long run's length),
     ``fell_2x_horizon`` and ``fell_at_s`` (None when it stayed up), ``fell_half_step`` and
-    ``fell_half_step_at_s``, ``half_step_distance_change`` (relative) and ``diverged``.
+    ``fell_half_step_at_s``, ``half_step_distance_change`` (relative), ``pace_ratio`` (the
+    second horizon's travel over the first's; None for a motion that travels under
+    ``PACE_MIN_TRAVEL`` body lengths, or falls) with ``keeps_pace``, and ``diverged``.
     """
     if not is_cyclic(controller.graph):
         return None

@@ -1,6 +1,7 @@
 """A synthesis problem: a creature, a graph to vary, an objective and a horizon, scored
 as ``Problem.evaluate(vectors)`` by forward simulation, and the checks a result must pass:
-the gait check (upright for twice the horizon, the same at half the timestep) and the blend
+the gait check (upright for twice the horizon and keeping its pace, the same at half the
+timestep) and the blend
 check of a derived recipe's family.
 """
 
@@ -14,12 +15,20 @@ import numpy as np
 from .backends import backend_simulator
 from .creature import Creature
 from .graph import ParameterSpace, PoseGraph
+from .measurements import body_length
 from .mjcf import build_model
 from .objectives import MEASURES, Objective, distance, spearman
 from .recipes import Start
 from .trials import Simulator, Trials, diagnose_divergence, fall_cause
 
 HALF_STEP_TOLERANCE = 0.10  # relative distance change allowed when the timestep is halved
+# The share of its first horizon's travel a gait must cover again in the second: a gait that
+# stays up but comes to a halt or turns back past the horizon (a Luxo leap searched with
+# falls counted hopped backwards from 4.2 s on, 2026-12-24) is not the gait it looked like.
+KEEPS_PACE = 0.5
+# Below this travel over the horizon, in body lengths, a motion has no pace to keep: it
+# stands or sways in place.
+PACE_MIN_TRAVEL = 0.25
 BLEND_SAMPLES = 17  # blends t = 0, 1/16, ..., 1 with the base: the t a family samples
 BLEND_MONOTONE = 0.9  # |Spearman rho| of the measure along those blends the check asks for
 BLEND_GUARD = (0.25, 0.5, 0.75)  # blends with the base each blend-checked trial also runs
@@ -138,8 +147,9 @@ class Problem:
         return scores[:n], fell[:n].astype(int) + blend_falls
 
     def robustness(self, vector: np.ndarray) -> dict:
-        """Gait checks in one rollout call: upright for twice the horizon, and at half the
-        timestep still upright with a distance within ``HALF_STEP_TOLERANCE``."""
+        """Gait checks in one rollout call: upright for twice the horizon and covering at
+        least ``KEEPS_PACE`` of its first horizon's travel again in the second, and at half
+        the timestep still upright with a distance within ``HALF_STEP_TOLERANCE``."""
         key = np.asarray(vector, dtype=float).tobytes()
         if key not in self._checked:
             started = time.perf_counter()
@@ -163,6 +173,9 @@ class Problem:
         half_distance = float(distance(fine)[0])
         change = abs(half_distance - base_distance) / max(abs(base_distance), 1e-6)
         diverged = bool(long.diverged[0] or fine.diverged[0])
+        stays_up = bool(not long.fell[0] and not fine.fell[0] and not diverged
+                        and change <= HALF_STEP_TOLERANCE)
+        pace = self._pace(long, at_horizon[0])
         divergence = (diagnose_divergence(long, self.cm) if long.diverged[0] else
                       diagnose_divergence(fine, self._fine))
         # The first fall's cause: the long run's, else the fine one's (same rules).
@@ -174,12 +187,25 @@ class Problem:
             "fell_half_step": bool(fine.fell[0]),
             "fell_half_step_at_s": _fall_time(fine),
             "half_step_distance_change": None if diverged else round(change, 4),
+            "pace_ratio": None if diverged or pace is None else round(pace, 3),
+            "keeps_pace": bool(diverged or pace is None or pace >= KEEPS_PACE),
             "diverged": diverged,
             **({"divergence": divergence} if diverged else {}),
             **({"fall_cause": cause} if cause else {}),
-            "passed": bool(not long.fell[0] and not fine.fell[0] and not diverged
-                           and change <= HALF_STEP_TOLERANCE),
+            "stays_up": stays_up,
+            "passed": bool(stays_up and (pace is None or pace >= KEEPS_PACE)),
         }
+
+    def _pace(self, long: Trials, at_horizon: int) -> float | None:
+        """The long run's travel over its second horizon over its first; None for a motion
+        that travels less than ``PACE_MIN_TRAVEL`` body lengths in its first, or that fell
+        (a fall is reported as one)."""
+        if long.fell[0]:
+            return None
+        first = float(distance(long, np.array([at_horizon]))[0])
+        if first < PACE_MIN_TRAVEL * body_length(self.creature):
+            return None
+        return (float(distance(long)[0]) - first) / first
 
     def blend_check(self, vector: np.ndarray, origin: np.ndarray, measure: str) -> dict:
         """The family check of a derived recipe: every blend ``origin + t (vector - origin)``
@@ -225,8 +251,8 @@ def blend_check_text(check: dict) -> str:
 
 
 def gait_check_text(check: dict | None) -> str:
-    """One line for a person: "stays up for 2× horizon ✓" or "falls at 7.3 s: the root
-    tilted more than 69°"."""
+    """One line for a person: "stays up for 2× horizon ✓", "falls at 7.3 s: the root
+    tilted more than 69°" or "stays up, but slows to 30 % of its pace past the horizon"."""
     if check is None:
         return "no gait check (the graph does not cycle)"
     if check["passed"]:
@@ -239,5 +265,11 @@ def gait_check_text(check: dict | None) -> str:
         return f"falls at {check['fell_at_s']:.1f} s{why}"
     if check["fell_half_step"]:
         return f"falls at {check['fell_half_step_at_s']:.1f} s at half the timestep{why}"
-    return (f"distance changes {100 * check['half_step_distance_change']:.0f} % at half the "
-            f"timestep")
+    if check["half_step_distance_change"] > HALF_STEP_TOLERANCE:
+        return (f"distance changes {100 * check['half_step_distance_change']:.0f} % at half "
+                f"the timestep")
+    pace = check["pace_ratio"]
+    if pace < 0:
+        return "stays up, but travels backwards past the horizon"
+    return (f"stays up, but slows to {100 * pace:.0f} % of its pace past the horizon "
+            f"(needs {100 * KEEPS_PACE:.0f} %)")

@@ -208,7 +208,10 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         family_origin = family.space.value
         checks_of = []
         if recipe.validate_gait:
-            checks_of.append(lambda x: problem.robustness(x))
+            # The search is gated on staying up only; whether the gait keeps its pace past
+            # the horizon is checked and reported on the result (not tried as a gate: every
+            # bundled search would take another path, each to be measured again).
+            checks_of.append(lambda x: {"passed": problem.robustness(x)["stays_up"]})
         if recipe.blend_check:
             checks_of.append(lambda x: family.blend_check(to_family(x)[0], family_origin,
                                                           recipe.blend_check))

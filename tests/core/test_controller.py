@@ -7,13 +7,19 @@ import json
 from dataclasses import replace
 
 import pytest
-from testkit import absurd_head
+from testkit import absurd_head, rod, trial_from_rest, wheel
 
 from posecontrol.core import graph as graphs
 from posecontrol.core.controller import Controller, gait_check
 from posecontrol.core.creature import DEFAULT_FALL_TURN, Creature
 from posecontrol.core.creatures import luxo
-from posecontrol.core.problem import Problem, blend_check_text, gait_check_text, is_cyclic
+from posecontrol.core.problem import (
+    KEEPS_PACE,
+    Problem,
+    blend_check_text,
+    gait_check_text,
+    is_cyclic,
+)
 
 
 def test_fall_rules_round_trip_and_old_controllers_without_them_load():
@@ -77,6 +83,50 @@ def test_the_gait_check_passes_a_standing_gait_and_skips_a_one_off_motion():
     unwound = graphs.unwind(standing.graph, 2, [], then="cycle")
     assert is_cyclic(unwound) and not is_cyclic(graphs.unwind(standing.graph, 2, [],
                                                               then="hold"))
+
+
+def test_the_gait_check_passes_a_hop_that_keeps_its_pace(hop):
+    check = gait_check(hop)
+    assert check["passed"] and check["keeps_pace"]
+    # a steady hop covers about as much in the second horizon as in the first
+    assert 0.8 < check["pace_ratio"] < 1.25
+
+
+def pace_of(creature, push: float, horizon: float) -> float | None:
+    """The pace the gait check reads off a creature pushed forward from rest, rolling or
+    sliding on its root link (which may touch the ground and turn)."""
+    root = replace(creature.links[0], ground_contact_allowed=True)
+    creature = replace(creature, links=(root, *creature.links[1:]), fall_turn=None)
+    graph = graphs.cyclic(creature.joint_names, ["A", "B"], 0.4, {})
+    problem = Problem(creature, graph, Controller(creature, graph, horizon).objective, horizon,
+                      threads=1)
+    try:
+        long, _ = trial_from_rest(creature, 2 * horizon, vx=push)
+        at_horizon = int(round(horizon / problem.simulator.dt))
+        return problem._pace(long, at_horizon)
+    finally:
+        problem.close()
+
+
+def test_the_pace_is_the_second_horizons_travel_over_the_first():
+    # A rod pushed at 3 m/s slides about v^2 / (2 mu g) = 0.46 m and stops within the first
+    # second: nothing is left for the second.
+    assert pace_of(rod(), 3.0, 1.0) == pytest.approx(0.0, abs=0.01)
+    # A wheel rolls on at the speed it was given: the same travel in each horizon.
+    assert pace_of(wheel(), 1.0, 1.0) == pytest.approx(1.0, abs=0.05)
+    # Under a quarter of its body length over the horizon, it has no pace to keep.
+    assert pace_of(rod(), 0.5, 1.0) is None
+
+
+def test_the_gait_check_says_when_a_gait_stays_up_but_stops_or_turns_back():
+    check = {"passed": False, "diverged": False, "fell_2x_horizon": False,
+             "fell_half_step": False, "half_step_distance_change": 0.01,
+             "pace_ratio": 0.2, "keeps_pace": False}
+    assert KEEPS_PACE == 0.5
+    assert gait_check_text(check) == ("stays up, but slows to 20 % of its pace past the "
+                                      "horizon (needs 50 %)")
+    assert gait_check_text({**check, "pace_ratio": -0.36}) == (
+        "stays up, but travels backwards past the horizon")
 
 
 def test_a_gait_check_that_diverges_says_where_and_fails():
