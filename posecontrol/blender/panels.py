@@ -198,9 +198,12 @@ class VIEW3D_PT_posecontrol_objective(_Tab, bpy.types.Panel):
         layout.separator()
         for name in ("random_trials", "keep", "local_trials", "method", "batch", "seed",
                      "threads", "cma_sigma", "popsize", "restarts", "restart_sigma", "count_falls",
-                     "random_spread", "temperature", "cooling", "paper_exact",
-                     "start_samples", "start_pitch_jitter"):
-            layout.prop(s, name)
+                     "count_falls_fallback", "random_spread", "temperature", "cooling",
+                     "paper_exact", "start_samples", "start_pitch_jitter"):
+            row = layout.row()
+            # Searching again with falls counted only means something when they were not.
+            row.enabled = name != "count_falls_fallback" or not s.count_falls
+            row.prop(s, name)
 
 
 class VIEW3D_PT_posecontrol_synthesize(_Tab, bpy.types.Panel):

@@ -152,6 +152,10 @@ class RecipeSettings:
     count_falls: BoolProperty(name="Count Falls", default=True,
                               description="Among trials that fall, rank those with fewer "
                               "falls (their own and their guard blends') first")
+    count_falls_fallback: BoolProperty(
+        name="Count Falls Again", default=False,
+        description="With Count Falls off: where the result falls or fails its checks, search "
+        "again with falls counted and keep that result if it passes them all")
     random_spread: FloatProperty(name="Random Spread", default=1.0, min=1e-6, max=1.0,
                                  description="Random poses span this fraction of each joint "
                                  "range about rest")
@@ -220,6 +224,7 @@ def read_request(ob, *, trials: int | None = None) -> Request:
                               seed=s.seed, cma_sigma=typed(s.cma_sigma), popsize=s.popsize,
                               restarts=s.restarts, restart_sigma=typed(s.restart_sigma),
                               count_falls=s.count_falls,
+                              count_falls_fallback=s.count_falls_fallback and not s.count_falls,
                               random_spread=typed(s.random_spread),
                               temperature=typed(s.temperature) or None,
                               cooling=typed(s.cooling), paper_exact=s.paper_exact),
@@ -294,6 +299,7 @@ def store_recipe(ob, recipe, base_graph=None) -> None:
     s.method, s.batch, s.seed = sr.method, sr.batch, sr.seed
     s.cma_sigma, s.popsize, s.restarts = sr.cma_sigma, sr.popsize, sr.restarts
     s.restart_sigma, s.count_falls = sr.restart_sigma, sr.count_falls
+    s.count_falls_fallback = sr.count_falls_fallback
     s.random_spread, s.cooling, s.paper_exact = sr.random_spread, sr.cooling, sr.paper_exact
     s.temperature = sr.temperature or 0.0
     s.start_samples, s.start_pitch_jitter = recipe.start.samples, recipe.start.pitch_jitter

@@ -50,6 +50,10 @@ class SearchSettings:
     # Among trials that fall, fewer falls (a blend-checked trial's own and its guard blends')
     # rank first. False: a fall is a fall, however many.
     count_falls: bool = True
+    # With count_falls off: where the result fails its checks (it falls, fails the gait or
+    # blend check, or is no leap), search again from the same start with falls counted, and
+    # keep that result if it passes them all (``run_recipe``; synthesize ignores it).
+    count_falls_fallback: bool = False
 
     def __post_init__(self):
         # Keys as a recipe spells them, so the recipe reader can name the file and the key.
@@ -78,7 +82,13 @@ class SearchSettings:
             "restart_sigma": v.number(self.restart_sigma, "search.restart_sigma", low=0.0,
                                       high=1.0),
             "count_falls": v.boolean(self.count_falls, "search.count_falls"),
+            "count_falls_fallback": v.boolean(self.count_falls_fallback,
+                                              "search.count_falls_fallback"),
         }
+        if checked["count_falls_fallback"] and checked["count_falls"]:
+            raise v.FieldError("search.count_falls_fallback",
+                               "searches again with falls counted where a search without "
+                               "them fails its checks: set count_falls = false")
         for name, value in checked.items():
             object.__setattr__(self, name, value)
 
@@ -101,11 +111,11 @@ class Candidate:
     score: float
     fell: bool
     # How many of the motions its trial ran fell (its own and, blend-checked, its guard
-    # blends'): among trials that fall, fewer falls rank first.
-    falls: int = -1
+    # blends'): among trials that fall, fewer falls rank first. Not given: 1 if it fell.
+    falls: int | None = None
 
     def __post_init__(self):
-        if self.falls < 0:
+        if self.falls is None:
             self.falls = int(self.fell)
 
 

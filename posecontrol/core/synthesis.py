@@ -318,6 +318,11 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         problem.close()
         if family is not problem:
             family.close()
+    if (settings.count_falls_fallback and not result.cancelled
+            and (failed := failed_checks(summary))):
+        return _search_counting_falls(given, outcome, failed, started, seed=seed, trials=trials,
+                                      threads=threads, progress=progress, cancel=cancel,
+                                      backend=backend)
     if not (given.fallback_graph is not None and summary["fell"] and not summary["diverged"]
             and recipe.objective.falls == "reject" and not result.cancelled):
         return outcome
@@ -347,6 +352,43 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
                                  if s.modifiable]},
         wall_s=round(time.perf_counter() - started, 3))
     return wider
+
+
+def failed_checks(summary: dict) -> list[str]:
+    """What a result fails of what it was asked (empty: it passes all): it falls, fails its
+    gait or blend check, or falls short of a leap."""
+    check, blends = summary.get("gait_check"), summary.get("blend_check")
+    return [why for why, failed in (
+        ("falls", summary["fell"] or summary["diverged"]),
+        ("fails the gait check", check is not None and not check["passed"]),
+        ("fails the blend check", blends is not None and not blends["passed"]),
+        ("is no leap", summary.get("leap_shortfall", 0.0) > 0),
+    ) if failed]
+
+
+def _search_counting_falls(recipe: Recipe, first: Synthesis, failed: list[str], started: float,
+                           *, progress=None, **run) -> Synthesis:
+    """``count_falls_fallback``: the recipe searched again from the same base with falls
+    counted, that result kept if it passes every check, else the first one."""
+    again = None if progress is None else (
+        lambda p: progress(replace(p, phase=f"{p.phase} (searching again: falls counted)")))
+    counted_recipe = replace(recipe, search=replace(recipe.search, count_falls=True,
+                                                    count_falls_fallback=False))
+    counted = run_recipe(counted_recipe, progress=again, _base=first.base, **run)
+    still = failed_checks(counted.summary)
+    kept = first if still else counted
+    kept.summary["count_falls_fallback"] = {
+        "first_search": {"failed": failed, "score": first.summary["score"],
+                         "trials": first.summary["trials"]},
+        "counted_search": {"failed": still, "score": counted.summary["score"],
+                           "trials": counted.summary["trials"]},
+        "kept": "first_search" if still else "counted_search"}
+    if still:
+        kept.summary["warnings"].append(
+            f"searched again with falls counted, since the best controller "
+            f"{' and '.join(failed)}: that one {' and '.join(still)} too, so the first is kept")
+    kept.summary["wall_s"] = round(time.perf_counter() - started, 3)
+    return kept
 
 
 def _backend_check(problem: Problem, chosen, reference: float | None,

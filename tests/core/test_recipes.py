@@ -15,7 +15,7 @@ from posecontrol.core import recipes
 from posecontrol.core.problem import Problem
 from posecontrol.core.recipes import RecipeError
 from posecontrol.core.search import better
-from posecontrol.core.synthesis import run_recipe
+from posecontrol.core.synthesis import _search_counting_falls, failed_checks, run_recipe
 
 EXAMPLE_FILES = sorted(EXAMPLES.glob("*.toml"))
 
@@ -687,3 +687,85 @@ local_trials = 4
     assert summary["leap_shortfall"] > 0
     assert any(w.startswith(f"the best controller is no leap (shortfall "
                             f"{summary['leap_shortfall']:g})") for w in summary["warnings"])
+
+
+LEAP_FROM_BASE = """
+[recipe]
+name = "leap"
+base = "base.toml"
+horizon = 1.8
+
+[graph]
+topology = "unwound"
+cycles = 3
+modifiable = ["A@2", "B@2", "C@2"]
+then = "cycle"
+
+[objective]
+kind = "distance"
+flight_from = "modifiable"
+leap_weight = 1.0
+leap_ratio = 50.0
+
+[search]
+random_trials = 0
+local_trials = 4
+count_falls = false
+count_falls_fallback = true
+"""
+
+
+def test_a_search_that_fails_its_checks_is_searched_again_counting_falls(tmp_path):
+    # No four trials make a hop fifty times the others: the first search is no leap, and
+    # neither is the second, so the first is kept and the summary says both were tried.
+    write(tmp_path, GOOD, "base.toml")
+    phases = []
+    ran = run_recipe(recipes.load(write(tmp_path, LEAP_FROM_BASE, "leap.toml")), threads=1,
+                     progress=lambda p: phases.append(p.phase))
+    s = ran.summary
+    again = next(i for i, ph in enumerate(phases) if "searching again" in ph)
+    assert again > 0
+    assert all(ph.endswith("(searching again: falls counted)") for ph in phases[again:])
+    fallback = s["count_falls_fallback"]
+    failed = fallback["first_search"]["failed"]
+    assert "is no leap" in failed and "is no leap" in fallback["counted_search"]["failed"]
+    assert fallback["kept"] == "first_search"
+    assert fallback["first_search"]["score"] == s["score"]
+    assert (f"searched again with falls counted, since the best controller "
+            f"{' and '.join(failed)}: that one {' and '.join(fallback['counted_search']['failed'])}"
+            f" too, so the first is kept") in s["warnings"]
+    # It searches again only where falls were not counted the first time.
+    with pytest.raises(RecipeError, match=r"\[search.count_falls_fallback\].*count_falls = "
+                                          r"false"):
+        recipes.load(write(tmp_path, LEAP_FROM_BASE.replace("count_falls = false\n", ""),
+                           "leap.toml"))
+
+
+def test_a_result_that_passes_after_the_search_again_is_kept(tmp_path):
+    # A small gait that stands, passing its gait check the first time: no second search.
+    still = GOOD.replace("lower_arm = 0.3", "lower_arm = 0.0").replace(
+        'kind = "distance"', 'kind = "distance"\nfalls = "reject"')
+    recipe = recipes.load(write(tmp_path, still.replace(
+        "[search]\n", "[search]\ncount_falls = false\ncount_falls_fallback = true\n"),
+        "still.toml"))
+    first = run_recipe(recipe, threads=1)
+    assert failed_checks(first.summary) == [] and first.summary["gait_check"]["passed"]
+    assert "count_falls_fallback" not in first.summary
+    # Told that it fell, the search with falls counted passes and is kept, the first one's
+    # failure recorded.
+    kept = _search_counting_falls(recipe, first, ["falls"], 0.0, threads=1)
+    assert kept is not first and failed_checks(kept.summary) == []
+    assert kept.summary["count_falls_fallback"]["kept"] == "counted_search"
+    assert kept.summary["count_falls_fallback"]["first_search"]["failed"] == ["falls"]
+    assert not any("searched again" in w for w in kept.summary["warnings"])
+
+
+def test_what_a_result_fails_of_its_checks():
+    passing = {"fell": False, "diverged": False, "gait_check": {"passed": True},
+               "blend_check": {"passed": True}, "leap_shortfall": 0.0}
+    assert failed_checks(passing) == []
+    assert failed_checks({**passing, "gait_check": None, "blend_check": None}) == []
+    assert failed_checks({**passing, "fell": True, "gait_check": {"passed": False},
+                          "blend_check": {"passed": False}, "leap_shortfall": 0.2}) == [
+        "falls", "fails the gait check", "fails the blend check", "is no leap"]
+    assert failed_checks({**passing, "diverged": True}) == ["falls"]
