@@ -1,8 +1,7 @@
 """A synthesis problem: a creature, a graph to vary, an objective and a horizon, scored
 as ``Problem.evaluate(vectors)`` by forward simulation, and the checks a result must pass:
 the gait check (upright for twice the horizon and keeping its pace, the same at half the
-timestep) and the blend
-check of a derived recipe's family.
+timestep) and the blend check of a derived recipe's family.
 """
 
 from __future__ import annotations
