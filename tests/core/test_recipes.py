@@ -657,38 +657,6 @@ def test_the_walker_recovery_starts_lying_on_its_back():
     assert [s.modifiable for s in recipe.graph.states] == [True, True, True, False]
 
 
-def test_a_leap_search_that_ends_on_no_leap_says_so(tmp_path):
-    # Four trials from the base hop cannot make its searched hop fifty times the others: the
-    # summary says how far it is from that leap, in its warnings too, not only in a number.
-    write(tmp_path, GOOD, "base.toml")
-    leap = """
-[recipe]
-name = "leap"
-base = "base.toml"
-horizon = 1.8
-
-[graph]
-topology = "unwound"
-cycles = 3
-modifiable = ["A@2", "B@2", "C@2"]
-then = "cycle"
-
-[objective]
-kind = "distance"
-flight_from = "modifiable"
-leap_weight = 1.0
-leap_ratio = 50.0
-
-[search]
-random_trials = 0
-local_trials = 4
-"""
-    summary = run_recipe(recipes.load(write(tmp_path, leap, "leap.toml")), threads=1).summary
-    assert summary["leap_shortfall"] > 0
-    assert any(w.startswith(f"the best controller is no leap (shortfall "
-                            f"{summary['leap_shortfall']:g})") for w in summary["warnings"])
-
-
 LEAP_FROM_BASE = """
 [recipe]
 name = "leap"
@@ -710,9 +678,22 @@ leap_ratio = 50.0
 [search]
 random_trials = 0
 local_trials = 4
-count_falls = false
-count_falls_fallback = true
 """
+
+
+def test_a_leap_search_that_ends_on_no_leap_says_so(tmp_path):
+    # Four trials from the base hop cannot make its searched hop fifty times the others: the
+    # summary says how far it is from that leap, in its warnings too, not only in a number.
+    write(tmp_path, GOOD, "base.toml")
+    summary = run_recipe(recipes.load(write(tmp_path, LEAP_FROM_BASE, "leap.toml")),
+                         threads=1).summary
+    assert summary["leap_shortfall"] > 0
+    assert any(w.startswith(f"the best controller is no leap (shortfall "
+                            f"{summary['leap_shortfall']:g})") for w in summary["warnings"])
+
+
+# Falls not counted, and where a search fails its checks, searched again counting them.
+COUNTING_AGAIN = 'count_falls = false\ncount_falls_fallback = true\n'
 
 
 def test_a_search_that_fails_its_checks_is_searched_again_counting_falls(tmp_path):
@@ -720,8 +701,8 @@ def test_a_search_that_fails_its_checks_is_searched_again_counting_falls(tmp_pat
     # neither is the second, so the first is kept and the summary says both were tried.
     write(tmp_path, GOOD, "base.toml")
     phases = []
-    ran = run_recipe(recipes.load(write(tmp_path, LEAP_FROM_BASE, "leap.toml")), threads=1,
-                     progress=lambda p: phases.append(p.phase))
+    ran = run_recipe(recipes.load(write(tmp_path, LEAP_FROM_BASE + COUNTING_AGAIN, "leap.toml")),
+                     threads=1, progress=lambda p: phases.append(p.phase))
     s = ran.summary
     again = next(i for i, ph in enumerate(phases) if "searching again" in ph)
     assert again > 0
@@ -737,7 +718,7 @@ def test_a_search_that_fails_its_checks_is_searched_again_counting_falls(tmp_pat
     # It searches again only where falls were not counted the first time.
     with pytest.raises(RecipeError, match=r"\[search.count_falls_fallback\].*count_falls = "
                                           r"false"):
-        recipes.load(write(tmp_path, LEAP_FROM_BASE.replace("count_falls = false\n", ""),
+        recipes.load(write(tmp_path, LEAP_FROM_BASE + "count_falls_fallback = true\n",
                            "leap.toml"))
 
 
@@ -745,9 +726,7 @@ def test_a_result_that_passes_after_the_search_again_is_kept(tmp_path):
     # A small gait that stands, passing its gait check the first time: no second search.
     still = GOOD.replace("lower_arm = 0.3", "lower_arm = 0.0").replace(
         'kind = "distance"', 'kind = "distance"\nfalls = "reject"')
-    recipe = recipes.load(write(tmp_path, still.replace(
-        "[search]\n", "[search]\ncount_falls = false\ncount_falls_fallback = true\n"),
-        "still.toml"))
+    recipe = recipes.load(write(tmp_path, still + COUNTING_AGAIN, "still.toml"))
     first = run_recipe(recipe, threads=1)
     assert failed_checks(first.summary) == [] and first.summary["gait_check"]["passed"]
     assert "count_falls_fallback" not in first.summary
