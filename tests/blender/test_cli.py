@@ -12,6 +12,7 @@ from testkit import REPO
 from posecontrol.blender import cli as blender_cli
 from posecontrol.blender import render
 from posecontrol.blender.recipes import read_request
+from posecontrol.core import recipes
 from posecontrol.core.problem import gait_check_text
 from posecontrol.core.synthesis import run_recipe
 
@@ -78,7 +79,9 @@ def test_a_derived_recipes_scene_redoes_its_search_on_the_base_cycle(blank, tmp_
     bpy.ops.wm.open_mainfile(filepath=summary["blend"])
     ob = bpy.data.objects[summary["armature"]]
     recipe = read_request(ob).recipe
-    assert recipe.objective.settle_weight == 1.0 and recipe.objective.settle_after == 0.4
+    stop = recipes.load(REPO / "examples" / "luxo_stop.toml").objective
+    assert (recipe.objective.settle_weight, recipe.objective.settle_after) == (
+        stop.settle_weight, stop.settle_after)
     assert (recipe.blend_check, recipe.blend_guard) == ("stop_distance", 3)
     redone = run_recipe(recipe, threads=1).summary
     assert redone["blend_check"]["measure"] == "stop_distance"
