@@ -174,7 +174,8 @@ class Problem:
         diverged = bool(long.diverged[0] or fine.diverged[0])
         stays_up = bool(not long.fell[0] and not fine.fell[0] and not diverged
                         and change <= HALF_STEP_TOLERANCE)
-        pace = self._pace(long, at_horizon[0])
+        pace = None if diverged else self._pace(long, at_horizon[0])
+        keeps_pace = pace is None or pace >= KEEPS_PACE
         divergence = (diagnose_divergence(long, self.cm) if long.diverged[0] else
                       diagnose_divergence(fine, self._fine))
         # The first fall's cause: the long run's, else the fine one's (same rules).
@@ -186,13 +187,13 @@ class Problem:
             "fell_half_step": bool(fine.fell[0]),
             "fell_half_step_at_s": _fall_time(fine),
             "half_step_distance_change": None if diverged else round(change, 4),
-            "pace_ratio": None if diverged or pace is None else round(pace, 3),
-            "keeps_pace": bool(diverged or pace is None or pace >= KEEPS_PACE),
+            "pace_ratio": None if pace is None else round(pace, 3),
+            "keeps_pace": keeps_pace,
             "diverged": diverged,
             **({"divergence": divergence} if diverged else {}),
             **({"fall_cause": cause} if cause else {}),
             "stays_up": stays_up,
-            "passed": bool(stays_up and (pace is None or pace >= KEEPS_PACE)),
+            "passed": stays_up and keeps_pace,
         }
 
     def _pace(self, long: Trials, at_horizon: int) -> float | None:

@@ -122,7 +122,7 @@ def test_the_gait_check_says_when_a_gait_stays_up_but_stops_or_turns_back():
     check = {"passed": False, "diverged": False, "fell_2x_horizon": False,
              "fell_half_step": False, "half_step_distance_change": 0.01,
              "pace_ratio": 0.2, "keeps_pace": False}
-    assert KEEPS_PACE == 0.5
+    assert 0.2 < KEEPS_PACE == 0.5  # the example slows to below what the check asks
     assert gait_check_text(check) == ("stays up, but slows to 20 % of its pace past the "
                                       "horizon (needs 50 %)")
     assert gait_check_text({**check, "pace_ratio": -0.36}) == (
