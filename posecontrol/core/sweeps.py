@@ -169,7 +169,7 @@ def _build(data: dict, path: Path) -> Sweep:
             raise FieldError("sweep.recipes", f"no recipe file {file!r} in {path.parent}")
         for combo in combos:
             exp = _experiment(where, combo, file, family) if command == "family" else None
-            recipe = exp.recipe if exp is not None else _recipe(where, combo, file)
+            recipe = exp.recipe if exp is not None else _recipe(where, combo, file, named)
             for seed, budget, value in itertools.product(seeds, budgets, requests):
                 label = [exp.name if exp is not None else recipe.name]
                 if seeds_swept:
@@ -194,12 +194,18 @@ def _build(data: dict, path: Path) -> Sweep:
     return Sweep(name, path, tuple(tasks), tuple(axes))
 
 
-def _recipe(where: Path, combo: Mapping, file: str) -> recipes.Recipe:
+def _recipe(where: Path, combo: Mapping, file: str, swept=()) -> recipes.Recipe:
     try:
         return recipes.load(where, overrides=combo)
     except recipes.RecipeError as exc:
         key = "sweep.recipes" if exc.key == "file" or not combo else "overrides"
-        raise FieldError(key, f"{file}: [{exc.key}] {exc.problem}") from None
+        hint = ""
+        if exc.key in swept:
+            # A list-valued key given a plain list is swept one item a task, and the error
+            # about one item alone does not say why the recipe saw it.
+            hint = (f" (a list in [overrides] is swept, one value a task: to set "
+                    f"{exc.key} to a list, wrap it in another: [[...]])")
+        raise FieldError(key, f"{file}: [{exc.key}] {exc.problem}{hint}") from None
 
 
 def _experiment(where: Path, combo: Mapping, file: str, family: dict):

@@ -35,6 +35,9 @@ def table(out: Path) -> list[dict]:
      "[search] unknown keys ['popsiz']"),
     ('[sweep]\nrecipes = ["HOP"]\n[overrides]\n"search.batch" = [4, 0]', "[overrides]",
      "[search.batch] must be an integer"),
+    ('[sweep]\nrecipes = ["HOP"]\n[overrides]\n"graph.states" = ["A", "B"]', "[overrides]",
+     "must be a list of names, got 'A' (a list in [overrides] is swept, one value a task: "
+     "to set graph.states to a list, wrap it in another: [[...]])"),
     ('[sweep]\nrecipes = ["HOP"]\n[variations]\ncount = 3', "[variations]",
      'needs command = "variations"'),
     ('[sweep]\nrecipes = ["HOP"]\ncommand = "variations"\n[variations]\nmetric = "x"',
