@@ -3,7 +3,10 @@ file, the key and what is wrong.
 
 A recipe names a creature, a graph topology, an objective and search settings. A *derived*
 recipe (``base = "luxo_hop.toml"``) starts from the controller its base recipe synthesizes,
-unwinds it, and searches only the parameters it marks modifiable.
+unwinds it, and searches only the parameters it marks modifiable. Its ``[base]`` table sets
+keys of the base recipe for this recipe's run of it, as a sweep's ``[overrides]`` do
+(``"objective.pitch_margin" = 0.25``, or ``[base.objective]`` ``pitch_margin = 0.25``); the
+base file itself is unchanged.
 """
 
 from __future__ import annotations
@@ -105,6 +108,9 @@ class Recipe:
     # no trial of the first stays up (``[graph] fallback_modifiable``): a stop from a fast
     # hop may need the landing before it too. None: no second search.
     fallback_graph: graphs.PoseGraph | None = None
+    # The keys of the base recipe this recipe sets for its run of it (``[base]``), by dotted
+    # name: the summary reports them, since the base's own file does not say them.
+    base_overrides: Mapping[str, object] = field(default_factory=dict)
 
 
 _RECIPE_KEYS = {"name", "creature", "horizon", "base", "description", "validate_gait",
@@ -188,16 +194,36 @@ def _override(data: dict, key: str, value) -> None:
     data[name] = value
 
 
+def _dotted(table: Mapping, prefix: str = ""):
+    """A nested table's keys as dotted names (``{"objective": {"a": 1}}``: ``objective.a``)."""
+    for key, value in table.items():
+        if isinstance(value, Mapping):
+            yield from _dotted(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value
+
+
 def _build(data: dict, path: Path, chain: tuple) -> Recipe:
-    v.known_keys(data, {"recipe", "graph", "objective", "search", "start"}, "top level")
+    v.known_keys(data, {"recipe", "graph", "objective", "search", "start", "base"},
+                 "top level")
     head = _section(data, "recipe", _RECIPE_KEYS)
+    base_overrides = dict(_dotted(v.table(data.get("base", {}), "base")))
+    if base_overrides and "base" not in head:
+        raise FieldError("base", "sets keys of the base recipe: name one with [recipe] base")
 
     base = None
     if "base" in head:
         name = v.string(head["base"], "recipe.base")
         if not (path.parent / name).is_file():
             raise FieldError("recipe.base", f"no base recipe file {name!r} in {path.parent}")
-        base = load(path.parent / name, _chain=chain + (path.resolve(),))
+        try:
+            base = load(path.parent / name, overrides=base_overrides,
+                        _chain=chain + (path.resolve(),))
+        except RecipeError as exc:
+            if not base_overrides or exc.key == "recipe.base":
+                raise
+            raise FieldError("base", f"{name}, with the keys this table sets: "
+                                     f"[{exc.key}] {exc.problem}") from None
         creature = base.creature
     else:
         name = v.string(head.get("creature"), "recipe.creature", choices=sorted(BUNDLED))
@@ -259,6 +285,7 @@ def _build(data: dict, path: Path, chain: tuple) -> Recipe:
         blend_guard=_blend_guard(head),
         run_up=run_up,
         fallback_graph=fallback,
+        base_overrides=base_overrides,
     )
 
 

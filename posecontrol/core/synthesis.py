@@ -299,6 +299,9 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
                 "base_distance_m": base_result.summary["distance_m"],
                 "run_up_cycles": lead}
                if base_result is not None else {}),
+            # The base's keys this recipe set ([base]): its file does not say them.
+            **({"base_overrides": dict(recipe.base_overrides)} if recipe.base_overrides
+               else {}),
             # When the searched copies of an unwound chain begin: where a stop or a leap
             # should be seen, after the run-up.
             **({"modifiable_begins_s": round(chosen_graph.modifiable_span(recipe.horizon)[0], 4)}

@@ -274,6 +274,54 @@ modifiable = ["B@2", "Q@1"]
     assert recipe.graph.start == "A@1"
 
 
+def test_a_derived_recipes_base_table_sets_keys_of_its_base_for_its_run_only(tmp_path):
+    base = write(tmp_path, GOOD, "base.toml")
+    derived = """
+[recipe]
+name = "derived"
+base = "base.toml"
+
+[graph]
+topology = "unwound"
+cycles = 2
+modifiable = ["B@2"]
+
+[search]
+random_trials = 0
+local_trials = 4
+
+[base]
+"search.random_trials" = 6
+
+[base.objective]
+pitch_margin = 0.1
+"""
+    recipe = recipes.load(write(tmp_path, derived, "derived.toml"))
+    assert recipe.base_overrides == {"search.random_trials": 6, "objective.pitch_margin": 0.1}
+    assert (recipe.base.search.random_trials, recipe.base.objective.pitch_margin) == (6, 0.1)
+    # the base's file, loaded alone, is as it was; the derived search's own keys are its own
+    alone = recipes.load(base)
+    assert (alone.search.random_trials, alone.objective.pitch_margin) == (4, 0.0)
+    assert recipe.search.random_trials == 0
+    # the base that runs is the one with the keys set, and the summary says which were
+    result = run_recipe(recipe, seed=3, threads=1)
+    assert result.summary["base_overrides"] == recipe.base_overrides
+    assert result.base.summary["trials_generate"] == 6
+    overridden = run_recipe(recipes.load(base, overrides=recipe.base_overrides), seed=3,
+                            threads=1)
+    assert result.base.controller.graph.to_dict() == overridden.controller.graph.to_dict()
+    on_its_own = run_recipe(alone, seed=3, threads=1).summary
+    assert on_its_own["trials_generate"] == 4 and "base_overrides" not in on_its_own
+
+    with pytest.raises(RecipeError, match=r"derived.toml: \[base\] base.toml, with the keys "
+                                          r"this table sets: \[objective\] unknown keys "
+                                          r"\['pitch_margn'\]"):
+        recipes.load(write(tmp_path, derived.replace("pitch_margin", "pitch_margn"),
+                           "derived.toml"))
+    with pytest.raises(RecipeError, match=r"\[base\] sets keys of the base recipe: name one"):
+        recipes.load(write(tmp_path, GOOD + '[base]\n"search.random_trials" = 6\n', "own.toml"))
+
+
 def test_a_derived_recipes_seed_reseeds_its_base_and_its_blends_are_checked(tmp_path):
     write(tmp_path, GOOD.replace("random_trials = 4", "random_trials = 6"), "base.toml")
     path = write(tmp_path, """
