@@ -43,6 +43,19 @@ local_trials = 4
 """
 
 
+# A recipe derived from base.toml (GOOD_RECIPE) by unwinding two of its cycles: its modifiable
+# states and the rest follow.
+DERIVED_HEAD = """
+[recipe]
+name = "derived"
+base = "base.toml"
+
+[graph]
+topology = "unwound"
+cycles = 2
+"""
+
+
 def absurd_head(lamp: Creature) -> Creature:
     """Luxo with a head actuator far too stiff for its inertia at this timestep."""
     links = tuple(replace(link, kp=1e9, torque_limit=1e9, kd=0.0, armature=0.0)

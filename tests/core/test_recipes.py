@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from testkit import EXAMPLES, GOOD_RECIPE
+from testkit import DERIVED_HEAD, EXAMPLES, GOOD_RECIPE
 
 from posecontrol.core import recipes
 from posecontrol.core.problem import Problem
@@ -248,16 +248,7 @@ def test_bad_toml_and_missing_file(tmp_path):
 
 def test_derived_recipe_errors_name_the_derived_file(tmp_path):
     base = write(tmp_path, GOOD, "base.toml")
-    derived = """
-[recipe]
-name = "derived"
-base = "base.toml"
-
-[graph]
-topology = "unwound"
-cycles = 2
-modifiable = ["B@2", "Q@1"]
-"""
+    derived = DERIVED_HEAD + 'modifiable = ["B@2", "Q@1"]\n'
     path = write(tmp_path, derived, "derived.toml")
     with pytest.raises(RecipeError) as info:
         recipes.load(path)
@@ -276,15 +267,7 @@ modifiable = ["B@2", "Q@1"]
 
 def test_a_derived_recipes_base_table_sets_keys_of_its_base_for_its_run_only(tmp_path):
     base = write(tmp_path, GOOD, "base.toml")
-    derived = """
-[recipe]
-name = "derived"
-base = "base.toml"
-
-[graph]
-topology = "unwound"
-cycles = 2
-modifiable = ["B@2"]
+    derived = DERIVED_HEAD + """modifiable = ["B@2"]
 
 [search]
 random_trials = 0

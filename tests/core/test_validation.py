@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from testkit import GOOD_RECIPE
+from testkit import DERIVED_HEAD, GOOD_RECIPE
 
 from posecontrol.core import cost, recipes
 from posecontrol.core import validation as v
@@ -31,15 +31,7 @@ from posecontrol.core.validation import ControllerError, FieldError, FlagError
 
 GOOD = GOOD_RECIPE
 
-DERIVED = """
-[recipe]
-name = "derived"
-base = "base.toml"
-
-[graph]
-topology = "unwound"
-cycles = 2
-modifiable = ["B@2", "C@2"]
+DERIVED = DERIVED_HEAD + """modifiable = ["B@2", "C@2"]
 """
 
 
