@@ -33,6 +33,7 @@ sys.path.insert(0, str(ROOT))
 from result_folders import result_folders  # noqa: E402  (tools/, beside this script)
 
 from posecontrol.core.controller import Controller  # noqa: E402
+from posecontrol.core.objectives import distance  # noqa: E402
 from posecontrol.core.problem import Problem  # noqa: E402
 
 
@@ -48,7 +49,7 @@ def perturbed_falls(controller: Controller, noise: list[float], copies: int,
         itself = problem.simulate(origin[None])
         row = {"recipe": controller.recipe, "seed": controller.seed, "horizon_s": horizon,
                "parameters": len(origin), "fell": bool(itself.fell[0]),
-               "distance_m": round(float(itself.com[0, -1, 0] - itself.com[0, 0, 0]), 2),
+               "distance_m": round(float(distance(itself)[0]), 2),
                "copies": copies, "falls": {}}
         for sigma in noise:
             moved = problem.space.clip(origin + rng.normal(0.0, sigma, (copies, len(origin)))
