@@ -156,6 +156,14 @@ class RecipeSettings:
         name="Count Falls Again", default=False,
         description="With Count Falls off: where the result falls or fails its checks, search "
         "again with falls counted and keep that result if it passes them all")
+    neighbours: IntProperty(name="Neighbours", default=0, min=0, max=64,
+                            description="Each trial also runs this many copies of itself, "
+                            "every parameter moved a little, and each copy that falls counts "
+                            "as a fall: a gait with room for a leap, blend or variation. "
+                            "Each costs one more rollout a trial")
+    neighbour_noise: FloatProperty(name="Neighbour Noise", default=0.01, min=1e-6, max=0.5,
+                                   description="How far the neighbours move: a normal draw "
+                                   "of this fraction of each parameter's range")
     random_spread: FloatProperty(name="Random Spread", default=1.0, min=1e-6, max=1.0,
                                  description="Random poses span this fraction of each joint "
                                  "range about rest")
@@ -225,6 +233,8 @@ def read_request(ob, *, trials: int | None = None) -> Request:
                               restarts=s.restarts, restart_sigma=typed(s.restart_sigma),
                               count_falls=s.count_falls,
                               count_falls_fallback=s.count_falls_fallback and not s.count_falls,
+                              neighbours=s.neighbours,
+                              neighbour_noise=typed(s.neighbour_noise),
                               random_spread=typed(s.random_spread),
                               temperature=typed(s.temperature) or None,
                               cooling=typed(s.cooling), paper_exact=s.paper_exact),
@@ -300,6 +310,7 @@ def store_recipe(ob, recipe, base_graph=None) -> None:
     s.cma_sigma, s.popsize, s.restarts = sr.cma_sigma, sr.popsize, sr.restarts
     s.restart_sigma, s.count_falls = sr.restart_sigma, sr.count_falls
     s.count_falls_fallback = sr.count_falls_fallback
+    s.neighbours, s.neighbour_noise = sr.neighbours, sr.neighbour_noise
     s.random_spread, s.cooling, s.paper_exact = sr.random_spread, sr.cooling, sr.paper_exact
     s.temperature = sr.temperature or 0.0
     s.start_samples, s.start_pitch_jitter = recipe.start.samples, recipe.start.pitch_jitter

@@ -24,6 +24,9 @@ EVAL_CHUNK = 50  # random controllers per rollout call: progress and cancel gran
 # A start climbed from again gets a CMA-ES seed of its own, this far from the run's, or it
 # would retrace its first climb.
 REPEAT_SEED_STRIDE = 7919
+# Each neighbour multiplies a trial's cost by one more rollout.
+MAX_NEIGHBOURS = 64
+NEIGHBOUR_STREAM = 1  # the neighbours' draws: the search's own seed, stream 1
 
 
 @dataclass(frozen=True)
@@ -54,6 +57,16 @@ class SearchSettings:
     # blend check, or is no leap), search again from the same start with falls counted, and
     # keep that result if it passes them all (``run_recipe``; synthesize ignores it).
     count_falls_fallback: bool = False
+    # Each trial also runs this many neighbours of it, every parameter moved by a normal draw
+    # of ``neighbour_noise`` times its range (the same draws for every trial of a search),
+    # and each neighbour that falls counts as one more fall of the trial, as a guard blend's
+    # does. A gait whose neighbours stand has room for the leap, blend or variation that
+    # moves its parameters; Luxo's searched hops had 25-60 of 64 such neighbours falling at
+    # 1 % (tools/perturbed_falls.py, 2026-12-24). Falls rank before scores, so where every
+    # trial has a neighbour falling, one that barely moves can win: luxo_hop's seed 7 with 8
+    # neighbours hopped 0.16 m in 8 s, against 11.33 m searched alone. 0: none, at no cost.
+    neighbours: int = 0
+    neighbour_noise: float = 0.01
 
     def __post_init__(self):
         # Keys as a recipe spells them, so the recipe reader can name the file and the key.
@@ -84,6 +97,9 @@ class SearchSettings:
             "count_falls": v.boolean(self.count_falls, "search.count_falls"),
             "count_falls_fallback": v.boolean(self.count_falls_fallback,
                                               "search.count_falls_fallback"),
+            "neighbours": v.integer(self.neighbours, "search.neighbours", high=MAX_NEIGHBOURS),
+            "neighbour_noise": v.number(self.neighbour_noise, "search.neighbour_noise",
+                                        low=0.0, low_open=True, high=0.5),
         }
         if checked["count_falls_fallback"] and checked["count_falls"]:
             raise v.FieldError("search.count_falls_fallback",
@@ -199,6 +215,8 @@ def synthesize(space: ParameterSpace, evaluate: Evaluate, settings: SearchSettin
     batches, and the best controller so far is returned either way.
     """
     rng = np.random.default_rng(settings.seed)
+    if settings.neighbours:
+        evaluate = _with_neighbours(evaluate, space, settings)
     if not settings.count_falls:
         evaluate = _any_fall(evaluate)
     # The start takes the place of one random controller (or is the only one tested).
@@ -262,6 +280,30 @@ def synthesize(space: ParameterSpace, evaluate: Evaluate, settings: SearchSettin
     return SearchResult(best=best, archive=book.archive, history=book.history(),
                         trials=len(book.scores), cancelled=book.cancelled(), start=origin,
                         phase_trials=phase_trials, validated=validated)
+
+
+def neighbour_offsets(space: ParameterSpace, settings: SearchSettings) -> np.ndarray:
+    """The moves from a trial to each of its neighbours: drawn once a search, from a stream
+    of their own, so that trials are compared on the same neighbours and the search's own
+    draws are those it makes without them."""
+    rng = np.random.default_rng((settings.seed, NEIGHBOUR_STREAM))
+    return rng.normal(0.0, settings.neighbour_noise,
+                      (settings.neighbours, len(space))) * space.span
+
+
+def _with_neighbours(evaluate: Evaluate, space: ParameterSpace,
+                     settings: SearchSettings) -> Evaluate:
+    offsets = neighbour_offsets(space, settings)
+
+    def guarded(vectors):
+        vectors = np.atleast_2d(vectors)
+        count = len(vectors)
+        moved = space.clip(vectors[:, None, :] + offsets[None, :, :])
+        scores, falls = evaluate(np.vstack([vectors, moved.reshape(-1, vectors.shape[1])]))
+        falls = np.asarray(falls).astype(int)
+        neighbours_fell = (falls[count:].reshape(count, len(offsets)) > 0).sum(axis=1)
+        return np.asarray(scores)[:count], falls[:count] + neighbours_fell
+    return guarded
 
 
 def _any_fall(evaluate: Evaluate) -> Evaluate:

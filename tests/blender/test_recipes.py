@@ -79,6 +79,15 @@ def test_a_leap_term_reads_back_as_set(blank):
     assert read_request(ob).recipe.objective == recipe.objective
 
 
+def test_a_searchs_neighbours_read_back_as_set(blank):
+    recipe = recipes.load(EXAMPLES / "luxo_hop.toml")
+    recipe = replace(recipe, search=replace(recipe.search, neighbours=6, neighbour_noise=0.02))
+    ob = _armature("luxo")
+    store_recipe(ob, recipe)
+    assert (ob.posecontrol.neighbours, ob.posecontrol.neighbour_noise) == pytest.approx((6, 0.02))
+    assert read_request(ob).recipe.search == recipe.search
+
+
 def test_the_run_up_unwinds_more_turns_of_the_scenes_cycle_in_front(blank):
     # The stop's recipe on the fast hop's 0.45-s sketch: 2 s of it before A@4 takes two more
     # turns, so the searched copies are the sixth and the horizon 0.9 s longer.

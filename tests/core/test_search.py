@@ -11,7 +11,7 @@ import pytest
 from posecontrol.core import graph as g
 from posecontrol.core import recipes
 from posecontrol.core.graph import ParameterSpace
-from posecontrol.core.search import Candidate, SearchSettings, better, synthesize
+from posecontrol.core.search import Candidate, SearchSettings, better, neighbour_offsets, synthesize
 from posecontrol.core.synthesis import run_recipe
 
 HOP = """
@@ -166,6 +166,30 @@ def test_a_restart_step_widens_every_climb_after_the_first():
     plain, narrow = recorded(evaluate)
     synthesize(space, plain, replace(settings, restart_sigma=0.0), start=space.value)
     np.testing.assert_array_equal(np.concatenate(narrow)[1:33], climbs[0])
+
+
+def test_neighbours_keep_a_search_back_from_the_edge_it_would_otherwise_stand_on():
+    # The bowl's optimum lies past a cliff (a > 0.2 in state A falls): a plain search stands
+    # at the edge, where a small change to it falls; searched with neighbours, it stands
+    # where its neighbours do too, and pays for that room with some score.
+    space, evaluate, _ = bowl_problem()
+
+    def cliff(x):
+        scores, _ = evaluate(x)
+        return scores, np.atleast_2d(x)[:, 0] > 0.2
+
+    settings = SearchSettings(random_trials=20, keep=4, local_trials=200, method="cma",
+                              cma_sigma=0.05, seed=3)
+    plain = synthesize(space, cliff, settings, reject_falls=True)
+    roomy = replace(settings, neighbours=8, neighbour_noise=0.05)
+    guarded = synthesize(space, cliff, roomy, reject_falls=True)
+    neighbours = space.clip(guarded.best.vector + neighbour_offsets(space, roomy))
+    assert not guarded.best.fell and not np.any(cliff(neighbours)[1])
+    assert np.any(cliff(space.clip(plain.best.vector + neighbour_offsets(space, roomy)))[1])
+    assert guarded.best.vector[0] < plain.best.vector[0] <= 0.2
+    assert guarded.best.score < plain.best.score
+    # Each trial ran its neighbours too: nine rollouts a trial, and still trials counted once.
+    assert guarded.trials == plain.trials
 
 
 def test_falls_rank_below_standing():
