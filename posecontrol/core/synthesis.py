@@ -29,7 +29,14 @@ from .objectives import (
 )
 from .problem import Problem, fall_rules_for, gait_check_text, is_cyclic
 from .recipes import Recipe
-from .search import EVAL_CHUNK, Progress, SearchResult, SearchSettings, synthesize
+from .search import (
+    EVAL_CHUNK,
+    Progress,
+    SearchResult,
+    SearchSettings,
+    neighbour_offsets,
+    synthesize,
+)
 from .trials import Trials, diagnose_divergence, fall_cause
 
 # The depth at which a contact is seen to sink into the floor (issue 7's bar for the bundled
@@ -236,6 +243,8 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
         # Every gait is checked, gated in search or not, so that a result never hides that
         # it topples a moment after the horizon.
         checks = problem.robustness(chosen.vector) if is_cyclic(graph) else None
+        neighbours = (_neighbours_fell(problem, chosen.vector, settings)
+                      if settings.neighbours else None)
         final = problem.simulate(chosen.vector)
         chosen_graph = problem.graphs(chosen.vector)[0]
         summary = summarize(final, recipe.objective, problem.cm.ground_allowed,
@@ -314,6 +323,7 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
             "timestep": float(problem.cm.model.opt.timestep),
             **({"blend_check": {"measure": recipe.blend_check, **blends}}
                if blends is not None else {}),
+            **({"neighbours": neighbours} if neighbours is not None else {}),
             "wall_s": round(time.perf_counter() - started, 3),
         }
         outcome = Synthesis(controller, final, result, summary, base_result)
@@ -392,6 +402,16 @@ def _search_counting_falls(recipe: Recipe, first: Synthesis, failed: list[str], 
             f"{' and '.join(failed)}: that one {' and '.join(still)} too, so the first is kept")
     kept.summary["wall_s"] = round(time.perf_counter() - started, 3)
     return kept
+
+
+def _neighbours_fell(problem: Problem, vector: np.ndarray, settings: SearchSettings) -> dict:
+    """How many of the result's neighbours (the copies each trial of its search ran) fall,
+    by the fall rules its search used (a pitch margin included), on the reference simulator:
+    the room the search found around it. Counted whatever the objective does with falls; a
+    search whose falls are only penalized ranked its neighbours by blow-ups alone."""
+    moved = problem.space.clip(vector + neighbour_offsets(problem.space, settings))
+    return {"copies": settings.neighbours, "noise": settings.neighbour_noise,
+            "fell": int(np.sum(problem.simulate(moved).fell))}
 
 
 def _backend_check(problem: Problem, chosen, reference: float | None,

@@ -192,6 +192,22 @@ def test_neighbours_keep_a_search_back_from_the_edge_it_would_otherwise_stand_on
     assert guarded.trials == plain.trials
 
 
+def test_a_result_searched_with_neighbours_says_how_many_of_them_fall(hop_recipe):
+    roomy = replace(hop_recipe, search=replace(hop_recipe.search, neighbours=4,
+                                               neighbour_noise=0.2))
+    result = run_recipe(roomy, threads=1)
+    report = result.summary["neighbours"]
+    assert (report["copies"], report["noise"]) == (4, 0.2)
+    space = result.controller.graph.parameter_space(hop_recipe.creature.joint_ranges)
+    moved = space.clip(controller_vector(result) + neighbour_offsets(space, roomy.search))
+    fell = [run_recipe(replace(roomy, graph=result.controller.graph.with_vector(space, x),
+                               search=replace(roomy.search, random_trials=1, local_trials=0,
+                                              neighbours=0)),
+                       threads=1).summary["fell"] for x in moved]
+    assert report["fell"] == sum(fell)
+    assert "neighbours" not in run_recipe(hop_recipe, threads=1).summary
+
+
 def test_falls_rank_below_standing():
     space, evaluate, _ = bowl_problem()
 
