@@ -3,6 +3,7 @@ recipes are refused with the file and the key named."""
 
 from __future__ import annotations
 
+import functools
 import re
 import tomllib
 from pathlib import Path
@@ -85,6 +86,13 @@ IMPROVING = [pytest.param(p, marks=pytest.mark.skip(reason=LONG_SEARCHES[p.stem]
              if p.stem in LONG_SEARCHES else p for p in RECIPES]
 
 
+@functools.cache
+def synthesized_base(path: Path):
+    """A derived recipe's base, synthesized once for the tests that run the recipe (a base
+    runs at its own budget, 900 trials for luxo_leap's hop)."""
+    return run_recipe(recipes.load(path).base, threads=2)
+
+
 @pytest.mark.parametrize("path", IMPROVING, ids=[p.stem for p in RECIPES])
 def test_search_improves_on_the_random_start(path):
     recipe = recipes.load(path)
@@ -100,7 +108,8 @@ def test_search_improves_on_the_random_start(path):
         # base falls, and on the fragile Luxo hop the first one whose blends all stand comes
         # after about 400 trials: this one gets the recipe's own budget.
         budget = None
-    result = run_recipe(recipe, trials=budget, threads=2)
+    result = run_recipe(recipe, trials=budget, threads=2,
+                        _base=synthesized_base(path) if recipe.base is not None else None)
     if budget is None:
         budget = recipe.search.random_trials + recipe.search.local_trials + (
             recipe.search.random_trials == 0)
@@ -135,7 +144,7 @@ def test_search_improves_on_the_random_start(path):
 def test_derived_recipe_changes_only_its_modifiable_part(path):
     recipe = recipes.load(path)
     assert recipe.base is not None
-    result = run_recipe(recipe, trials=20, threads=2)
+    result = run_recipe(recipe, trials=20, threads=2, _base=synthesized_base(path))
     base_graph = result.base.controller.graph
     graph = result.controller.graph
     assert graph.topology == "unwound"
