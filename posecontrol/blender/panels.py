@@ -198,13 +198,14 @@ class VIEW3D_PT_posecontrol_objective(_Tab, bpy.types.Panel):
         layout.separator()
         for name in ("random_trials", "keep", "local_trials", "method", "batch", "seed",
                      "threads", "cma_sigma", "popsize", "restarts", "restart_sigma", "count_falls",
-                     "count_falls_fallback", "neighbours", "neighbour_noise", "random_spread",
-                     "temperature", "cooling", "paper_exact", "start_samples",
-                     "start_pitch_jitter"):
+                     "count_falls_fallback", "neighbours", "neighbour_noise", "neighbour_penalty",
+                     "random_spread", "temperature", "cooling", "paper_exact",
+                     "start_samples", "start_pitch_jitter"):
             row = layout.row()
             # Searching again with falls counted only means something when they were not.
             row.enabled = ((name != "count_falls_fallback" or not s.count_falls)
-                           and (name != "neighbour_noise" or s.neighbours > 0))
+                           and (name not in ("neighbour_noise", "neighbour_penalty")
+                                or s.neighbours > 0))
             row.prop(s, name)
 
 

@@ -164,6 +164,10 @@ class RecipeSettings:
     neighbour_noise: FloatProperty(name="Neighbour Noise", default=0.01, min=1e-6, max=0.5,
                                    description="How far the neighbours move: a normal draw "
                                    "of this fraction of each parameter's range")
+    neighbour_penalty: FloatProperty(name="Neighbour Penalty", default=0.0, min=0.0,
+                                     description="Score each neighbour that falls costs, "
+                                     "then counted as no fall; 0: each counts as a fall, "
+                                     "which ranks before any score")
     random_spread: FloatProperty(name="Random Spread", default=1.0, min=1e-6, max=1.0,
                                  description="Random poses span this fraction of each joint "
                                  "range about rest")
@@ -235,6 +239,7 @@ def read_request(ob, *, trials: int | None = None) -> Request:
                               count_falls_fallback=s.count_falls_fallback and not s.count_falls,
                               neighbours=s.neighbours,
                               neighbour_noise=typed(s.neighbour_noise),
+                              neighbour_penalty=typed(s.neighbour_penalty),
                               random_spread=typed(s.random_spread),
                               temperature=typed(s.temperature) or None,
                               cooling=typed(s.cooling), paper_exact=s.paper_exact),
@@ -311,6 +316,7 @@ def store_recipe(ob, recipe, base_graph=None) -> None:
     s.restart_sigma, s.count_falls = sr.restart_sigma, sr.count_falls
     s.count_falls_fallback = sr.count_falls_fallback
     s.neighbours, s.neighbour_noise = sr.neighbours, sr.neighbour_noise
+    s.neighbour_penalty = sr.neighbour_penalty
     s.random_spread, s.cooling, s.paper_exact = sr.random_spread, sr.cooling, sr.paper_exact
     s.temperature = sr.temperature or 0.0
     s.start_samples, s.start_pitch_jitter = recipe.start.samples, recipe.start.pitch_jitter

@@ -67,6 +67,10 @@ class SearchSettings:
     # neighbours hopped 0.16 m in 8 s, against 11.33 m searched alone. 0: none, at no cost.
     neighbours: int = 0
     neighbour_noise: float = 0.01
+    # Score units a trial loses for each of its neighbours that falls, which then counts as
+    # no fall: the room is paid for rather than ranked first, so that a trial that barely
+    # moves does not win for having more of it. 0: each counts as a fall, as above.
+    neighbour_penalty: float = 0.0
 
     def __post_init__(self):
         # Keys as a recipe spells them, so the recipe reader can name the file and the key.
@@ -100,6 +104,8 @@ class SearchSettings:
             "neighbours": v.integer(self.neighbours, "search.neighbours", high=MAX_NEIGHBOURS),
             "neighbour_noise": v.number(self.neighbour_noise, "search.neighbour_noise",
                                         low=0.0, low_open=True, high=0.5),
+            "neighbour_penalty": v.number(self.neighbour_penalty, "search.neighbour_penalty",
+                                          low=0.0),
         }
         if checked["count_falls_fallback"] and checked["count_falls"]:
             raise v.FieldError("search.count_falls_fallback",
@@ -302,7 +308,10 @@ def _with_neighbours(evaluate: Evaluate, space: ParameterSpace,
         scores, falls = evaluate(np.vstack([vectors, moved.reshape(-1, vectors.shape[1])]))
         falls = np.asarray(falls).astype(int)
         neighbours_fell = (falls[count:].reshape(count, len(offsets)) > 0).sum(axis=1)
-        return np.asarray(scores)[:count], falls[:count] + neighbours_fell
+        scores = np.asarray(scores)[:count]
+        if settings.neighbour_penalty:
+            return scores - settings.neighbour_penalty * neighbours_fell, falls[:count]
+        return scores, falls[:count] + neighbours_fell
     return guarded
 
 

@@ -411,6 +411,7 @@ def _neighbours_fell(problem: Problem, vector: np.ndarray, settings: SearchSetti
     search whose falls are only penalized ranked its neighbours by blow-ups alone."""
     moved = problem.space.clip(vector + neighbour_offsets(problem.space, settings))
     return {"copies": settings.neighbours, "noise": settings.neighbour_noise,
+            "penalty": settings.neighbour_penalty,
             "fell": int(np.sum(problem.simulate(moved).fell))}
 
 

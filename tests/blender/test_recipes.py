@@ -81,10 +81,12 @@ def test_a_leap_term_reads_back_as_set(blank):
 
 def test_a_searchs_neighbours_read_back_as_set(blank):
     recipe = recipes.load(EXAMPLES / "luxo_hop.toml")
-    recipe = replace(recipe, search=replace(recipe.search, neighbours=6, neighbour_noise=0.02))
+    recipe = replace(recipe, search=replace(recipe.search, neighbours=6, neighbour_noise=0.02,
+                                            neighbour_penalty=0.3))
     ob = _armature("luxo")
     store_recipe(ob, recipe)
-    assert (ob.posecontrol.neighbours, ob.posecontrol.neighbour_noise) == pytest.approx((6, 0.02))
+    s = ob.posecontrol
+    assert (s.neighbours, s.neighbour_noise, s.neighbour_penalty) == pytest.approx((6, 0.02, 0.3))
     assert read_request(ob).recipe.search == recipe.search
 
 

@@ -224,6 +224,8 @@ def test_fixed_timing_searches_poses_only_and_gives_cycle_speed_its_period(tmp_p
         ('local_trials = 4', 'local_trials = 4\nrestart_sigma = -0.1', "search.restart_sigma"),
         ('local_trials = 4', 'local_trials = 4\nneighbours = -1', "search.neighbours"),
         ('local_trials = 4', 'local_trials = 4\nneighbour_noise = 0.0', "search.neighbour_noise"),
+        ('local_trials = 4', 'local_trials = 4\nneighbour_penalty = -0.3',
+         "search.neighbour_penalty"),
         ('horizon = 1.0', 'horizon = 1.0\nblend_check = "leap"', "recipe.blend_check"),
         ('kind = "distance"', 'kind = "distance"\nflight_weight = -1.0', "objective.flight_weight"),
         ('kind = "distance"', 'kind = "distance"\nflight_weight = 1.0\nflight_from = "states"\n'
@@ -236,7 +238,7 @@ def test_fixed_timing_searches_poses_only_and_gives_cycle_speed_its_period(tmp_p
          "negative-trials", "missing-base", "trials-not-a-number", "trials-not-an-integer",
          "flag-not-a-bool", "fixed-timing-not-a-bool", "cycle-speed-with-a-searched-period",
          "no-restarts", "negative-restart-step", "negative-neighbours",
-         "zero-neighbour-noise", "blend-check-without-base",
+         "zero-neighbour-noise", "negative-neighbour-penalty", "blend-check-without-base",
          "negative-flight-weight", "flight-states-not-in-the-graph"],
 )
 def test_bad_recipe_names_file_and_key(tmp_path, old, new, key):

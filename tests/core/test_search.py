@@ -192,12 +192,37 @@ def test_neighbours_keep_a_search_back_from_the_edge_it_would_otherwise_stand_on
     assert guarded.trials == plain.trials
 
 
+def test_a_neighbour_penalty_pays_for_room_where_no_trial_has_it_all():
+    # Neighbours drawn 30 % of each range away: one moves the first parameter 1.09 up, so
+    # every trial above -0.89 has a neighbour over the cliff. Counted as falls, each trial
+    # falls, and the search only finds the one with fewest such neighbours, far from the
+    # optimum; paid for in score instead, it climbs to the optimum and buys what room it can.
+    space, evaluate, _ = bowl_problem()
+
+    def cliff(x):
+        scores, _ = evaluate(x)
+        return scores, np.atleast_2d(x)[:, 0] > 0.2
+
+    counting = SearchSettings(random_trials=20, keep=4, local_trials=200, method="cma",
+                              cma_sigma=0.05, seed=4, neighbours=8, neighbour_noise=0.3)
+    paying = replace(counting, neighbour_penalty=0.02)
+    counted = synthesize(space, cliff, counting, reject_falls=True)
+    paid = synthesize(space, cliff, paying, reject_falls=True)
+    assert counted.best.fell
+    assert not paid.best.fell and paid.best.vector[0] <= 0.2
+    own = cliff(paid.best.vector)[0][0]
+    assert own > cliff(counted.best.vector)[0][0] + 0.1
+    neighbours = space.clip(paid.best.vector + neighbour_offsets(space, paying))
+    fell = int(np.sum(cliff(neighbours)[1]))
+    assert fell > 0 and paid.best.score == pytest.approx(own - 0.02 * fell)
+
+
 def test_a_result_searched_with_neighbours_says_how_many_of_them_fall(hop_recipe):
     roomy = replace(hop_recipe, search=replace(hop_recipe.search, neighbours=4,
-                                               neighbour_noise=0.2))
+                                               neighbour_noise=0.2, neighbour_penalty=0.1))
     result = run_recipe(roomy, threads=1)
     report = result.summary["neighbours"]
-    assert (report["copies"], report["noise"]) == (4, 0.2)
+    assert (report["copies"], report["noise"], report["penalty"]) == (4, 0.2, 0.1)
     space = result.controller.graph.parameter_space(hop_recipe.creature.joint_ranges)
     moved = space.clip(controller_vector(result) + neighbour_offsets(space, roomy.search))
     fell = [run_recipe(replace(roomy, graph=result.controller.graph.with_vector(space, x),
