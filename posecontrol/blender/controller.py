@@ -55,6 +55,9 @@ class POSECONTROL_PG_result(bpy.types.PropertyGroup):
     blend_text: StringProperty(name="Blend Check", description="The blend check's outcome "
                                "(empty: not checked)")
     blend_passed: BoolProperty(name="Blend Check Passed")
+    neighbours_text: StringProperty(name="Neighbours", description="How many of the "
+                                    "result's neighbours (its search's Neighbours) fall "
+                                    "(empty: searched without them)")
     schedule_text: StringProperty(name="Searched States", description="When an unwound "
                                   "chain's searched states begin, after its run-up, of the "
                                   "horizon (empty: not unwound)")
@@ -138,6 +141,10 @@ def store_outcome(result, summary: dict, rig: Rig) -> None:
     blends = summary.get("blend_check")
     result.blend_text = blend_check_text(blends) if blends else ""
     result.blend_passed = bool(blends and blends["passed"])
+    near = summary.get("neighbours")
+    result.neighbours_text = "" if near is None else (
+        f"{near['fell']} of {near['copies']} fall, each parameter moved "
+        f"{100 * near['noise']:g} % of its range")
     begins = summary.get("modifiable_begins_s")
     result.schedule_text = ("" if begins is None else
                             f"{begins:.2f} s of {summary['sim_s']:.2f} s")

@@ -54,6 +54,8 @@ def result_lines(result) -> list[tuple[str, str]]:
     if result.blend_text:
         lines.append((f"Blend check: {result.blend_text}",
                       "CHECKMARK" if result.blend_passed else "ERROR"))
+    if result.neighbours_text:
+        lines.append((f"Neighbours: {result.neighbours_text}", "INFO"))
     # The core's warnings say the divergence and the failed checks again: show the others.
     said = [result.gait_text] + ([result.divergence.split("; likely cause")[0]]
                                  if result.diverged else [])

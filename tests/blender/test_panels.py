@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from blenderkit import HOPPER, TUMBLE, TUMBLE_S, draw_rig, hopper_with_poses, keys, synthesize_now
 
-from posecontrol.blender import panels
+from posecontrol.blender import panels, synthesis
+from posecontrol.blender.recipes import read_request
 
 
 class Layout:
@@ -115,6 +116,23 @@ def test_result_entry_and_panel_lines_for_a_passing_and_a_failing_gait(blank):
     once, _, message = synthesize_now(tumbling)
     assert once.gait_outcome == "NONE" and "gait check" not in message
     assert ("No gait check: a one-off motion", "INFO") in panels.result_lines(once)
+
+
+def test_a_result_searched_with_neighbours_says_how_many_of_them_fall(blank):
+    hopper = hopper_with_poses([(0.0, 0.0, 0.0, 0.0)] * 2)
+    s = hopper.posecontrol
+    s.neighbours, s.neighbour_noise = 3, 0.2
+    job = synthesis.Job(read_request(hopper))
+    job.run()
+    synthesis.apply_job(bpy.context, job)
+    fell = job.synthesis.summary["neighbours"]["fell"]
+    text = f"{fell} of 3 fall, each parameter moved 20 % of its range"
+    result = s.results[-1]
+    assert result.neighbours_text == text
+    assert (f"Neighbours: {text}", "INFO") in panels.result_lines(result)
+    s.neighbours = 0
+    alone, _, _ = synthesize_now(hopper)
+    assert not any(line.startswith("Neighbours") for line, _ in panels.result_lines(alone))
 
 
 def test_a_blend_checked_result_says_how_its_blends_went(blank):
