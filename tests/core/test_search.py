@@ -69,6 +69,18 @@ def bowl_problem():
     return space, evaluate, calls
 
 
+def cliff_problem():
+    """The bowl with a cliff: a trial with a > 0.2 in state A falls, so the optimum (a = 0.5)
+    lies past the edge."""
+    space, evaluate, _ = bowl_problem()
+
+    def cliff(x):
+        scores, _ = evaluate(x)
+        return scores, np.atleast_2d(x)[:, 0] > 0.2
+
+    return space, cliff
+
+
 @pytest.mark.parametrize("method", ["anneal", "greedy", "cma"])
 @pytest.mark.parametrize("paper_exact", [False, True])
 def test_search_improves_on_the_random_start(method, paper_exact):
@@ -172,12 +184,7 @@ def test_neighbours_keep_a_search_back_from_the_edge_it_would_otherwise_stand_on
     # The bowl's optimum lies past a cliff (a > 0.2 in state A falls): a plain search stands
     # at the edge, where a small change to it falls; searched with neighbours, it stands
     # where its neighbours do too, and pays for that room with some score.
-    space, evaluate, _ = bowl_problem()
-
-    def cliff(x):
-        scores, _ = evaluate(x)
-        return scores, np.atleast_2d(x)[:, 0] > 0.2
-
+    space, cliff = cliff_problem()
     settings = SearchSettings(random_trials=20, keep=4, local_trials=200, method="cma",
                               cma_sigma=0.05, seed=3)
     plain = synthesize(space, cliff, settings, reject_falls=True)
@@ -197,12 +204,7 @@ def test_a_neighbour_penalty_pays_for_room_where_no_trial_has_it_all():
     # every trial above -0.89 has a neighbour over the cliff. Counted as falls, each trial
     # falls, and the search only finds the one with fewest such neighbours, far from the
     # optimum; paid for in score instead, it climbs to the optimum and buys what room it can.
-    space, evaluate, _ = bowl_problem()
-
-    def cliff(x):
-        scores, _ = evaluate(x)
-        return scores, np.atleast_2d(x)[:, 0] > 0.2
-
+    space, cliff = cliff_problem()
     counting = SearchSettings(random_trials=20, keep=4, local_trials=200, method="cma",
                               cma_sigma=0.05, seed=4, neighbours=8, neighbour_noise=0.3)
     paying = replace(counting, neighbour_penalty=0.02)
