@@ -104,8 +104,10 @@ def reseeded(recipe: recipes.Recipe, seed: int) -> recipes.Recipe:
     """``recipe`` searched from ``seed``, its base too (as ``run_recipe(seed=...)`` does)."""
     from dataclasses import replace
 
-    base = None if recipe.base is None else reseeded(recipe.base, seed)
-    return replace(recipe, search=replace(recipe.search, seed=seed), base=base)
+    base, fallback_base = (None if r is None else reseeded(r, seed)
+                           for r in (recipe.base, recipe.fallback_base))
+    return replace(recipe, search=replace(recipe.search, seed=seed), base=base,
+                   fallback_base=fallback_base)
 
 
 def load_recipe(path: str | Path) -> recipes.Recipe:

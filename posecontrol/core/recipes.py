@@ -6,7 +6,9 @@ recipe (``base = "luxo_hop.toml"``) starts from the controller its base recipe s
 unwinds it, and searches only the parameters it marks modifiable. Its ``[base]`` table sets
 keys of the base recipe for this recipe's run of it, as a sweep's ``[overrides]`` do
 (``"objective.pitch_margin" = 0.25``, or ``[base.objective]`` ``pitch_margin = 0.25``); the
-base file itself is unchanged.
+base file itself is unchanged. Its ``[fallback_base]`` table sets more keys of the base, for
+a second base to search on where the result from the first fails its checks
+(``synthesis.run_recipe``).
 """
 
 from __future__ import annotations
@@ -111,6 +113,12 @@ class Recipe:
     # The keys of the base recipe this recipe sets for its run of it (``[base]``), by dotted
     # name: the summary reports them, since the base's own file does not say them.
     base_overrides: Mapping[str, object] = field(default_factory=dict)
+    # The base again with ``[fallback_base]``'s keys set on top of ``[base]``'s: where the
+    # result from the base fails its checks, this base is synthesized and the recipe searched
+    # on it, that result kept if it passes them all (a sturdier hop to leap from). None: no
+    # such search.
+    fallback_base: Recipe | None = None
+    fallback_base_overrides: Mapping[str, object] = field(default_factory=dict)
 
 
 _RECIPE_KEYS = {"name", "creature", "horizon", "base", "description", "validate_gait",
@@ -204,26 +212,32 @@ def _dotted(table: Mapping, prefix: str = ""):
 
 
 def _build(data: dict, path: Path, chain: tuple) -> Recipe:
-    v.known_keys(data, {"recipe", "graph", "objective", "search", "start", "base"},
+    v.known_keys(data, {"recipe", "graph", "objective", "search", "start", "base",
+                        "fallback_base"},
                  "top level")
     head = _section(data, "recipe", _RECIPE_KEYS)
     base_overrides = dict(_dotted(v.table(data.get("base", {}), "base")))
-    if base_overrides and "base" not in head:
-        raise FieldError("base", "sets keys of the base recipe: name one with [recipe] base")
+    fallback_overrides = dict(_dotted(v.table(data.get("fallback_base", {}), "fallback_base")))
+    for table, keys in (("base", base_overrides), ("fallback_base", fallback_overrides)):
+        if keys and "base" not in head:
+            raise FieldError(table, "sets keys of the base recipe: name one with [recipe] base")
 
-    base = None
+    base = fallback_base = None
     if "base" in head:
         name = v.string(head["base"], "recipe.base")
         if not (path.parent / name).is_file():
             raise FieldError("recipe.base", f"no base recipe file {name!r} in {path.parent}")
-        try:
-            base = load(path.parent / name, overrides=base_overrides,
-                        _chain=chain + (path.resolve(),))
-        except RecipeError as exc:
-            if not base_overrides or exc.key == "recipe.base":
-                raise
-            raise FieldError("base", f"{name}, with the keys this table sets: "
-                                     f"[{exc.key}] {exc.problem}") from None
+        base = _load_base(path, name, base_overrides, "base", chain)
+        if fallback_overrides:
+            fallback_base = _load_base(path, name, {**base_overrides, **fallback_overrides},
+                                       "fallback_base", chain)
+            # The searched chain is unwound from the base's states: the second base must
+            # have the same ones for the recipe to be searched on it.
+            states = [[s.name for s in r.graph.states] for r in (base, fallback_base)]
+            if states[0] != states[1]:
+                raise FieldError("fallback_base", f"changes the states of {name} "
+                                 f"({states[0]} to {states[1]}): the chain is unwound from "
+                                 f"them")
         creature = base.creature
     else:
         name = v.string(head.get("creature"), "recipe.creature", choices=sorted(BUNDLED))
@@ -286,7 +300,21 @@ def _build(data: dict, path: Path, chain: tuple) -> Recipe:
         run_up=run_up,
         fallback_graph=fallback,
         base_overrides=base_overrides,
+        fallback_base=fallback_base,
+        fallback_base_overrides=fallback_overrides,
     )
+
+
+def _load_base(path: Path, name: str, overrides: dict, table: str, chain: tuple) -> Recipe:
+    """The base recipe ``name`` beside ``path`` with the keys ``table`` sets; an error in it
+    names the table when those keys caused it."""
+    try:
+        return load(path.parent / name, overrides=overrides, _chain=chain + (path.resolve(),))
+    except RecipeError as exc:
+        if not overrides or exc.key == "recipe.base":
+            raise
+        raise FieldError(table, f"{name}, with the keys this table sets: "
+                                f"[{exc.key}] {exc.problem}") from None
 
 
 def fallback_chain(chain: graphs.PoseGraph, cycle: graphs.PoseGraph,

@@ -167,9 +167,15 @@ def run_recipe(recipe: Recipe, *, seed: int | None = None, trials: int | None = 
     them, the chosen controller is simulated and checked on C MuJoCo, and that is the
     result (``summary["backend_check"]`` compares the two scores). Where no trial stays up
     and the recipe has a ``fallback_graph``, that graph is searched from the same base, and
-    the summary's ``fallback`` says what the first search reached."""
+    the summary's ``fallback`` says what the first search reached. Where the result fails its
+    checks and the recipe has a ``fallback_base``, the recipe is searched again on that base
+    (the summary's ``fallback_base`` says what each search failed and which was kept)."""
     given = recipe
     started = time.perf_counter()
+    if recipe.fallback_base is not None and _base is None:
+        run = dict(seed=seed, trials=trials, threads=threads, cancel=cancel, backend=backend)
+        first = run_recipe(replace(recipe, fallback_base=None), progress=progress, **run)
+        return _search_on_fallback_base(recipe, first, started, progress=progress, **run)
     settings = recipe.search if seed is None else replace(recipe.search, seed=seed)
     if trials is not None:
         settings = scale_budget(settings, trials)
@@ -400,6 +406,43 @@ def _search_counting_falls(recipe: Recipe, first: Synthesis, failed: list[str], 
         kept.summary["warnings"].append(
             f"searched again with falls counted, since the best controller "
             f"{' and '.join(failed)}: that one {' and '.join(still)} too, so the first is kept")
+    kept.summary["wall_s"] = round(time.perf_counter() - started, 3)
+    return kept
+
+
+def _search_on_fallback_base(recipe: Recipe, first: Synthesis, started: float, *,
+                             progress=None, **run) -> Synthesis:
+    """``[fallback_base]``: where ``first`` fails its checks, the base synthesized again with
+    the table's keys and the recipe searched on it, that result kept if it passes every
+    check, else the first one."""
+    failed = failed_checks(first.summary)
+    if not failed or first.summary["cancelled"]:
+        return first
+    keys = {**recipe.base_overrides, **recipe.fallback_base_overrides}
+    again = None if progress is None else (
+        lambda p: progress(replace(p, phase=f"{p.phase} (searching again on a second base)")))
+    second = run_recipe(replace(recipe, base=recipe.fallback_base, base_overrides=keys,
+                                fallback_base=None), progress=again, **run)
+    still = failed_checks(second.summary)
+    kept = first if still else second
+    kept.summary["fallback_base"] = {
+        "base_overrides": keys,
+        "first_search": {"failed": failed, "score": first.summary["score"],
+                         "base_distance_m": first.summary["base_distance_m"]},
+        "fallback_search": {"failed": still, "score": second.summary["score"],
+                            "base_distance_m": second.summary["base_distance_m"]},
+        "kept": "first_search" if still else "fallback_search"}
+    keys_set = ", ".join(f"{k} = {v!r}" for k, v in recipe.fallback_base_overrides.items())
+    if still:
+        kept.summary["warnings"].append(
+            f"searched again on {recipe.base.name} with {keys_set}, since the best controller "
+            f"{' and '.join(failed)}: that one {' and '.join(still)} too, so the first is kept")
+    else:
+        # Not a failure, but the motion no longer stands on the base the user may have
+        # looked at: said where every result's warnings are read.
+        kept.summary["warnings"].append(
+            f"searched on a second {recipe.base.name} ({keys_set}), since the one from "
+            f"its own settings {' and '.join(failed)}: the motion stands on the second")
     kept.summary["wall_s"] = round(time.perf_counter() - started, 3)
     return kept
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import functools
 import re
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -317,6 +318,77 @@ pitch_margin = 0.1
                            "derived.toml"))
     with pytest.raises(RecipeError, match=r"\[base\] sets keys of the base recipe: name one"):
         recipes.load(write(tmp_path, GOOD + '[base]\n"search.random_trials" = 6\n', "own.toml"))
+
+
+# The base as its sketch alone (one trial: the given graph), its pose A tipping the lamp over
+# (the root tilts past the limit) or standing it up (both measured on GOOD, 2026-12-25).
+SKETCH_ONLY = '"search.random_trials" = 1\n"search.local_trials" = 0\n'
+TIPS_OVER = '"graph.poses.A.lower_arm" = 1.3\n"graph.poses.A.upper_arm" = 2.6\n'
+STANDS = '"graph.poses.A.lower_arm" = 1.3\n"graph.poses.A.upper_arm" = -2.6\n'
+
+
+def _fallback_derived(tmp_path: Path, fallback: str) -> Path:
+    write(tmp_path, GOOD, "base.toml")
+    return write(tmp_path, DERIVED_HEAD + f"""modifiable = ["B@2"]
+[search]
+random_trials = 0
+local_trials = 4
+[base]
+{SKETCH_ONLY}{TIPS_OVER}
+[fallback_base]
+{fallback}""", "derived.toml")
+
+
+def test_a_result_that_fails_is_searched_again_on_the_fallback_base_and_kept_if_it_passes(
+        tmp_path):
+    recipe = recipes.load(_fallback_derived(tmp_path, STANDS))
+    assert recipe.fallback_base_overrides == {"graph.poses.A.lower_arm": 1.3,
+                                              "graph.poses.A.upper_arm": -2.6}
+    first = run_recipe(replace(recipe, fallback_base=None), threads=1)
+    assert "falls" in failed_checks(first.summary)
+    result = run_recipe(recipe, threads=1)
+    assert failed_checks(result.summary) == []
+    report = result.summary["fallback_base"]
+    assert report["kept"] == "fallback_search"
+    assert "falls" in report["first_search"]["failed"] and report["fallback_search"]["failed"] == []
+    # The motion stands on the second base, and says so: the base it holds, the keys it ran
+    # with, a warning naming them.
+    assert result.base.controller.graph.state("A").pose[1] == pytest.approx(-2.6)
+    assert result.summary["base_overrides"] == {**recipe.base_overrides,
+                                                **recipe.fallback_base_overrides}
+    assert any("searched on a second ok" in w and "graph.poses.A.upper_arm = -2.6" in w
+               for w in result.summary["warnings"])
+
+
+def test_the_first_result_is_kept_when_the_fallback_base_fails_too_or_it_passes(tmp_path):
+    recipe = recipes.load(_fallback_derived(tmp_path, '"search.local_trials" = 1\n'))
+    result = run_recipe(recipe, threads=1)
+    report = result.summary["fallback_base"]
+    assert report["kept"] == "first_search" and "falls" in report["fallback_search"]["failed"]
+    assert result.base.controller.graph.state("A").pose[1] == pytest.approx(2.6)
+    assert any("so the first is kept" in w for w in result.summary["warnings"])
+    # A result that passes is not searched again.
+    passing = recipes.load(write(tmp_path, _fallback_derived(tmp_path, TIPS_OVER).read_text()
+                                 .replace(TIPS_OVER, STANDS, 1), "derived.toml"))
+    assert "fallback_base" not in run_recipe(passing, threads=1).summary
+
+
+def test_a_family_sweeps_reseeding_reaches_the_fallback_base(tmp_path):
+    from posecontrol.core.experiments import reseeded
+
+    recipe = reseeded(recipes.load(_fallback_derived(tmp_path, STANDS)), 7)
+    assert recipe.search.seed == recipe.base.search.seed == recipe.fallback_base.search.seed == 7
+
+
+def test_a_fallback_base_needs_a_base_and_keeps_its_states(tmp_path):
+    with pytest.raises(RecipeError, match=r"\[fallback_base\] sets keys of the base recipe"):
+        recipes.load(write(tmp_path, GOOD + '[fallback_base]\n"search.random_trials" = 6\n',
+                           "own.toml"))
+    with pytest.raises(RecipeError, match=r"\[fallback_base\] base.toml, with the keys this "
+                                          r"table sets: \[search\] unknown keys"):
+        recipes.load(_fallback_derived(tmp_path, '"search.random_trals" = 6\n'))
+    with pytest.raises(RecipeError, match=r"\[fallback_base\] changes the states of base.toml"):
+        recipes.load(_fallback_derived(tmp_path, 'graph.states = ["A", "B"]\n'))
 
 
 def test_a_derived_recipes_seed_reseeds_its_base_and_its_blends_are_checked(tmp_path):
