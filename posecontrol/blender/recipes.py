@@ -14,7 +14,7 @@ from ..core.derived import rebase, rebased_horizon, run_up_cycles
 from ..core.graph import GraphError
 from ..core.objectives import Objective
 from ..core.recipes import Recipe, Start, fallback_chain, fixed_period
-from ..core.search import SearchSettings
+from ..core.search import MAX_NEIGHBOURS, SearchSettings
 from . import poselib
 from .graph import (
     graph_from_settings,
@@ -156,11 +156,12 @@ class RecipeSettings:
         name="Count Falls Again", default=False,
         description="With Count Falls off: where the result falls or fails its checks, search "
         "again with falls counted and keep that result if it passes them all")
-    neighbours: IntProperty(name="Neighbours", default=0, min=0, max=64,
+    neighbours: IntProperty(name="Neighbours", default=0, min=0, max=MAX_NEIGHBOURS,
                             description="Each trial also runs this many copies of itself, "
                             "every parameter moved a little, and each copy that falls counts "
-                            "as a fall: a gait with room for a leap, blend or variation. "
-                            "Each costs one more rollout a trial")
+                            "against it (as a fall, or by Neighbour Penalty): a gait with room "
+                            "for a leap, blend or variation. Each costs one more rollout a "
+                            "trial")
     neighbour_noise: FloatProperty(name="Neighbour Noise", default=0.01, min=1e-6, max=0.5,
                                    description="How far the neighbours move: a normal draw "
                                    "of this fraction of each parameter's range")

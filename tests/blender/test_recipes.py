@@ -88,6 +88,10 @@ def test_a_searchs_neighbours_read_back_as_set(blank):
     s = ob.posecontrol
     assert (s.neighbours, s.neighbour_noise, s.neighbour_penalty) == pytest.approx((6, 0.02, 0.3))
     assert read_request(ob).recipe.search == recipe.search
+    # The panel takes as many as a recipe may ask for, and no more.
+    from posecontrol.core.search import MAX_NEIGHBOURS
+
+    assert s.bl_rna.properties["neighbours"].hard_max == MAX_NEIGHBOURS
 
 
 def test_the_run_up_unwinds_more_turns_of_the_scenes_cycle_in_front(blank):
