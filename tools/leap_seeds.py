@@ -89,7 +89,7 @@ def measure(folder: Path) -> dict:
     row = {"seed": summary["seed"], "hop_m": summary.get("base_distance_m"),
            "fell": summary["fell"], "blends": summary.get("blend_check"),
            "gait": gait_check_text(summary.get("gait_check")),
-           **family(controller)}
+           "again": searched_again(summary), **family(controller)}
     if longest is None:
         return {**row, "cycle": None}
     # The cycle that the take-off falls in: the last entry at or before it.
@@ -102,6 +102,15 @@ def measure(folder: Path) -> dict:
             "ratio": advance[cycle] / median if median > 0 else float("inf"),
             "length_m": longest["length_m"], "duration_s": longest["duration_s"],
             "longest_lasting": longest["duration_s"] >= lasting}
+
+
+def searched_again(summary: dict) -> str:
+    """Which of the recipe's second searches ran, and which result was kept."""
+    runs = [(why, summary[key]["kept"]) for key, why in (
+        ("count_falls_fallback", "falls counted"), ("fallback_base", "on a second base"))
+        if key in summary]
+    return "; ".join(f"{why}, {'the second' if kept != 'first_search' else 'the first'} kept"
+                     for why, kept in runs) or "no"
 
 
 def leap_holds(m: dict) -> bool:
@@ -129,7 +138,7 @@ def cells(m: dict) -> list[str]:
     reach = f"{m['reach_m'][0]:.2f} → {m['reach_m'][1]:.2f}"
     both = {(True, True): "both", (True, False): "the leap", (False, True): "the family",
             (False, False): "neither"}[leap_holds(m), family_holds(m)]
-    return [hop, leap, flight, reach, blends, m["gait"], both]
+    return [hop, leap, flight, reach, blends, m["gait"], m["again"], both]
 
 
 def table(measured: list[dict]) -> str:
@@ -137,7 +146,8 @@ def table(measured: list[dict]) -> str:
     names = ["its hop (m over the hop's horizon)", "leap cycle / median of the others",
              "its flight the longest (length, duration)",
              "the family's longest flight, hop → leap (m)",
-             "the 17 blends with the hop: fall, rho", "gait check", "targets met"]
+             "the 17 blends with the hop: fall, rho", "gait check", "searched again",
+             "targets met"]
     columns = [cells(m) for m in measured]
     lines = ["| `luxo_leap`, seed | " + " | ".join(str(m["seed"]) for m in measured) + " |",
              "|---|" + "---|" * len(measured)]

@@ -7,7 +7,9 @@ import subprocess
 import sys
 
 import pytest
-from testkit import REPO
+from testkit import DERIVED_HEAD, GOOD_RECIPE, REPO
+
+from posecontrol import cli
 
 TOOLS = REPO / "tools"
 
@@ -37,3 +39,29 @@ def test_a_tool_refuses_a_folder_with_no_result_naming_it(tmp_path):
     done = tool("perturbed_falls.py", tmp_path)
     assert done.returncode != 0
     assert f"{tmp_path}: no summary.json in it or in its folders" in done.stderr
+
+
+def test_leap_seeds_tabulates_a_leap_and_the_searches_that_ran_for_it(tmp_path):
+    # A leap of the test lamp's gait, blend-checked as luxo_leap's, with a second base to
+    # search on where it fails its checks (at this budget it does).
+    (tmp_path / "base.toml").write_text(GOOD_RECIPE)
+    (tmp_path / "leap.toml").write_text(
+        DERIVED_HEAD.replace('base = "base.toml"', 'base = "base.toml"\nblend_check = "leap"')
+        + 'modifiable = ["B@2"]\n[search]\nrandom_trials = 0\nlocal_trials = 4\n'
+          '[fallback_base]\n"search.random_trials" = 2\n')
+    out = tmp_path / "runs" / "leap"
+    assert cli.main(["run", str(tmp_path / "leap.toml"), "--out", str(out), "--threads", "1",
+                     "--seed", "4"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    done = tool("leap_seeds.py", tmp_path / "runs")
+    assert done.returncode == 0, done.stderr
+    rows = {line.split(" | ")[0].strip("| "): line.split(" | ")[1].strip(" |")
+            for line in done.stdout.splitlines()[2:]}
+    assert done.stdout.startswith("| `luxo_leap`, seed | 4 |")
+    # The family's leap end is the result itself: its longest flight is the summary's.
+    longest = max((f["length_m"] for f in summary["flights"]), default=0.0)
+    assert rows["the family's longest flight, hop → leap (m)"].endswith(f"→ {longest:.2f}")
+    kept = summary["fallback_base"]["kept"]
+    assert rows["searched again"] == (
+        f"on a second base, {'the first' if kept == 'first_search' else 'the second'} kept")
+    assert rows["targets met"] in ("both", "the leap", "the family", "neither")
