@@ -64,4 +64,7 @@ def test_leap_seeds_tabulates_a_leap_and_the_searches_that_ran_for_it(tmp_path):
     kept = summary["fallback_base"]["kept"]
     assert rows["searched again"] == (
         f"on a second base, {'the first' if kept == 'first_search' else 'the second'} kept")
-    assert rows["targets met"] in ("both", "the leap", "the family", "neither")
+    # The blends the tool simulates again fall where the search's blend check saw them fall.
+    cell = rows["the 17 blends with the hop: fall, rho"]
+    falling = cell.split("(t = ")[1].rstrip(")").split(", ") if "(t = " in cell else []
+    assert len(falling) == summary["blend_check"]["blends_fell"], cell

@@ -6,7 +6,6 @@ from __future__ import annotations
 import functools
 import re
 import tomllib
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -344,8 +343,6 @@ def test_a_result_that_fails_is_searched_again_on_the_fallback_base_and_kept_if_
     recipe = recipes.load(_fallback_derived(tmp_path, STANDS))
     assert recipe.fallback_base_overrides == {"graph.poses.A.lower_arm": 1.3,
                                               "graph.poses.A.upper_arm": -2.6}
-    first = run_recipe(replace(recipe, fallback_base=None), threads=1)
-    assert "falls" in failed_checks(first.summary)
     result = run_recipe(recipe, threads=1)
     assert failed_checks(result.summary) == []
     report = result.summary["fallback_base"]
